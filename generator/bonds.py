@@ -1,0 +1,199 @@
+"""Fragmentation: bonds between neighbouring particles (Section 4.2, Eqs. 5, 9, 19, 20).
+
+Between compaction and stabilisation the compacted state (positions, radii) is read and every pair
+with ``|x_ij| < alpha (R_i + R_j)`` (Eq. 5 with h_ij > 0, ``alpha = overlap_factor_alpha >= 1``) is bonded
+by a bilateral spring whose stiffness is the contact stiffness k_n of Eq. (9) for that pair.
+
+Rest length conventions (the paper is ambiguous, see /work/shared/paper/READING-NOTES.md):
+
+- ``"current"``: r0 = |x_ij| at bonding, the bond is stress-free when created (YADE CPM, PFC parallel
+  bonds, LAMMPS BPM). Only the residual contact overlaps (if contacts are kept) load the body.
+- ``"contact"``: r0 = R_i + R_j, the literal Eq. (19): a bond longer than R_i + R_j starts in tension,
+  a bond shorter than that (an overlapping contact) starts in compression.
+
+LIGGGHTS ``bond_style harmonic`` has energy K (r - r0)^2, force 2 K (r - r0); a spring of stiffness k_n
+therefore needs K = k_n / 2 (``BondSet.harmonic_K``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+REST_LENGTH_CONVENTIONS = ("current", "contact")
+
+__all__ = [
+    "BondSet",
+    "REST_LENGTH_CONVENTIONS",
+    "find_bond_pairs",
+    "build_bonds",
+    "coordination_number",
+    "bond_report",
+    "write_bonds_csv",
+]
+
+
+@dataclass
+class BondSet:
+    """Bonds of a fragmented specimen, one row per bond.
+
+    pairs:       (M, 2) int, 0-based particle indices, i < j, rows sorted lexicographically
+    distance:    (M,) m, |x_ij| at bonding
+    rest_length: (M,) m, rest length r0 of the bond spring
+    stiffness:   (M,) N/m, k_n of Eq. (9) for the pair (force = k_n (r - r0))
+    """
+
+    pairs: np.ndarray
+    distance: np.ndarray
+    rest_length: np.ndarray
+    stiffness: np.ndarray
+
+    @property
+    def n_bonds(self) -> int:
+        return int(self.pairs.shape[0])
+
+    @property
+    def harmonic_K(self) -> np.ndarray:
+        """LIGGGHTS/LAMMPS ``bond_style harmonic`` K (energy K (r - r0)^2): K = k_n / 2, N/m."""
+        return self.stiffness / 2.0
+
+
+def _check_state(positions, radii) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {x.shape}")
+    if r.shape != (x.shape[0],):
+        raise ValueError(f"radii must have shape ({x.shape[0]},), got {r.shape}")
+    if x.shape[0] and (not np.all(np.isfinite(x)) or not np.all(np.isfinite(r)) or np.any(r <= 0)):
+        raise ValueError("positions must be finite and radii finite and > 0")
+    return x, r
+
+
+def _normal_stiffness(youngs_modulus, poisson_ratio, reduced_radius):
+    # Eq. (9)
+    """k_n = (2/3) E / (1 - nu^2) R_ij, R_ij = R_i R_j / (R_i + R_j) the reduced radius. N/m."""
+    return (2.0 / 3.0) * youngs_modulus / (1.0 - poisson_ratio**2) * np.asarray(reduced_radius, dtype=float)
+
+
+def find_bond_pairs(positions, radii, overlap_factor_alpha) -> tuple[np.ndarray, np.ndarray]:
+    """All pairs with |x_ij| < alpha (R_i + R_j).
+
+    Returns ``(pairs, distance)``: pairs (M, 2) int64, 0-based, i < j, rows sorted lexicographically;
+    distance (M,) the centre distances |x_ij|. The neighbour search is a cKDTree ball query with the
+    largest possible cutoff alpha * 2 * R_max, then a vectorised per-pair filter on alpha (R_i + R_j).
+    """
+    x, r = _check_state(positions, radii)
+    alpha = float(overlap_factor_alpha)
+    if not np.isfinite(alpha) or alpha < 1.0:
+        raise ValueError(f"overlap_factor_alpha must be >= 1, got {overlap_factor_alpha!r}")
+    if x.shape[0] < 2:
+        return np.empty((0, 2), dtype=np.int64), np.empty(0)
+    cutoff = alpha * 2.0 * float(r.max())
+    tree = cKDTree(x)
+    # a hair above the cutoff so that rounding in the tree never drops a pair the exact filter keeps
+    cand = tree.query_pairs(r=cutoff * (1.0 + 1e-12), output_type="ndarray").astype(np.int64, copy=False)
+    if cand.size == 0:
+        return np.empty((0, 2), dtype=np.int64), np.empty(0)
+    cand.sort(axis=1)  # i < j
+    d = np.linalg.norm(x[cand[:, 1]] - x[cand[:, 0]], axis=1)
+    keep = d < alpha * (r[cand[:, 0]] + r[cand[:, 1]])
+    pairs, d = cand[keep], d[keep]
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return np.ascontiguousarray(pairs[order]), d[order]
+
+
+def build_bonds(
+    positions,
+    radii,
+    overlap_factor_alpha,
+    youngs_modulus,
+    poisson_ratio,
+    rest_length: str = "current",
+) -> BondSet:
+    """Bond every pair closer than alpha (R_i + R_j); stiffness k_n of Eq. (9), rest length per convention.
+
+    rest_length: ``"current"`` (r0 = |x_ij| at bonding, stress-free) or ``"contact"`` (r0 = R_i + R_j, Eq. 19).
+    """
+    if rest_length not in REST_LENGTH_CONVENTIONS:
+        raise ValueError(f"rest_length must be one of {REST_LENGTH_CONVENTIONS}, got {rest_length!r}")
+    if not (youngs_modulus > 0):
+        raise ValueError(f"youngs_modulus must be > 0, got {youngs_modulus!r}")
+    if not (-1.0 < poisson_ratio < 0.5):
+        raise ValueError(f"poisson_ratio must be in (-1, 0.5), got {poisson_ratio!r}")
+    _, r = _check_state(positions, radii)
+    pairs, d = find_bond_pairs(positions, radii, overlap_factor_alpha)
+    ri, rj = r[pairs[:, 0]], r[pairs[:, 1]]
+    reduced = ri * rj / (ri + rj)
+    k_n = _normal_stiffness(youngs_modulus, poisson_ratio, reduced)
+    r0 = d.copy() if rest_length == "current" else ri + rj
+    return BondSet(pairs=pairs, distance=d, rest_length=r0, stiffness=np.asarray(k_n, dtype=float))
+
+
+def coordination_number(n_particles, pairs) -> float:
+    """Mean coordination number Z = 2 M / N of M pairs (bonds or contacts) among N particles."""
+    n = int(n_particles)
+    if n <= 0:
+        raise ValueError(f"n_particles must be > 0, got {n_particles!r}")
+    m = int(np.asarray(pairs).reshape(-1, 2).shape[0])
+    return 2.0 * m / n
+
+
+def bond_report(bonds: BondSet, positions, radii, n_contacts_before) -> dict:
+    """Summary of a fragmentation for fragmentation.json.
+
+    z_before from the engine's contact count before fragmentation (each pair once), z_after = 2 M / N
+    from the bonds; bonds per particle (mean, min, max); longest bond and rest length; isolated particles
+    (no bond); the initial bond strain (r - r0) / r0 range (zero for ``current``); how many bonds
+    were overlapping contacts (|x_ij| < R_i + R_j) when bonded.
+    """
+    x, r = _check_state(positions, radii)
+    n = x.shape[0]
+    per = np.bincount(bonds.pairs.ravel(), minlength=n) if n else np.zeros(0, dtype=int)
+    m = bonds.n_bonds
+    if m:
+        sum_r = r[bonds.pairs[:, 0]] + r[bonds.pairs[:, 1]]
+        strain = (bonds.distance - bonds.rest_length) / bonds.rest_length
+        ratio = bonds.distance / sum_r
+    report = {
+        "n_particles": int(n),
+        "n_contacts_before": int(n_contacts_before),
+        "z_before": coordination_number(n, np.empty((int(n_contacts_before), 2))) if n else 0.0,
+        "z_after": coordination_number(n, bonds.pairs) if n else 0.0,
+        "n_bonds": int(m),
+        "bonds_per_particle": {
+            "mean": float(per.mean()) if n else 0.0,
+            "min": int(per.min()) if n else 0,
+            "max": int(per.max()) if n else 0,
+        },
+        "n_isolated": int(np.count_nonzero(per == 0)),
+        "longest_bond_m": float(bonds.distance.max()) if m else 0.0,
+        "longest_rest_length_m": float(bonds.rest_length.max()) if m else 0.0,
+        "max_distance_over_sum_radii": float(ratio.max()) if m else 0.0,
+        "n_bonds_overlapping_at_bonding": int(np.count_nonzero(ratio < 1.0)) if m else 0,
+        "initial_bond_strain": {
+            "min": float(strain.min()) if m else 0.0,
+            "max": float(strain.max()) if m else 0.0,
+        },
+        "stiffness_N_per_m": {
+            "min": float(bonds.stiffness.min()) if m else 0.0,
+            "max": float(bonds.stiffness.max()) if m else 0.0,
+        },
+    }
+    return report
+
+
+def write_bonds_csv(bonds: BondSet, path) -> None:
+    """bonds.csv: i_id,j_id (1-based atom ids),distance_m,rest_length_m,stiffness_N_per_m,harmonic_K_N_per_m."""
+    path = Path(path)
+    header = "i_id,j_id,distance_m,rest_length_m,stiffness_N_per_m,harmonic_K_N_per_m"
+    ids = bonds.pairs.astype(np.int64).reshape(-1, 2) + 1
+    table = np.column_stack(
+        [ids.astype(float), bonds.distance, bonds.rest_length, bonds.stiffness, bonds.harmonic_K]
+    ).reshape(-1, 6)
+    with path.open("w", newline="\n") as fh:
+        np.savetxt(fh, table, fmt=["%d", "%d", "%.17g", "%.17g", "%.17g", "%.17g"], delimiter=",",
+                   header=header, comments="")
