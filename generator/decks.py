@@ -1,0 +1,104 @@
+"""One function per engine stage: the deck's context (every number it uses), rendered from templates/<engine>/.
+
+    compaction_deck(...)     six walls move inwards (Section 4.1)
+    stabilisation_deck(...)  bonded body, no walls (Section 4.2)
+    compression_deck(...)    two end walls move towards each other (Section 4.3)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from generator import physics
+from generator.render import render_to
+from generator.scenario import scenario_hash
+from generator.walls import WALLS, inward_direction, wall_axis
+
+WALL_COLUMNS = lambda names: [c for w in names for c in (f"wall_{w}_position_m", f"wall_{w}_force_N")]  # noqa: E731
+BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
+BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
+
+
+def _pair_table(n_types: int, particle_value: float, wall_value: float) -> list[list[float]]:
+    table = np.full((n_types, n_types), particle_value, dtype=float)
+    table[-1, :] = table[:, -1] = wall_value
+    return table.tolist()
+
+
+def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: int, radii, stage: str) -> dict:
+    """What every stage deck shares: system, contact tables, time step, output intervals."""
+    material = scenario["material"]
+    n_types = classes.count + 1
+    table = physics.stiffness_table(classes, material)
+    dt = physics.stage_time_step(scenario, float(np.min(radii)))
+    g = np.asarray(scenario["gravity"]["acceleration"], float)
+    g_mag = float(np.linalg.norm(g))
+    r_min, r_max = float(np.min(radii)), float(np.max(radii))
+    return {
+        "stage": stage,
+        "scenario": scenario,
+        "scenario_hash": scenario_hash(scenario),
+        "n_particles": n_particles,
+        "n_classes": classes.count,
+        "n_types": n_types,
+        "wall_type": n_types,
+        "size_class_bound": classes.bound,
+        "dt": dt,
+        "dt_source": "timestep.dt" if scenario["timestep"]["dt"] > 0 else f"Eq. (14), beta = {scenario['timestep']['beta']:g}",
+        "kn": table["kn"],
+        "kt": table["kt"],
+        "gamman": _pair_table(n_types, material["damping_normal"], material["damping_normal"]),
+        "gammat": _pair_table(n_types, material["damping_tangential"], material["damping_tangential"]),
+        "friction": _pair_table(n_types, material["friction"], material["friction_wall"]),
+        "gravity": {"magnitude": g_mag, "direction": (g / g_mag).tolist()} if g_mag > 0 else None,
+        "skin": 0.25 * r_min,
+        "comm_cutoff": 2.0 * r_max + 0.25 * r_min,
+        "atom_style": "granular",
+        "bond_style": "",
+        "exclude_contacts": False,
+        "bounding_box": False,
+        "thermo_interval": scenario["output"]["thermo_interval"],
+        "dump_interval": scenario["output"]["dump_interval"],
+    }
+
+
+def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_volume: float, deck_path: Path,
+                    data_file: str, mesh_dir: str) -> dict:
+    """Render in.compaction: six mesh walls, each moving inwards at its axis speed, stopped by the scenario's rule."""
+    box = scenario["box"]
+    c = scenario["compaction"]
+    ctx = common_context(scenario, classes, len(radii), radii, "compaction")
+    walls = []
+    for name in WALLS:
+        axis = wall_axis(name)
+        speed = inward_direction(name) * c["wall_velocity"][axis]
+        velocity = [0.0, 0.0, 0.0]
+        velocity[axis] = speed
+        position = 0.0 if name.endswith("lo") else box["xyz"[axis]]
+        u, v = [("xyz"[i]) for i in range(3) if i != axis]
+        walls.append({"name": name, "axis": axis, "mesh": f"{mesh_dir}/wall_{name}.stl", "velocity": velocity,
+                      "speed": speed, "position": position,
+                      "area_expression": f"(v_wall_{u}hi_position_m-v_wall_{u}lo_position_m)*"
+                                         f"(v_wall_{v}hi_position_m-v_wall_{v}lo_position_m)"})
+    duration = physics.compaction_duration(scenario, solid_volume)
+    steps = physics.steps(duration, ctx["dt"])
+    if c["stop"] == "time":
+        stop_description = f"time: {c['time']:g} s"
+    elif c["stop"] == "density":
+        stop_description = (f"packing density {c['target_density']:g}, reached at t = {duration:.6g} s "
+                            "(walls at constant speed: solid volume / box volume is known in advance)")
+    else:
+        stop_description = (f"mean side-wall pressure >= {c['target_pressure']:g} Pa, checked every "
+                            f"{ctx['thermo_interval']} steps, at most {c['max_time']:g} s")
+    ctx.update({
+        "walls": walls,
+        "data_file": data_file,
+        "steps": steps,
+        "stop": c["stop"],
+        "target_pressure": c["target_pressure"],
+        "stop_description": stop_description,
+        "thermo_columns": BASE_COLUMNS + WALL_COLUMNS(WALLS),
+    })
+    render_to(deck_path, "liggghts", "compaction.in.j2", ctx)
+    return ctx

@@ -1,0 +1,117 @@
+"""`demspec generate`: scenario -> packing, engine data file, wall meshes and the compaction deck in RUN_DIR.
+
+RUN_DIR/
+  scenario.toml        the resolved scenario (every key, defaults filled in)
+  packing.csv          id,x,y,z,radius (SI)
+  generate.json        what the generator reported (density overall and per layer, sizes, classes, dt)
+  inputs/packing.data  the engine data file (atom type = size class)
+  inputs/meshes/       wall_<xlo..zhi>.stl
+  inputs/in.compaction the rendered compaction deck (runs with RUN_DIR/compaction/ as working directory)
+
+Everything is written to a temporary folder first and moved in place only when complete, so a validation or
+packing error writes nothing. Same scenario and seed -> byte-identical files.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from generator import physics
+from generator.datafile import write_granular_data
+from generator.decks import compaction_deck
+from generator.packing import Packing, build_packing, write_packing_csv
+from generator.scenario import dumps_scenario, scenario_hash
+from generator.walls import write_wall_meshes
+
+GENERATED = ("scenario.toml", "packing.csv", "generate.json", "inputs")
+
+
+def box_bounds(scenario: dict, margin_fraction: float = 0.05):
+    """Simulation box of the engine: the walls' box plus a margin on every side (boundary f f f)."""
+    box = scenario["box"]
+    size = np.array([box["x"], box["y"], box["z"]])
+    margin = margin_fraction * size.max()
+    return (-margin * np.ones(3)).tolist(), (size + margin).tolist()
+
+
+def derived_physics(scenario: dict, radii) -> dict:
+    """The numbers `demspec info` prints and generate.json records."""
+    radii = np.asarray(radii, float)
+    m = scenario["material"]
+    classes = physics.classes_for_radii(radii, scenario["timestep"]["size_class_tolerance"])
+    dt = physics.stage_time_step(scenario, float(radii.min()))
+    box = scenario["box"]
+    solid = float(np.sum(physics.sphere_volume(radii)))
+    compaction_time = physics.compaction_duration(scenario, solid)
+    # after compaction the walls have moved by v t; the specimen length is what the end walls then compress
+    length_after = box["z"] - 2 * scenario["compaction"]["wall_velocity"][2] * compaction_time
+    stages = {
+        "compaction": compaction_time,
+        "stabilisation": scenario["fragmentation"]["stabilisation_time"],
+        "compression": physics.compression_duration(scenario, length_after),
+    }
+    table = physics.stiffness_table(classes, m)
+    return {
+        "n_particles": int(len(radii)),
+        "initial_packing_density": solid / (box["x"] * box["y"] * box["z"]),
+        "solid_volume_m3": solid,
+        "size_classes": {
+            "count": classes.count,
+            "radii_m": classes.radii.tolist(),
+            "edges_m": classes.edges.tolist(),
+            "kn_bound": classes.bound,
+            "tolerance": scenario["timestep"]["size_class_tolerance"],
+            "kn_N_per_m": [table["kn"][i][i] for i in range(classes.count)],
+            "kt_N_per_m": [table["kt"][i][i] for i in range(classes.count)],
+            "kn_wall_N_per_m": [table["kn"][i][classes.count] for i in range(classes.count)],
+        },
+        "dt_s": dt,
+        "dt_source": "timestep.dt" if scenario["timestep"]["dt"] > 0 else "Eq. (14)",
+        "dt_eq14_s": physics.time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], float(radii.min()),
+                                       scenario["timestep"]["beta"]),
+        "dt_critical_s": physics.critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"],
+                                                    float(radii.min())),
+        "stage_time_s": stages,
+        "stage_steps": {k: physics.steps(v, dt) for k, v in stages.items()},
+    }
+
+
+def generate(scenario: dict, run_dir: Path) -> dict:
+    """Build the packing and every input of the compaction stage into run_dir (atomically)."""
+    run_dir = Path(run_dir)
+    packing: Packing = build_packing(scenario["packing"], (scenario["box"]["x"], scenario["box"]["y"],
+                                                          scenario["box"]["z"]), scenario["seed"])
+    info = derived_physics(scenario, packing.radii)
+    classes = physics.classes_for_radii(packing.radii, scenario["timestep"]["size_class_tolerance"])
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".generate-", dir=run_dir.parent))
+    try:
+        (tmp / "scenario.toml").write_text(dumps_scenario(scenario))
+        write_packing_csv(packing, tmp / "packing.csv")
+        inputs = tmp / "inputs"
+        write_wall_meshes(inputs / "meshes", [0.0, 0.0, 0.0],
+                          [scenario["box"]["x"], scenario["box"]["y"], scenario["box"]["z"]])
+        lo, hi = box_bounds(scenario)
+        write_granular_data(inputs / "packing.data", packing.positions, packing.radii, classes.assign(packing.radii),
+                            scenario["material"]["density"], lo, hi, classes.count + 1,
+                            title=f"demspec {scenario['name']} packing ({packing.info.get('kind', '')})")
+        compaction_deck(scenario, classes, packing.radii, info["solid_volume_m3"], inputs / "in.compaction",
+                        data_file="../inputs/packing.data", mesh_dir="../inputs/meshes")
+        report = {"scenario": scenario["name"], "scenario_hash": scenario_hash(scenario),
+                  "packing": packing.info, "physics": info}
+        (tmp / "generate.json").write_text(json.dumps(report, indent=2, sort_keys=True, default=float) + "\n")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        for name in GENERATED:
+            target = run_dir / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+            (tmp / name).rename(target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return report

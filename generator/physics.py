@@ -1,0 +1,229 @@
+"""Derived physics of a scenario: contact stiffness, time step, size classes, stage lengths. SI units.
+
+Each formula is one small function whose docstring names its equation in Maknickas, Kacianauskas & Kutas (2008),
+"Simulation of solid specimen for compression tests by discrete particles", Mechanika (the paper), and its valid range.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import brentq
+
+
+def sphere_volume(radius):
+    """V = 4/3 pi R^3 [m^3] for R [m] > 0."""
+    return 4.0 / 3.0 * math.pi * np.asarray(radius, dtype=float) ** 3
+
+
+def particle_mass(density: float, radius):
+    """m = rho 4/3 pi R^3 [kg] for rho [kg/m^3] > 0, R [m] > 0."""
+    return density * sphere_volume(radius)
+
+
+def reduced_radius(radius_i, radius_j):
+    """R_ij = R_i R_j / (R_i + R_j) [m], the reduced radius of Eq. (9)-(10). A wall is R_j -> inf: R_ij = R_i."""
+    radius_i = np.asarray(radius_i, dtype=float)
+    radius_j = np.asarray(radius_j, dtype=float)
+    return radius_i * radius_j / (radius_i + radius_j)
+
+
+def shear_modulus(youngs_modulus: float, poisson_ratio: float) -> float:
+    """G = E / (2 (1 + nu)) [Pa], isotropic elasticity; -1 < nu < 0.5."""
+    return youngs_modulus / (2.0 * (1.0 + poisson_ratio))
+
+
+def normal_stiffness(youngs_modulus: float, poisson_ratio: float, reduced_radius_m):
+    """Eq. (9): k_n = 2/3 E / (1 - nu^2) R_ij [N/m].
+
+    E [Pa] > 0, -1 < nu < 0.5, R_ij [m] > 0 the reduced radius. The paper's Hooke contact uses it as a constant
+    linear spring in Eq. (7).
+    """
+    return 2.0 / 3.0 * youngs_modulus / (1.0 - poisson_ratio ** 2) * np.asarray(reduced_radius_m, dtype=float)
+
+
+def tangential_stiffness(youngs_modulus: float, poisson_ratio: float, reduced_radius_m):
+    """Eq. (10): k_t = 8/3 G sqrt(R_ij) / (2 - nu) [N/m^1.5].
+
+    Eq. (8) multiplies it by sqrt(h_ij), so k_t sqrt(h) is a stiffness in N/m (Mindlin-like). E [Pa] > 0,
+    -1 < nu < 0.5, R_ij [m] > 0.
+    """
+    g = shear_modulus(youngs_modulus, poisson_ratio)
+    return 8.0 / 3.0 * g * np.sqrt(np.asarray(reduced_radius_m, dtype=float)) / (2.0 - poisson_ratio)
+
+
+def tangential_spring(youngs_modulus: float, poisson_ratio: float, reduced_radius_m, overlap_ratio: float):
+    """Eq. (8) linearised: k_t sqrt(h_ref) [N/m] with h_ref = overlap_ratio * R_ij.
+
+    The engines' Hooke tangential spring is constant, while Eq. (8) scales it with sqrt(h). We evaluate it at a
+    reference overlap h_ref = overlap_ratio R_ij (scenario key material.tangential_overlap_ratio, 0 < ratio < 1;
+    1e-3 is the order of the overlaps in the compacted specimens). Then k_t/k_n = 2 (1 - nu)/(2 - nu) sqrt(ratio).
+    """
+    h_ref = overlap_ratio * np.asarray(reduced_radius_m, dtype=float)
+    return tangential_stiffness(youngs_modulus, poisson_ratio, reduced_radius_m) * np.sqrt(h_ref)
+
+
+def time_step(density: float, youngs_modulus: float, poisson_ratio: float, smallest_radius: float, beta: float) -> float:
+    """Eq. (14): dt = pi / (2 beta) sqrt(m / k_n) [s] for the smallest particle.
+
+    m is the mass of the smallest particle and k_n is Eq. (9) for two smallest particles in contact
+    (R_ij = R_min / 2): the stiffest, lightest contact of the specimen. beta > 0 (the paper uses 20).
+    With rho 2300, E 13 GPa, nu 0.2, R 1.9 mm, beta 20 this gives 0.218 us (the paper states 0.295 us).
+    """
+    m = particle_mass(density, smallest_radius)
+    k = normal_stiffness(youngs_modulus, poisson_ratio, smallest_radius / 2.0)
+    return float(math.pi / (2.0 * beta) * math.sqrt(m / k))
+
+
+def critical_time_step(density: float, youngs_modulus: float, poisson_ratio: float, smallest_radius: float) -> float:
+    """dt_crit = 2 sqrt(m_ij / k_n) [s], the stability limit of velocity-Verlet for the stiffest, lightest contact.
+
+    m_ij = m/2 is the reduced mass of two smallest particles and k_n is Eq. (9) with R_ij = R_min/2. A time step
+    above it makes the contact oscillator unstable; Eq. (14) with beta = 20 sits ~18 times below it.
+    """
+    m_ij = particle_mass(density, smallest_radius) / 2.0
+    k = normal_stiffness(youngs_modulus, poisson_ratio, smallest_radius / 2.0)
+    return float(2.0 * math.sqrt(m_ij / k))
+
+
+# ---- size classes: the engines take stiffness per atom-type pair ---------------------------------------------------
+
+@dataclass
+class SizeClasses:
+    radii: np.ndarray        # representative radius of each class [m]
+    edges: np.ndarray        # class edges [m], len(radii) + 1
+    bound: float             # largest relative error of any pair's k_n from using class radii (1)
+
+    @property
+    def count(self) -> int:
+        return len(self.radii)
+
+    def assign(self, radius) -> np.ndarray:
+        """Atom type (1-based class index) of each radius."""
+        idx = np.searchsorted(self.edges, np.asarray(radius, dtype=float), side="right") - 1
+        return np.clip(idx, 0, self.count - 1) + 1
+
+
+def size_classes(radius_min: float, radius_max: float, tolerance: float) -> SizeClasses:
+    """Bin radii into classes so that no pair's k_n (Eq. 9) errs by more than `tolerance`.
+
+    k_n is proportional to R_ij = R_i R_j / (R_i + R_j), which scales by at most s when both radii scale by at most s.
+    Geometric classes of width ratio s^2 with the geometric mean as representative keep every radius within a factor
+    s = 1 + tolerance of its class radius, so |k_n(class)/k_n(true) - 1| <= s - 1 = tolerance for every pair
+    (particle-wall pairs too: R_ij = R_i). The bound returned is the worst case over the whole range; 0 < tolerance < 1.
+    """
+    if radius_max <= radius_min * (1.0 + 1e-12):
+        r = np.array([radius_min])
+        return SizeClasses(radii=r, edges=np.array([radius_min, radius_min]), bound=0.0)
+    s = 1.0 + tolerance
+    count = max(1, math.ceil(math.log(radius_max / radius_min) / math.log(s * s) - 1e-12))
+    edges = np.geomspace(radius_min, radius_max, count + 1)
+    reps = np.sqrt(edges[:-1] * edges[1:])
+    bound = float(math.sqrt(edges[1] / edges[0]) - 1.0)
+    return SizeClasses(radii=reps, edges=edges, bound=bound)
+
+
+def classes_for_radii(radii, tolerance: float) -> SizeClasses:
+    radii = np.asarray(radii, dtype=float)
+    return size_classes(float(radii.min()), float(radii.max()), tolerance)
+
+
+def stiffness_table(classes: SizeClasses, material: dict) -> dict:
+    """Per atom-type pair k_n, k_t (Eq. 9, Eq. 8/10 linearised) for particle classes 1..n and the wall type n+1.
+
+    Returns square lists (n+1) x (n+1) in N/m. Wall-particle pairs use R_ij = R_i (a flat rigid wall).
+    """
+    E, nu = material["youngs_modulus"], material["poisson_ratio"]
+    n = classes.count
+    r = np.append(classes.radii, np.inf)
+    ri, rj = np.meshgrid(r, r, indexing="ij")
+    with np.errstate(invalid="ignore"):
+        rij = np.where(np.isinf(ri) & np.isinf(rj), 0.0,
+                       np.where(np.isinf(ri), rj, np.where(np.isinf(rj), ri, ri * rj / (ri + rj))))
+    kn = normal_stiffness(E, nu, rij)
+    kt = tangential_spring(E, nu, rij, material["tangential_overlap_ratio"])
+    # the wall-wall entry is never used; keep it equal to a finite value for the engine's parser
+    kn[n, n], kt[n, n] = kn[0, n], kt[0, n]
+    return {"kn": kn.tolist(), "kt": kt.tolist()}
+
+
+# ---- stage lengths --------------------------------------------------------------------------------------------------
+
+def box_volume_at(box: dict, wall_velocity, t: float) -> float:
+    """Volume inside six walls each moving inwards at v_axis [m/s] for t [s]: prod(L - 2 v t) [m^3]."""
+    return float(np.prod([box[a] - 2.0 * v * t for a, v in zip("xyz", wall_velocity)]))
+
+
+def time_to_density(box: dict, wall_velocity, solid_volume: float, target_density: float) -> float:
+    """Time [s] at which solid_volume / box volume reaches target_density, walls at constant speed."""
+    target_volume = solid_volume / target_density
+    if box_volume_at(box, wall_velocity, 0.0) <= target_volume:
+        return 0.0
+    meet = min(box[a] / (2.0 * v) for a, v in zip("xyz", wall_velocity) if v > 0)
+    return float(brentq(lambda t: box_volume_at(box, wall_velocity, t) - target_volume, 0.0, meet * (1 - 1e-12)))
+
+
+def smallest_radius(s: dict) -> float:
+    p = s["packing"]
+    if p["kind"] == "lattice":
+        return p["radius"]
+    if p["kind"] == "jiang":
+        return p["radius_min"]
+    data = np.genfromtxt(p["path"], delimiter=",", names=True)
+    return float(np.min(data["radius"]))
+
+
+def estimated_solid_volume(s: dict) -> float:
+    """Solid volume [m^3] known before the packing is built (exact for lattice, target for jiang)."""
+    p, box = s["packing"], s["box"]
+    if p["kind"] == "lattice":
+        return float(p["n_particles"] * sphere_volume(p["radius"]))
+    if p["kind"] == "jiang" and p["target_density"] > 0:
+        return p["target_density"] * box["x"] * box["y"] * box["z"]
+    if p["kind"] == "jiang":
+        mean_r = 0.5 * (p["radius_min"] + p["radius_max"])
+        return float(p["n_particles"] * sphere_volume(mean_r))
+    data = np.genfromtxt(p["path"], delimiter=",", names=True)
+    return float(np.sum(sphere_volume(data["radius"])))
+
+
+def compaction_duration(s: dict, solid_volume: float | None = None) -> float:
+    """Length [s] of the compaction stage by its stop rule (the pressure rule's upper limit is max_time)."""
+    c = s["compaction"]
+    if c["stop"] == "time":
+        return c["time"]
+    if c["stop"] == "pressure":
+        return c["max_time"]
+    if solid_volume is None:
+        solid_volume = estimated_solid_volume(s)
+    return time_to_density(s["box"], c["wall_velocity"], solid_volume, c["target_density"])
+
+
+def compaction_duration_upper_bound(s: dict) -> float:
+    try:
+        return compaction_duration(s)
+    except ValueError:
+        return 0.0
+
+
+def stage_time_step(s: dict, radius_min: float | None = None) -> float:
+    """The scenario's dt [s]: explicit timestep.dt, else Eq. (14) for the smallest particle."""
+    if s["timestep"]["dt"] > 0:
+        return s["timestep"]["dt"]
+    m = s["material"]
+    return time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"],
+                     radius_min if radius_min is not None else smallest_radius(s), s["timestep"]["beta"])
+
+
+def compression_duration(s: dict, specimen_length: float) -> float:
+    """Time [s] for two end walls, each at v [m/s], to shorten a specimen of length L by final_strain:
+    t = strain L / (2 v). (The walls start at the compacted box's ends.)"""
+    c = s["compression"]
+    return c["final_strain"] * specimen_length / (2.0 * c["wall_velocity"])
+
+
+def steps(duration: float, dt: float) -> int:
+    """Number of time steps to cover `duration` [s] with `dt` [s] (rounded up)."""
+    return int(math.ceil(duration / dt - 1e-9))
