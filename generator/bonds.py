@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from generator.physics import normal_stiffness  # Eq. (9)
+
 REST_LENGTH_CONVENTIONS = ("current", "contact")
 
 __all__ = [
@@ -71,12 +73,6 @@ def _check_state(positions, radii) -> tuple[np.ndarray, np.ndarray]:
     if x.shape[0] and (not np.all(np.isfinite(x)) or not np.all(np.isfinite(r)) or np.any(r <= 0)):
         raise ValueError("positions must be finite and radii finite and > 0")
     return x, r
-
-
-def _normal_stiffness(youngs_modulus, poisson_ratio, reduced_radius):
-    # Eq. (9)
-    """k_n = (2/3) E / (1 - nu^2) R_ij, R_ij = R_i R_j / (R_i + R_j) the reduced radius. N/m."""
-    return (2.0 / 3.0) * youngs_modulus / (1.0 - poisson_ratio**2) * np.asarray(reduced_radius, dtype=float)
 
 
 def find_bond_pairs(positions, radii, overlap_factor_alpha) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +124,7 @@ def build_bonds(
     pairs, d = find_bond_pairs(positions, radii, overlap_factor_alpha)
     ri, rj = r[pairs[:, 0]], r[pairs[:, 1]]
     reduced = ri * rj / (ri + rj)
-    k_n = _normal_stiffness(youngs_modulus, poisson_ratio, reduced)
+    k_n = normal_stiffness(youngs_modulus, poisson_ratio, reduced)  # Eq. (9)
     r0 = d.copy() if rest_length == "current" else ri + rj
     return BondSet(pairs=pairs, distance=d, rest_length=r0, stiffness=np.asarray(k_n, dtype=float))
 

@@ -102,3 +102,75 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
     })
     render_to(deck_path, "liggghts", "compaction.in.j2", ctx)
     return ctx
+
+
+def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: str, data_file: str,
+                   n_bonds: int, longest_bond: float) -> dict:
+    """What the bonded stages add to the common context: hybrid atom style, harmonic bonds, contact handling."""
+    ctx = common_context(scenario, classes, len(radii), radii, stage)
+    ctx.update({
+        "atom_style": "hybrid granular molecular",
+        "bond_style": "harmonic",
+        "data_file": data_file,
+        "exclude_contacts": scenario["fragmentation"]["contacts"] == "exclude",
+        "bounding_box": True,
+        "n_bonds": n_bonds,
+        # bonds must survive on several MPI ranks: ghosts out to the longest bond (engine-facts.md)
+        "comm_cutoff": max(ctx["comm_cutoff"], longest_bond * 1.05 + ctx["skin"]),
+    })
+    return ctx
+
+
+def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
+                       n_bonds: int, longest_bond: float) -> dict:
+    """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time."""
+    ctx = bonded_context(scenario, classes, radii, "stabilisation", data_file, n_bonds, longest_bond)
+    f = scenario["fragmentation"]
+    rng = np.random.default_rng(scenario["seed"])
+    n_sampled = min(f["trajectory_particles"], len(radii))
+    sampled = np.sort(rng.choice(len(radii), size=n_sampled, replace=False)) + 1 if n_sampled else []
+    steps = physics.steps(f["stabilisation_time"], ctx["dt"])
+    ctx.update({
+        "steps": steps,
+        "sampled_ids": [int(i) for i in sampled] or [1],
+        "trajectory_interval": max(1, min(ctx["thermo_interval"], steps // 200 or 1)),
+        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS,
+    })
+    render_to(deck_path, "liggghts", "stabilisation.in.j2", ctx)
+    return ctx
+
+
+def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
+                     n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str) -> dict:
+    """Render in.compression: end walls start just off the body's ends and move towards each other.
+
+    Each wall starts `wall_gap` = 1 % of the smallest radius away from the body and moves at
+    compression.wall_velocity; the stage ends when the axial strain (both walls together) reaches final_strain.
+    """
+    from generator.walls import write_wall_meshes
+
+    ctx = bonded_context(scenario, classes, radii, "compression", data_file, n_bonds, longest_bond)
+    c = scenario["compression"]
+    lo, hi = np.asarray(body_lo, float), np.asarray(body_hi, float)
+    length = float(hi[2] - lo[2])
+    gap = 0.01 * float(np.min(radii))
+    margin = 0.25 * (hi - lo)
+    margin[2] = 0.0
+    wall_lo = lo - margin - np.array([0, 0, gap])
+    wall_hi = hi + margin + np.array([0, 0, gap])
+    write_wall_meshes(Path(deck_path).parent / mesh_dir, wall_lo, wall_hi, walls=("zlo", "zhi"))
+    travel = gap + c["final_strain"] * length / 2.0
+    steps = physics.steps(travel / c["wall_velocity"], ctx["dt"])
+    walls = []
+    for name, position, speed in (("zlo", wall_lo[2], c["wall_velocity"]), ("zhi", wall_hi[2], -c["wall_velocity"])):
+        walls.append({"name": name, "axis": 2, "mesh": f"{mesh_dir}/wall_{name}.stl", "velocity": [0.0, 0.0, speed],
+                      "speed": speed, "position": float(position)})
+    ctx.update({
+        "walls": walls,
+        "steps": steps,
+        "wall_gap": gap,
+        "specimen_length": length,
+        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + WALL_COLUMNS(("zlo", "zhi")) + BBOX_COLUMNS,
+    })
+    render_to(deck_path, "liggghts", "compression.in.j2", ctx)
+    return ctx

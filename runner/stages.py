@@ -21,6 +21,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from runner.engine import EngineError, engine_version, run_engine
 from runner.thermo import write_thermo_csv
 
@@ -105,19 +107,17 @@ def require(path: Path, what: str) -> Path:
     return path
 
 
-def engine_stage(ctx: RunContext, stage: str, deck_text: str, inputs_hash: str, columns: list[str], steps: int,
-                 n_particles: int, dt: float, outputs=("final.dump", "final.restart", "particles.dump")) -> dict:
-    """Run one engine deck in <stage>.partial/, parse thermo.csv, check outputs, commit."""
+def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], inputs_hash: str,
+                 outputs=("final.dump", "final.restart", "particles.dump")) -> dict:
+    """Render the deck into <stage>.partial/ (render(partial) -> deck context), run it, parse thermo.csv, check
+    the outputs, commit."""
     engine = ctx.scenario["engine"]
     partial = begin(ctx, stage)
-    deck = partial / f"in.{stage}"
-    deck.write_text(deck_text)
+    deck_ctx = render(partial)
+    steps, n_particles, dt, columns = deck_ctx["steps"], deck_ctx["n_particles"], deck_ctx["dt"], deck_ctx["thermo_columns"]
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
             f"{engine['ranks']} rank(s) in {partial}")
-    try:
-        result = run_engine(engine, deck.name, partial, stage, steps, progress=ctx.progress)
-    except EngineError:
-        raise
+    result = run_engine(engine, f"in.{stage}", partial, stage, steps, progress=ctx.progress)
     thermo = write_thermo_csv(result.stdout, columns, partial / "thermo.csv")
     if thermo.empty:
         raise StageError(f"{stage}: no thermo rows in {result.stdout}")
@@ -142,6 +142,36 @@ def engine_stage(ctx: RunContext, stage: str, deck_text: str, inputs_hash: str, 
     return info
 
 
+def template_hash(engine: str, *names: str) -> str:
+    from generator.render import TEMPLATES
+
+    return file_hash(*[TEMPLATES / engine / n for n in names])
+
+
+def scenario_part(ctx: RunContext, *sections: str) -> str:
+    from generator.scenario import section_hash
+
+    return section_hash(ctx.scenario, *sections) + ctx.scenario["engine"]["name"]
+
+
+def final_state(stage_dir: Path):
+    """The end state of an engine stage (its final.dump frame, sorted by id)."""
+    from postprocess.readers import read_last_frame
+
+    frame = read_last_frame(require(stage_dir / "final.dump", "final state (final.dump)"),
+                            required=("id", "type", "x", "y", "z", "radius", "vx", "vy", "vz",
+                                      "omegax", "omegay", "omegaz"))
+    if frame is None:
+        raise StageError(f"{stage_dir.name}: final.dump has no complete frame")
+    return frame
+
+
+def _classes(ctx: RunContext, radii):
+    from generator import physics
+
+    return physics.classes_for_radii(radii, ctx.scenario["timestep"]["size_class_tolerance"])
+
+
 # ---- the stages ---------------------------------------------------------------------------------------------------
 
 def compaction(ctx: RunContext) -> dict:
@@ -156,14 +186,137 @@ def compaction(ctx: RunContext) -> dict:
                             extra=ctx.scenario["engine"]["name"])
     if is_done(ctx, "compaction", inputs_hash):
         return {"skipped": True}
-    generated = json.loads((ctx.run_dir / "generate.json").read_text())
-    physics = generated["physics"]
-    steps = physics["stage_steps"]["compaction"]
-    return engine_stage(ctx, "compaction", deck.read_text(), inputs_hash, BASE_COLUMNS + WALL_COLUMNS(WALLS),
-                        steps, physics["n_particles"], physics["dt_s"])
+
+    def render(partial: Path) -> dict:
+        physics = json.loads((ctx.run_dir / "generate.json").read_text())["physics"]
+        (partial / "in.compaction").write_text(deck.read_text())
+        return {"steps": physics["stage_steps"]["compaction"], "n_particles": physics["n_particles"],
+                "dt": physics["dt_s"], "thermo_columns": BASE_COLUMNS + WALL_COLUMNS(WALLS)}
+
+    return engine_stage(ctx, "compaction", render, inputs_hash)
 
 
-STAGE_FUNCTIONS: dict[str, Callable[[RunContext], dict]] = {"compaction": compaction}
+def fragmentation(ctx: RunContext) -> dict:
+    """Bond every pair closer than alpha (R_i + R_j) in the compacted state; write the bonded data file.
+
+    Writes bonded.data (hybrid granular molecular, one harmonic bond type per bond), bonds.csv and
+    fragmentation.json (coordination number before and after bonding, bonds per particle, longest bond).
+    """
+    from generator.bonds import bond_report, build_bonds, write_bonds_csv
+    from generator.datafile import write_bonded_data
+    from generator.generate import box_bounds
+
+    compaction_dir = ctx.stage_dir("compaction")
+    inputs_hash = file_hash(require(compaction_dir / "final.dump", "compacted state"),
+                            extra=scenario_part(ctx, "fragmentation", "material", "timestep"))
+    if is_done(ctx, "fragmentation", inputs_hash):
+        return {"skipped": True}
+    start = time.monotonic()
+    partial = begin(ctx, "fragmentation")
+    frame = final_state(compaction_dir)
+    positions, radii = frame.positions(), frame["radius"]
+    f, m = ctx.scenario["fragmentation"], ctx.scenario["material"]
+    bonds = build_bonds(positions, radii, f["overlap_factor_alpha"], m["youngs_modulus"], m["poisson_ratio"],
+                        rest_length=f["rest_length"])
+    import pandas as pd
+    thermo = pd.read_csv(compaction_dir / "thermo.csv")
+    n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
+    report = bond_report(bonds, positions, radii, n_contacts_before)
+    report.update({"overlap_factor_alpha": f["overlap_factor_alpha"], "rest_length": f["rest_length"],
+                   "contacts": f["contacts"]})
+    classes = _classes(ctx, radii)
+    velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
+    lo, hi = box_bounds(ctx.scenario)
+    write_bonded_data(partial / "bonded.data", positions, radii, classes.assign(radii), m["density"], lo, hi,
+                      classes.count + 1, bonds.pairs, bonds.harmonic_K, bonds.rest_length, velocities=velocities,
+                      title=f"demspec {ctx.scenario['name']} bonded specimen (alpha {f['overlap_factor_alpha']})")
+    write_bonds_csv(bonds, partial / "bonds.csv")
+    (partial / "fragmentation.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    ctx.log(f"fragmentation: {report['n_bonds']} bonds, Z {report['z_before']:.3f} -> {report['z_after']:.3f}, "
+            f"bonds per particle {report['bonds_per_particle']['min']}..{report['bonds_per_particle']['max']}, "
+            f"longest bond {report['longest_bond_m']:.4g} m")
+    info = {"inputs_hash": inputs_hash, "wall_time_s": round(time.monotonic() - start, 3),
+            "n_particles": int(len(radii)), "n_bonds": report["n_bonds"], "engine": "python"}
+    commit(ctx, "fragmentation", partial, info)
+    return info
+
+
+def _bonded_inputs(ctx: RunContext) -> tuple:
+    report = json.loads((ctx.stage_dir("fragmentation") / "fragmentation.json").read_text())
+    return report["n_bonds"], report["longest_bond_m"]
+
+
+def stabilisation(ctx: RunContext) -> dict:
+    """Load-free stabilisation of the bonded body (no walls) for fragmentation.stabilisation_time."""
+    from generator.decks import stabilisation_deck
+
+    frag = ctx.stage_dir("fragmentation")
+    inputs_hash = file_hash(require(frag / "bonded.data", "bonded data file"),
+                            extra=template_hash("liggghts", "stabilisation.in.j2", "_system.in.j2", "_contacts.in.j2",
+                                                "_computes.in.j2", "_output.in.j2")
+                            + scenario_part(ctx, "fragmentation", "material", "timestep", "output", "gravity", ""))
+    if is_done(ctx, "stabilisation", inputs_hash):
+        return {"skipped": True}
+    radii = pd_read_packing_radii(ctx)
+
+    def render(partial: Path) -> dict:
+        n_bonds, longest = _bonded_inputs(ctx)
+        return stabilisation_deck(ctx.scenario, _classes(ctx, radii), radii, partial / "in.stabilisation",
+                                  "../fragmentation/bonded.data", n_bonds, longest)
+
+    return engine_stage(ctx, "stabilisation", render, inputs_hash,
+                        outputs=("final.dump", "final.restart", "particles.dump", "trajectories.dump"))
+
+
+def compression(ctx: RunContext) -> dict:
+    """Uniaxial compression of the stabilised body between two end walls (Section 4.3)."""
+    from generator.datafile import write_bonded_data
+    from generator.decks import compression_deck
+    from generator.generate import box_bounds
+
+    stab, frag = ctx.stage_dir("stabilisation"), ctx.stage_dir("fragmentation")
+    inputs_hash = file_hash(require(stab / "final.dump", "stabilised state"), require(frag / "bonds.csv", "bonds"),
+                            extra=template_hash("liggghts", "compression.in.j2", "_system.in.j2", "_contacts.in.j2",
+                                                "_walls.in.j2", "_computes.in.j2", "_output.in.j2")
+                            + scenario_part(ctx, "compression", "fragmentation", "material", "timestep", "output",
+                                            "gravity"))
+    if is_done(ctx, "compression", inputs_hash):
+        return {"skipped": True}
+
+    def render(partial: Path) -> dict:
+        import pandas as pd
+
+        frame = final_state(stab)
+        positions, radii = frame.positions(), frame["radius"]
+        bonds = pd.read_csv(frag / "bonds.csv")
+        m = ctx.scenario["material"]
+        classes = _classes(ctx, radii)
+        velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
+        lo, hi = box_bounds(ctx.scenario)
+        pairs = bonds[["i_id", "j_id"]].to_numpy() - 1
+        write_bonded_data(partial / "specimen.data", positions, radii, classes.assign(radii), m["density"], lo, hi,
+                          classes.count + 1, pairs, bonds["harmonic_K_N_per_m"].to_numpy(),
+                          bonds["rest_length_m"].to_numpy(), velocities=velocities,
+                          title=f"demspec {ctx.scenario['name']} stabilised specimen")
+        body_lo = (positions - radii[:, None]).min(axis=0)
+        body_hi = (positions + radii[:, None]).max(axis=0)
+        n_bonds, longest = _bonded_inputs(ctx)
+        return compression_deck(ctx.scenario, classes, radii, partial / "in.compression", "specimen.data",
+                                n_bonds, longest, body_lo, body_hi, "meshes")
+
+    return engine_stage(ctx, "compression", render, inputs_hash)
+
+
+def pd_read_packing_radii(ctx: RunContext) -> np.ndarray:
+    import pandas as pd
+
+    return pd.read_csv(ctx.run_dir / "packing.csv")["radius"].to_numpy()
+
+
+STAGE_FUNCTIONS: dict[str, Callable[[RunContext], dict]] = {
+    "compaction": compaction, "fragmentation": fragmentation,
+    "stabilisation": stabilisation, "compression": compression,
+}
 
 
 def run_stages(ctx: RunContext, stages=STAGES) -> dict:

@@ -123,7 +123,7 @@ def test_stiffness_eq9_by_hand_and_harmonic_K():
     assert k_by_hand == pytest.approx(6.770833333e6)
     assert b.stiffness[0] == pytest.approx(k_by_hand, rel=1e-12)
     assert b.harmonic_K[0] == pytest.approx(k_by_hand / 2, rel=1e-12)
-    assert B._normal_stiffness(E, NU, R / 2) == pytest.approx(2 / 3 * E / 0.96 * R / 2)
+    assert B.normal_stiffness(E, NU, R / 2) == pytest.approx(2 / 3 * E / 0.96 * R / 2)
 
 
 def test_coordination_number_and_report():

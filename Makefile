@@ -1,0 +1,39 @@
+# demspec: `make install` on a fresh Debian machine, then `make test`.
+VENV    ?= .venv
+PY      := $(VENV)/bin/python
+DEMSPEC := $(VENV)/bin/demspec
+SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: install install-system install-python test specimen-tiny specimen-mono specimen-poly bench clean
+
+install: install-system install-python
+
+install-system:
+	$(SUDO) apt-get update
+	$(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y liggghts liggghts-doc openmpi-bin coreutils
+
+install-python:
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install --upgrade pip
+	$(VENV)/bin/pip install -e '.[test]'
+
+test:
+	$(VENV)/bin/pytest -q
+
+specimen-tiny:
+	$(DEMSPEC) run decks/tiny.toml --force
+
+specimen-mono:
+	$(DEMSPEC) info decks/mono.toml
+	$(DEMSPEC) run decks/mono.toml
+
+specimen-poly:
+	$(DEMSPEC) info decks/poly.toml
+	$(DEMSPEC) run decks/poly.toml
+
+bench:
+	$(PY) bench/bench_packing.py
+	$(PY) bench/bench_dump_reader.py
+
+clean:
+	rm -rf runs bench/out .pytest_cache
