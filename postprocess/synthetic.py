@@ -59,3 +59,179 @@ def random_frame_columns(n: int, rng: np.random.Generator, box=((0, 0.04), (0, 0
     for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz"):
         cols[c] = rng.normal(0, 1e-3, n)
     return cols
+
+
+# ------------------------------------------------------------------------------------ synthetic run dirs
+
+SYNTH_SCENARIO = '''# synthetic run for postprocess tests
+name = "mono"
+description = "synthetic"
+seed = 10007
+
+[reading]
+# "d = 1.9 mm" is read as a RADIUS (test comment kept verbatim)
+size_bounds = "radius"
+gravity = "off"
+
+[box]
+x = 0.016
+y = 0.016
+z = 0.032
+
+[packing]
+kind = "lattice"
+cells = [4, 4, 8]
+n_particles = 128
+radius = 0.0019
+
+[engine]
+name = "liggghts"
+ranks = 1
+'''
+
+#: the constants the synthetic compaction is built with
+SYNTH = {"R": 0.0019, "cells": (4, 4, 8), "cell": 0.004, "v": 0.5, "dt": 1e-7, "thermo_every": 100,
+         "dump_every": 2000, "T": 2.4e-3, "p_c": 4.299227e9, "D_c": 0.598595, "Z_0": 6.8, "C": 30.0,
+         "E": 2.0e9, "toe_strain": 5e-4, "final_strain": 5e-3}
+
+
+def _lattice(cells, spacing, origin=(0.0, 0.0, 0.0)):
+    nx, ny, nz = cells
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+    g = g[np.lexsort((g[:, 0], g[:, 1], g[:, 2]))]  # x fastest, then y, then z
+    return np.asarray(origin) + (g + 0.5) * np.asarray(spacing)
+
+
+def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction", "fragmentation",
+                                                                      "stabilisation", "compression"),
+                       seed: int = 0) -> dict:
+    """Write a run directory with the documented files, built from known curves (see SYNTH).
+
+    compaction: six walls at v inwards, side pressure = p_c (D - D_c)^(5/4) for D > D_c, engine
+    Z = Eq. (15) with (Z_0, C, D_i = D at the pressure threshold) ... (see tests); dumps of the affinely
+    shrunk simple-cubic lattice. stabilisation: decaying kinetic energies, bounding box growing by a known
+    amount. compression: end walls closing, pressure = toe then E * strain. Returns the ground truth.
+    """
+    import json
+    import pandas as pd
+
+    run = Path(run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    S = SYNTH
+    rng = np.random.default_rng(seed)
+    (run / "scenario.toml").write_text(SYNTH_SCENARIO)
+    cells = np.array(S["cells"])
+    L0 = cells * S["cell"]
+    pos0 = _lattice(cells, S["cell"])
+    n = len(pos0)
+    R = S["R"]
+    pd.DataFrame({"id": np.arange(1, n + 1), "x": pos0[:, 0], "y": pos0[:, 1], "z": pos0[:, 2],
+                  "radius": np.full(n, R)}).to_csv(run / "packing.csv", index=False)
+    vs = 4.0 / 3.0 * np.pi * R ** 3 * n
+    truth: dict = {"n_particles": n, "solid_volume": vs, "D_initial": vs / np.prod(L0)}
+
+    def stage_json(d, steps, wall):
+        (d / "stage.json").write_text(json.dumps({"engine": "liggghts", "engine_version": "3.8.0", "ranks": 1,
+                                                  "wall_time_s": wall, "steps": steps, "n_particles": n,
+                                                  "particle_steps_per_s": steps * n / wall}))
+
+    comp_final = None
+    if "compaction" in stages:
+        d = run / "compaction"
+        d.mkdir(exist_ok=True)
+        steps = np.arange(0, int(round(S["T"] / S["dt"])) + 1, S["thermo_every"])
+        t = steps * S["dt"]
+        shrink = S["v"] * t
+        lo = shrink[:, None] * np.ones(3)
+        hi = L0[None, :] - shrink[:, None]
+        Ls = hi - lo
+        D = vs / np.prod(Ls, axis=1)
+        p = S["p_c"] * np.clip(D - S["D_c"], 0, None) ** 1.25
+        pz = 1.1 * p
+        D_i = S["D_c"]
+        Z = np.where(D > S["D_c"], S["Z_0"] + S["C"] * (np.cbrt(D / D_i) - 1.0), 0.0)
+        th = {"step": steps, "time_s": t, "ke_translational_J": 1e-6 * np.ones_like(t),
+              "ke_rotational_J": 1e-8 * np.ones_like(t), "n_contacts": Z * n / 2.0}
+        areas = {"x": Ls[:, 1] * Ls[:, 2], "y": Ls[:, 0] * Ls[:, 2], "z": Ls[:, 0] * Ls[:, 1]}
+        for k, ax in enumerate("xyz"):
+            pp = pz if ax == "z" else p
+            th[f"wall_{ax}lo_position_m"] = lo[:, k]
+            th[f"wall_{ax}hi_position_m"] = hi[:, k]
+            th[f"wall_{ax}lo_force_N"] = -pp * areas[ax]   # sign kept, as the engine reports it
+            th[f"wall_{ax}hi_force_N"] = pp * areas[ax]
+        pd.DataFrame(th).to_csv(d / "thermo.csv", index=False)
+        frames = []
+        for i in range(0, len(steps), S["dump_every"] // S["thermo_every"]):
+            x = lo[i] + (pos0 / L0) * Ls[i]
+            cols = {"id": np.arange(1, n + 1), "type": np.ones(n, int), "x": x[:, 0], "y": x[:, 1], "z": x[:, 2],
+                    "radius": np.full(n, R), "vx": np.zeros(n), "vy": np.zeros(n), "vz": np.zeros(n),
+                    "omegax": np.zeros(n), "omegay": np.zeros(n), "omegaz": np.zeros(n),
+                    "c_contacts": np.zeros(n, int)}
+            from .metrics import geometric_contacts
+            cols["c_contacts"] = geometric_contacts(x, cols["radius"])[1]
+            perm = rng.permutation(n)
+            frames.append((int(steps[i]), list(zip(lo[i], hi[i])), {k: v[perm] for k, v in cols.items()}))
+        write_dump(d / "particles.dump", frames, order=["id", "type", "x", "y", "z", "radius", "vx", "vy", "vz",
+                                                        "omegax", "omegay", "omegaz", "c_contacts"])
+        stage_json(d, int(steps[-1]), 12.5)
+        comp_final = (lo[-1], hi[-1], frames[-1])
+        truth.update({"D": D, "p": p, "t": t, "D_final": D[-1], "wall_lo": lo[-1], "wall_hi": hi[-1]})
+    if "fragmentation" in stages:
+        d = run / "fragmentation"
+        d.mkdir(exist_ok=True)
+        (d / "fragmentation.json").write_text(json.dumps({"z_before": 6.0, "z_after": 10.49, "n_bonds": 640}))
+    if "stabilisation" in stages:
+        d = run / "stabilisation"
+        d.mkdir(exist_ok=True)
+        lo, hi = (comp_final[0], comp_final[1]) if comp_final else (np.zeros(3), L0)
+        t0 = S["T"]
+        steps = np.arange(0, 2001, 100) + (int(round(t0 / S["dt"])) if comp_final else 0)
+        t = steps * S["dt"]
+        tau = (t - t[0]) / 5e-5
+        grow = 1e-6 * (1 - np.exp(-tau))  # m, each face moves outwards by up to 1 um; zmax by 2 um
+        th = {"step": steps, "time_s": t, "ke_translational_J": 1e-3 * np.exp(-tau) + 1e-9,
+              "ke_rotational_J": 1e-4 * np.exp(-tau) + 1e-10, "n_contacts": np.full(len(t), 300.0),
+              "n_bonds": np.full(len(t), 640), "bond_energy_J": np.full(len(t), 1e-6)}
+        for k, ax in enumerate("xyz"):
+            th[f"{ax}min_m"] = lo[k] - grow
+            th[f"{ax}max_m"] = hi[k] + (2 if ax == "z" else 1) * grow
+        pd.DataFrame(th).to_csv(d / "thermo.csv", index=False)
+        truth["distortion_percent"] = 100 * 2 * grow[-1] / (hi[2] - lo[2])
+        truth["ke_translational_final_J"] = th["ke_translational_J"][-1]
+        ids = np.array([3, 17, 42, 99, 120])
+        tframes = []
+        for j, st in enumerate(steps[::4]):
+            xx = pos0[ids - 1] + 1e-6 * j * np.array([1.0, -1.0, 0.5])
+            tframes.append((int(st), list(zip(lo, hi)), {"id": ids, "x": xx[:, 0], "y": xx[:, 1], "z": xx[:, 2]}))
+        write_dump(d / "trajectories.dump", tframes, order=["x", "y", "z", "id"])
+        if comp_final:
+            fr = comp_final[2]
+            write_dump(d / "particles.dump", [(int(steps[-1]), fr[1], fr[2])],
+                       order=["id", "type", "x", "y", "z", "radius", "vx", "vy", "vz", "c_contacts"])
+        stage_json(d, int(steps[-1] - steps[0]), 3.0)
+        truth["traj_ids"] = ids
+        truth["traj_frames"] = len(tframes)
+    if "compression" in stages:
+        d = run / "compression"
+        d.mkdir(exist_ok=True)
+        Lz = 0.03
+        A = 0.015 * 0.015
+        v = 0.25  # each end wall
+        gap0 = Lz + 2e-5  # walls start 10 um outside each end of the body
+        tt = np.linspace(0, (gap0 - Lz * (1 - S["final_strain"])) / (2 * v), 301)
+        gap = gap0 - 2 * v * tt
+        eps = (Lz - np.minimum(gap, Lz)) / Lz
+        et = S["toe_strain"]
+        pr = np.where(eps < et, S["E"] * eps ** 2 / (2 * et), S["E"] * (eps - et / 2))
+        zlo = 0.001 - 1e-5 + v * tt
+        th = {"step": np.arange(len(tt)) * 100, "time_s": 1.0 + tt,
+              "wall_zlo_position_m": zlo, "wall_zhi_position_m": zlo + gap,
+              "wall_zlo_force_N": -pr * A, "wall_zhi_force_N": pr * A,
+              "xmin_m": np.full(len(tt), 0.0), "xmax_m": np.full(len(tt), 0.015),
+              "ymin_m": np.full(len(tt), 0.0), "ymax_m": np.full(len(tt), 0.015),
+              "zmin_m": np.maximum(zlo, 0.001), "zmax_m": np.minimum(zlo + gap, 0.001 + Lz),
+              "ke_translational_J": np.full(len(tt), 1e-6), "ke_rotational_J": np.full(len(tt), 1e-7)}
+        pd.DataFrame(th).to_csv(d / "thermo.csv", index=False)
+        stage_json(d, int(th["step"][-1]), 2.0)
+        truth.update({"E": S["E"], "L0": Lz, "A0": A})
+    return truth

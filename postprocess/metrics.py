@@ -1,0 +1,462 @@
+"""Metrics of the three engine stages (compaction, stabilisation, compression), on DataFrames and arrays.
+
+Everything here is pure (no file I/O except :func:`trajectories_long`, which streams a dump); the
+pipeline in :mod:`postprocess.pipeline` reads the run directory and writes ``RUN_DIR/metrics/*.csv``.
+Column names carry SI units (``time_s``, ``side_wall_pressure_Pa``); dimensionless quantities carry none.
+
+Rules (also in postprocess/README.md):
+
+* Packing density D(t) = sum_i 4/3 pi R_i^3 / ((xhi-xlo)(yhi-ylo)(zhi-zlo)), walls from thermo.csv.
+* Wall pressure of wall w = |wall_w_force_N| / current area of that face; side = mean of xlo xhi ylo yhi,
+  end = mean of zlo zhi.
+* Gas->solid transition: T_1 is the time of the first thermo row i such that the side-wall pressure is
+  above p_thr in rows i, i+1, ..., i+k-1 (k = 10 consecutive rows; fewer if the file ends first), with
+  p_thr = max(threshold_Pa, threshold_fraction * max p) (defaults 0 Pa and 1 % of the largest side-wall
+  pressure of the stage). D_1 = D(T_1), Z_min = Z(T_1), Z_max = Z at the last row.
+* Coordination number: engine Z = 2 n_contacts / N (thermo) and mean c_contacts (dump); geometric Z =
+  2 n_pairs / N with n_pairs the pairs with |x_ij| <= (R_i + R_j)(1 + rel_tol) (cKDTree), rel_tol = 1e-9
+  to absorb round-off for exactly touching spheres.
+* Shape distortion (stabilisation): for each face of the body's bounding box (xmin_m .. zmax_m), the
+  deviation from the compacted box (final compaction wall positions) in % of the box length along that
+  axis; distortion = the largest of the six.
+* Compression: L0 = zmax_m - zmin_m and A0 = (xmax_m - xmin_m)(ymax_m - ymin_m) at the first row of the
+  stage; axial strain = (L0 - min(L0, wall_zhi - wall_zlo)) / L0 (0 until the walls touch the body),
+  body strain = (L0 - (zmax_m - zmin_m)) / L0 as a second column; pressure = mean |F| of the two end
+  walls / A0.
+* E window (see :func:`linear_segment`): among the points after the walls touch (strain > 0 and p > 0),
+  the longest run of consecutive points whose straight-line fit has R^2 >= 0.995 AND whose first, middle
+  and last thirds have slopes within 5 % of the run's slope; ties -> the larger slope. If no run of at
+  least ``min_points`` qualifies, the run of at least a third of the points with the best R^2 is used and
+  ``rule_satisfied`` is False. ``e_window=(lo, hi)`` fits the points with lo <= strain <= hi instead.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+
+from .readers import iter_dump, require_columns
+
+SIDE_WALLS = ("xlo", "xhi", "ylo", "yhi")
+END_WALLS = ("zlo", "zhi")
+ALL_WALLS = SIDE_WALLS + END_WALLS
+FACES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+_FACE_WALL = {"xmin": "xlo", "xmax": "xhi", "ymin": "ylo", "ymax": "yhi", "zmin": "zlo", "zmax": "zhi"}
+
+
+# ------------------------------------------------------------------------------------------------- geometry
+
+def solid_volume(radii) -> float:
+    """Sum of sphere volumes 4/3 pi R^3 (m^3)."""
+    r = np.asarray(radii, dtype=float)
+    return float(4.0 / 3.0 * math.pi * np.sum(r ** 3))
+
+
+def packing_density_box(radii, box_lengths) -> float:
+    """Solid volume / box volume (1)."""
+    return solid_volume(radii) / float(np.prod(box_lengths))
+
+
+def geometric_contacts(positions, radii, rel_tol: float = 1e-9, periodic_box=None):
+    """Pairs in contact by geometry: |x_ij| <= (R_i + R_j)(1 + rel_tol), i.e. overlap >= 0.
+
+    Returns (pairs (m, 2) int array with i < j, per-particle contact counts (n,)). ``periodic_box`` (3,)
+    lengths enables minimum-image distances (cKDTree boxsize; positions must be inside [0, L)).
+    """
+    x = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    n = len(x)
+    if n < 2:
+        return np.empty((0, 2), dtype=np.int64), np.zeros(n, dtype=np.int64)
+    tree = cKDTree(x, boxsize=periodic_box)
+    cutoff = 2.0 * r.max() * (1.0 + rel_tol)
+    pairs = tree.query_pairs(cutoff, output_type="ndarray")
+    if len(pairs):
+        d = x[pairs[:, 0]] - x[pairs[:, 1]]
+        if periodic_box is not None:
+            L = np.asarray(periodic_box, dtype=float)
+            d -= L * np.round(d / L)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        pairs = pairs[dist <= (r[pairs[:, 0]] + r[pairs[:, 1]]) * (1.0 + rel_tol)]
+    counts = np.bincount(pairs.ravel(), minlength=n) if len(pairs) else np.zeros(n, dtype=np.int64)
+    return pairs.astype(np.int64), counts
+
+
+def coordination_geometric(positions, radii, rel_tol: float = 1e-9) -> float:
+    """Mean coordination number 2 n_pairs / N from geometry (see :func:`geometric_contacts`)."""
+    pairs, _ = geometric_contacts(positions, radii, rel_tol)
+    n = len(np.asarray(radii))
+    return 2.0 * len(pairs) / n if n else math.nan
+
+
+# ----------------------------------------------------------------------------------------------- compaction
+
+def wall_lengths(thermo: pd.DataFrame) -> pd.DataFrame:
+    """Box lengths between the walls (m): columns box_x_m, box_y_m, box_z_m (NaN where walls are absent)."""
+    out = pd.DataFrame(index=thermo.index)
+    for ax in "xyz":
+        lo, hi = f"wall_{ax}lo_position_m", f"wall_{ax}hi_position_m"
+        out[f"box_{ax}_m"] = (thermo[hi] - thermo[lo]) if lo in thermo and hi in thermo else np.nan
+    return out
+
+
+def wall_pressures(thermo: pd.DataFrame, walls: Iterable[str], areas: dict[str, pd.Series | float]) -> pd.DataFrame:
+    """|wall_w_force_N| / area_w for each wall w (Pa); columns pressure_<w>_Pa."""
+    out = pd.DataFrame(index=thermo.index)
+    for w in walls:
+        out[f"pressure_{w}_Pa"] = thermo[f"wall_{w}_force_N"].abs() / areas[w]
+    return out
+
+
+def compaction_table(thermo: pd.DataFrame, radii, n_particles: int | None = None,
+                     source: str = "compaction/thermo.csv") -> pd.DataFrame:
+    """Per thermo row: time, box, packing density, wall pressures, engine coordination number.
+
+    Needs the six wall positions; forces and n_contacts are used when present.
+    """
+    require_columns(thermo, ("time_s",) + tuple(f"wall_{w}_position_m" for w in ALL_WALLS),
+                    metric="packing density", source=source)
+    n = int(n_particles if n_particles is not None else len(np.asarray(radii)))
+    out = pd.DataFrame({"step": thermo["step"] if "step" in thermo else np.arange(len(thermo)),
+                        "time_s": thermo["time_s"]})
+    L = wall_lengths(thermo)
+    out = pd.concat([out, L], axis=1)
+    out["box_volume_m3"] = L["box_x_m"] * L["box_y_m"] * L["box_z_m"]
+    out["packing_density"] = solid_volume(radii) / out["box_volume_m3"]
+    areas = {"xlo": L["box_y_m"] * L["box_z_m"], "xhi": L["box_y_m"] * L["box_z_m"],
+             "ylo": L["box_x_m"] * L["box_z_m"], "yhi": L["box_x_m"] * L["box_z_m"],
+             "zlo": L["box_x_m"] * L["box_y_m"], "zhi": L["box_x_m"] * L["box_y_m"]}
+    have = [w for w in ALL_WALLS if f"wall_{w}_force_N" in thermo]
+    P = wall_pressures(thermo, have, areas)
+    out = pd.concat([out, P], axis=1)
+    if all(w in have for w in SIDE_WALLS):
+        out["side_wall_pressure_Pa"] = P[[f"pressure_{w}_Pa" for w in SIDE_WALLS]].mean(axis=1)
+    if all(w in have for w in END_WALLS):
+        out["end_wall_pressure_Pa"] = P[[f"pressure_{w}_Pa" for w in END_WALLS]].mean(axis=1)
+    if "n_contacts" in thermo and n > 0:
+        out["coordination_number_thermo"] = 2.0 * thermo["n_contacts"] / n
+    return out
+
+
+def detect_transition(time, pressure, threshold_fraction: float = 0.01, threshold_Pa: float = 0.0,
+                      k: int = 10) -> dict | None:
+    """Gas->solid transition: first row i with pressure > p_thr in rows i .. i+k-1 (sustained rise).
+
+    p_thr = max(threshold_Pa, threshold_fraction * max(pressure)). If fewer than k rows remain after i,
+    all remaining rows must be above p_thr. Returns {index, time_s, threshold_Pa, k} or None (no rise,
+    or an all-zero pressure).
+    """
+    t = np.asarray(time, dtype=float)
+    p = np.asarray(pressure, dtype=float)
+    if len(p) == 0 or not np.isfinite(p).any():
+        return None
+    pmax = float(np.nanmax(p))
+    thr = max(float(threshold_Pa), threshold_fraction * pmax)
+    if pmax <= 0 or pmax <= thr:
+        return None
+    above = np.nan_to_num(p, nan=-np.inf) > thr
+    n = len(p)
+    # run[i] = number of consecutive True starting at i
+    run = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n - 1, -1, -1):  # O(n) and n = thermo rows (~10^3-10^5)
+        run[i] = run[i + 1] + 1 if above[i] else 0
+    need = np.minimum(k, n - np.arange(n))
+    hits = np.flatnonzero(above & (run[:n] >= need))
+    if not len(hits):
+        return None
+    i = int(hits[0])
+    return {"index": i, "time_s": float(t[i]), "threshold_Pa": thr, "k": int(k)}
+
+
+def frame_times(steps, thermo: pd.DataFrame) -> np.ndarray:
+    """Simulation time of dump steps from thermo (step, time_s): linear interpolation, extrapolated with
+    the mean time per step outside the thermo range."""
+    steps = np.asarray(steps, dtype=float)
+    s = thermo["step"].to_numpy(dtype=float)
+    t = thermo["time_s"].to_numpy(dtype=float)
+    if len(s) == 0:
+        return np.full(len(steps), np.nan)
+    if len(s) == 1:
+        return np.full(len(steps), t[0])
+    dt = (t[-1] - t[0]) / (s[-1] - s[0]) if s[-1] != s[0] else 0.0
+    out = np.interp(steps, s, t)
+    out = np.where(steps < s[0], t[0] + (steps - s[0]) * dt, out)
+    out = np.where(steps > s[-1], t[-1] + (steps - s[-1]) * dt, out)
+    return out
+
+
+def frames_table(dump_path: str | Path, thermo: pd.DataFrame | None, radii_by_id: pd.Series | None = None,
+                 comp: pd.DataFrame | None = None, rel_tol: float = 1e-9) -> pd.DataFrame:
+    """Per dump frame: step, time_s, n_atoms, coordination_number_dump (mean c_contacts),
+    coordination_number_geometric, packing_density (interpolated from ``comp`` at the frame time).
+
+    Radii from the dump's ``radius`` column, else from ``radii_by_id`` (packing.csv).
+    """
+    rows = []
+    for fr in iter_dump(dump_path, required=("id", "x", "y", "z")):
+        if "radius" in fr:
+            r = fr["radius"]
+        elif radii_by_id is not None:
+            r = radii_by_id.reindex(fr.ids).to_numpy()
+            if np.isnan(r).any():
+                raise ValueError(f"{dump_path}: frame {fr.index} (timestep {fr.timestep}): atom ids not in "
+                                 f"packing.csv")
+        else:
+            raise ValueError(f"{dump_path}: no radius column and no packing.csv radii")
+        row = {"step": fr.timestep, "n_atoms": fr.natoms,
+               "coordination_number_dump": float(np.mean(fr["c_contacts"])) if "c_contacts" in fr else math.nan,
+               "coordination_number_geometric": coordination_geometric(fr.positions(), r, rel_tol)}
+        rows.append(row)
+    df = pd.DataFrame(rows, columns=["step", "n_atoms", "coordination_number_dump",
+                                     "coordination_number_geometric"])
+    if thermo is not None and len(df):
+        df.insert(1, "time_s", frame_times(df["step"], thermo))
+        if comp is not None and "packing_density" in comp:
+            df["packing_density"] = np.interp(df["time_s"], comp["time_s"], comp["packing_density"])
+    return df
+
+
+def compaction_summary(comp: pd.DataFrame, frames: pd.DataFrame | None = None, **transition_kw) -> dict:
+    """D_initial, D_final, transition (T_1, D_1), Z_min at T_1 and Z_max at the end, from
+    :func:`compaction_table` (engine Z; dump Z nearest in time if thermo has no n_contacts)."""
+    out = {"D_initial": float(comp["packing_density"].iloc[0]), "D_final": float(comp["packing_density"].iloc[-1]),
+           "T_transition": None, "D_transition": None, "Z_min": None, "Z_max": None, "transition": None,
+           "side_wall_pressure_final_Pa": None, "Z_source": None}
+    if "side_wall_pressure_Pa" in comp:
+        out["side_wall_pressure_final_Pa"] = float(comp["side_wall_pressure_Pa"].iloc[-1])
+        tr = detect_transition(comp["time_s"], comp["side_wall_pressure_Pa"], **transition_kw)
+        out["transition"] = tr
+        if tr:
+            out["T_transition"] = tr["time_s"]
+            out["D_transition"] = float(comp["packing_density"].iloc[tr["index"]])
+    zcol, zt, zv = None, None, None
+    if "coordination_number_thermo" in comp:
+        zt, zv, out["Z_source"] = comp["time_s"].to_numpy(), comp["coordination_number_thermo"].to_numpy(), "thermo n_contacts"
+    elif frames is not None and len(frames) and "time_s" in frames:
+        for zcol in ("coordination_number_dump", "coordination_number_geometric"):
+            if frames[zcol].notna().any():
+                zt, zv, out["Z_source"] = frames["time_s"].to_numpy(), frames[zcol].to_numpy(), f"dump {zcol}"
+                break
+    if zv is not None and len(zv):
+        out["Z_max"] = float(zv[-1])
+        if out["T_transition"] is not None:
+            out["Z_min"] = float(zv[int(np.argmin(np.abs(zt - out["T_transition"])))])
+    return out
+
+
+# --------------------------------------------------------------------------------------------- stabilisation
+
+def compacted_box(comp_thermo: pd.DataFrame) -> dict[str, float]:
+    """Final wall positions of compaction: {xlo: .., xhi: .., ..} (m)."""
+    return {w: float(comp_thermo[f"wall_{w}_position_m"].iloc[-1]) for w in ALL_WALLS
+            if f"wall_{w}_position_m" in comp_thermo}
+
+
+def stabilisation_table(thermo: pd.DataFrame, box: dict[str, float] | None,
+                        source: str = "stabilisation/thermo.csv") -> pd.DataFrame:
+    """Per row: time_s, stage_time_s, kinetic energies (J) and shape distortion (%).
+
+    ``box`` = compacted box (:func:`compacted_box`); None -> the body's bounding box at the first row is
+    the reference (stated in the summary).
+    """
+    out = pd.DataFrame({"step": thermo["step"] if "step" in thermo else np.arange(len(thermo)),
+                        "time_s": thermo["time_s"]})
+    out["stage_time_s"] = out["time_s"] - out["time_s"].iloc[0]
+    for c in ("ke_translational_J", "ke_rotational_J"):
+        if c in thermo:
+            out[c] = thermo[c]
+    if all(f"{f}_m" in thermo for f in FACES):
+        if box is None or not all(w in box for w in ALL_WALLS):
+            box = {_FACE_WALL[f]: float(thermo[f"{f}_m"].iloc[0]) for f in FACES}
+        length = {ax: box[f"{ax}hi"] - box[f"{ax}lo"] for ax in "xyz"}
+        cols = []
+        for f in FACES:
+            c = f"distortion_{f}_percent"
+            out[c] = 100.0 * (thermo[f"{f}_m"] - box[_FACE_WALL[f]]).abs() / length[f[0]]
+            cols.append(c)
+        out["distortion_percent"] = out[cols].max(axis=1)
+        # signed: positive = the body is larger than the box on that face (expansion)
+        for f in FACES:
+            sign = 1.0 if f.endswith("max") else -1.0
+            out[f"expansion_{f}_m"] = sign * (thermo[f"{f}_m"] - box[_FACE_WALL[f]])
+    return out
+
+
+def trajectories_long(dump_path: str | Path, thermo: pd.DataFrame | None) -> pd.DataFrame:
+    """Trajectories of the dumped (sampled) particles, long format: id, step, time_s, x_m, y_m, z_m."""
+    parts = []
+    for fr in iter_dump(dump_path, required=("id", "x", "y", "z")):
+        x = fr.positions()
+        parts.append(pd.DataFrame({"id": fr.ids, "step": fr.timestep, "x_m": x[:, 0], "y_m": x[:, 1],
+                                   "z_m": x[:, 2]}))
+    if not parts:
+        return pd.DataFrame(columns=["id", "step", "time_s", "x_m", "y_m", "z_m"])
+    df = pd.concat(parts, ignore_index=True)
+    df.insert(2, "time_s", frame_times(df["step"], thermo) if thermo is not None else np.nan)
+    return df.sort_values(["id", "step"], kind="stable").reset_index(drop=True)
+
+
+# ----------------------------------------------------------------------------------------------- compression
+
+def compression_table(thermo: pd.DataFrame, L0: float | None = None, A0: float | None = None,
+                      source: str = "compression/thermo.csv") -> tuple[pd.DataFrame, float, float]:
+    """Axial strain and end-wall pressure per row. Returns (table, L0_m, A0_m2).
+
+    L0 (m): initial specimen length, default zmax_m - zmin_m at the first row. A0 (m^2): cross-section,
+    default (xmax_m - xmin_m)(ymax_m - ymin_m) at the first row. Pass them explicitly for a test geometry.
+    """
+    require_columns(thermo, ("time_s", "wall_zlo_force_N", "wall_zhi_force_N"), metric="compression",
+                    source=source)
+    if L0 is None:
+        require_columns(thermo, ("zmin_m", "zmax_m"), metric="compression length L0", source=source)
+        L0 = float(thermo["zmax_m"].iloc[0] - thermo["zmin_m"].iloc[0])
+    if A0 is None:
+        require_columns(thermo, ("xmin_m", "xmax_m", "ymin_m", "ymax_m"), metric="compression area A0",
+                        source=source)
+        A0 = float((thermo["xmax_m"].iloc[0] - thermo["xmin_m"].iloc[0])
+                   * (thermo["ymax_m"].iloc[0] - thermo["ymin_m"].iloc[0]))
+    out = pd.DataFrame({"step": thermo["step"] if "step" in thermo else np.arange(len(thermo)),
+                        "time_s": thermo["time_s"]})
+    if "wall_zlo_position_m" in thermo and "wall_zhi_position_m" in thermo:
+        gap = thermo["wall_zhi_position_m"] - thermo["wall_zlo_position_m"]
+        out["wall_gap_m"] = gap
+        out["axial_strain"] = (L0 - np.minimum(gap, L0)) / L0
+    if "zmin_m" in thermo and "zmax_m" in thermo:
+        out["specimen_length_m"] = thermo["zmax_m"] - thermo["zmin_m"]
+        out["axial_strain_body"] = (L0 - out["specimen_length_m"]) / L0
+        if "axial_strain" not in out:
+            out["axial_strain"] = out["axial_strain_body"]
+    if "axial_strain" not in out:
+        raise ValueError(f"{source}: neither end-wall positions nor zmin_m/zmax_m: no axial strain")
+    out["end_wall_pressure_Pa"] = (thermo["wall_zlo_force_N"].abs() + thermo["wall_zhi_force_N"].abs()) / 2.0 / A0
+    return out, L0, A0
+
+
+def _window_stats(P, i, j):
+    L = j - i
+    sx, sy, sxx, syy, sxy = (p[j] - p[i] for p in P)
+    vxx = sxx - sx * sx / L
+    vyy = syy - sy * sy / L
+    vxy = sxy - sx * sy / L
+    with np.errstate(all="ignore"):
+        slope = vxy / vxx
+        r2 = np.where(vyy > 0, vxy * vxy / (vxx * vyy), 1.0)
+    return slope, r2
+
+
+def linear_segment(x, y, r2_min: float = 0.995, slope_tol: float = 0.05, min_points: int = 6) -> dict:
+    """Longest run of consecutive points that is a straight line (the E window rule).
+
+    A run qualifies if its least-squares line has R^2 >= r2_min and the slopes of its first, middle and
+    last thirds (each at least 3 points) are all within slope_tol x its slope. The longest qualifying run
+    wins; ties -> the larger slope. Fallback when none of >= min_points qualifies: the run of at least
+    max(min_points, n // 3) points with the highest R^2 (``rule_satisfied`` False).
+    Returns {slope, intercept, r2, i0, i1 (inclusive), x_lo, x_hi, n_points, rule_satisfied}.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = len(x)
+    if n < max(3, min_points):
+        raise ValueError(f"linear segment needs at least {max(3, min_points)} points, got {n}")
+    xm, xs = x.mean(), x.std() or 1.0
+    ym, ys = y.mean(), y.std() or 1.0
+    u, v = (x - xm) / xs, (y - ym) / ys
+
+    def csum(a):
+        return np.concatenate([[0.0], np.cumsum(a)])
+
+    P = [csum(u), csum(v), csum(u * u), csum(v * v), csum(u * v)]
+    best = None
+    for L in range(n, min_points - 1, -1):
+        i = np.arange(0, n - L + 1)
+        j = i + L
+        s, r2 = _window_stats(P, i, j)
+        t = max(3, L // 3)
+        s1, _ = _window_stats(P, i, i + t)
+        m0 = (i + j) // 2 - t // 2
+        s2, _ = _window_stats(P, m0, m0 + t)
+        s3, _ = _window_stats(P, j - t, j)
+        dev = np.maximum(np.maximum(np.abs(s1 - s), np.abs(s2 - s)), np.abs(s3 - s))
+        ok = np.flatnonzero((r2 >= r2_min) & (dev <= slope_tol * np.abs(s)) & np.isfinite(s))
+        if len(ok):
+            k = ok[np.argmax(s[ok])]
+            best = (int(i[k]), int(j[k]), True)
+            break
+    if best is None:
+        Lmin = max(min_points, n // 3)
+        cand = []
+        for L in range(n, Lmin - 1, -1):
+            i = np.arange(0, n - L + 1)
+            s, r2 = _window_stats(P, i, i + L)
+            r2 = np.where(np.isfinite(s), r2, -np.inf)
+            k = int(np.argmax(r2))
+            cand.append((r2[k], L, int(i[k])))
+        r2b, L, i0 = max(cand)
+        best = (i0, i0 + L, False)
+    i0, j0, satisfied = best
+    return _line_fit(x[i0:j0], y[i0:j0]) | {"i0": i0, "i1": j0 - 1, "rule_satisfied": satisfied}
+
+
+def _line_fit(x, y) -> dict:
+    slope, intercept = np.polyfit(x, y, 1)
+    res = y - (slope * x + intercept)
+    sst = np.sum((y - y.mean()) ** 2)
+    r2 = 1.0 - np.sum(res ** 2) / sst if sst > 0 else 1.0
+    return {"slope": float(slope), "intercept": float(intercept), "r2": float(r2), "x_lo": float(x.min()),
+            "x_hi": float(x.max()), "n_points": int(len(x))}
+
+
+def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float | None = None,
+                        e_window: tuple[float, float] | None = None, r2_min: float = 0.995,
+                        slope_tol: float = 0.05, min_points: int = 6,
+                        source: str = "compression/thermo.csv") -> dict:
+    """Macroscopic Young's modulus E (Pa) = slope of end-wall pressure vs axial strain.
+
+    thermo : the compression stage's thermo DataFrame (columns of docs/ARCHITECTURE.md).
+    L0, A0 : specimen length (m) and cross-section (m^2); default from the first row's bounding box.
+    e_window : (strain_lo, strain_hi) -> fit the points in that strain range (inclusive) instead of the
+        automatic rule (:func:`linear_segment`).
+    Returns {E_Pa, window_strain [lo, hi], r2, n_points, rule, rule_satisfied, L0_m, A0_m2, intercept_Pa,
+    i0, i1, table} (table: :func:`compression_table` output with a boolean column ``in_fit``).
+    """
+    table, L0, A0 = compression_table(thermo, L0, A0, source)
+    eps = table["axial_strain"].to_numpy()
+    p = table["end_wall_pressure_Pa"].to_numpy()
+    loaded = np.flatnonzero((eps > 0) & (p > 0) & np.isfinite(eps) & np.isfinite(p))
+    result = {"E_Pa": None, "window_strain": None, "r2": None, "n_points": 0, "L0_m": L0, "A0_m2": A0,
+              "rule": None, "rule_satisfied": None, "intercept_Pa": None}
+    table["in_fit"] = False
+    if e_window is not None:
+        lo, hi = sorted(map(float, e_window))
+        sel = np.flatnonzero((eps >= lo) & (eps <= hi) & np.isfinite(p))
+        result["rule"] = f"e_window override: {lo:g} <= strain <= {hi:g}"
+        if len(sel) < 2:
+            warnings.warn(f"{source}: e_window {e_window} holds {len(sel)} points; no E", stacklevel=2)
+            return result | {"table": table}
+        fit = _line_fit(eps[sel], p[sel])
+        idx = sel
+        result["rule_satisfied"] = True
+    else:
+        result["rule"] = (f"longest consecutive run after the walls touch with R^2 >= {r2_min} and "
+                          f"thirds' slopes within {slope_tol:.0%}; ties -> larger slope")
+        if len(loaded) < max(3, min_points):
+            warnings.warn(f"{source}: only {len(loaded)} loaded points (strain > 0, p > 0); no E", stacklevel=2)
+            return result | {"table": table}
+        # loaded points are consecutive once the walls touch; use the span from the first to the last
+        seg_idx = np.arange(loaded[0], loaded[-1] + 1)
+        seg_idx = seg_idx[np.isfinite(eps[seg_idx]) & np.isfinite(p[seg_idx])]
+        fit = linear_segment(eps[seg_idx], p[seg_idx], r2_min, slope_tol, min_points)
+        idx = seg_idx[fit["i0"]:fit["i1"] + 1]
+        result["rule_satisfied"] = fit["rule_satisfied"]
+        if not fit["rule_satisfied"]:
+            warnings.warn(f"{source}: no run satisfies the E window rule; best-R^2 fallback used", stacklevel=2)
+    table.loc[table.index[idx], "in_fit"] = True
+    result.update({"E_Pa": fit["slope"], "window_strain": [fit["x_lo"], fit["x_hi"]], "r2": fit["r2"],
+                   "n_points": fit["n_points"], "intercept_Pa": fit["intercept"], "i0": int(idx[0]),
+                   "i1": int(idx[-1])})
+    return result | {"table": table}

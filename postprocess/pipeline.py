@@ -1,0 +1,341 @@
+"""``post(run_dir)``: read a run directory, write metrics/*.csv, plots/*.png, vtk/*.vtk, summary.json,
+report.md and report.html. Works on whatever stages exist."""
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import math
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import fits, metrics, plots
+from .readers import (MissingColumnsError, read_last_frame, read_packing, read_stage_json, read_thermo)
+from .vtk import write_vtk_points
+
+ENGINE_STAGES = ("compaction", "stabilisation", "compression")
+ALL_STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
+STAGE_KEYS = ("engine", "engine_version", "ranks", "wall_time_s", "steps", "n_particles", "particle_steps_per_s")
+
+
+def stage_dir(run_dir: Path, stage: str) -> tuple[Path | None, str | None]:
+    """(folder, status): ``<stage>/`` is "complete", ``<stage>.partial/`` is "partial" (still running or
+    aborted; used with a warning), (None, None) if the stage has not started."""
+    d = run_dir / stage
+    if d.is_dir():
+        return d, "complete"
+    d = run_dir / f"{stage}.partial"
+    if d.is_dir():
+        return d, "partial"
+    return None, None
+
+
+def material_kind(scenario: dict) -> str | None:
+    """"mono" or "poly" from the scenario name, else from packing.kind (lattice -> mono, jiang -> poly)."""
+    name = str(scenario.get("name", "")).lower()
+    if "mono" in name:
+        return "mono"
+    if "poly" in name:
+        return "poly"
+    kind = str(scenario.get("packing", {}).get("kind", "")).lower()
+    if kind == "lattice":
+        return "mono"
+    if kind in ("jiang", "file"):
+        return "poly" if kind == "jiang" else None
+    return None
+
+
+def _clean(obj):
+    """JSON-ready: numpy scalars -> Python, nan/inf -> None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def _write_csv(df: pd.DataFrame, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    df.to_csv(path, index=False, float_format="%.10g")
+    return path
+
+
+def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vtk: bool = True,
+         report: bool = True, transition_fraction: float = 0.01, transition_rows: int = 10,
+         contact_rel_tol: float = 1e-9, e_r2_min: float = 0.995, e_slope_tol: float = 0.05) -> dict:
+    """Post-process RUN_DIR and return the summary dict (also written to RUN_DIR/summary.json).
+
+    Parameters
+    ----------
+    run_dir : the run directory (layout of docs/ARCHITECTURE.md).
+    e_window : (strain_lo, strain_hi) to fit E on that axial-strain range instead of the automatic rule
+        (``demspec post RUN_DIR --e-window 0.001 0.003``).
+    vtk, report : write RUN_DIR/vtk/*.vtk and report.md/.html.
+    transition_fraction, transition_rows : gas->solid rule, see :func:`postprocess.metrics.detect_transition`.
+    contact_rel_tol : tolerance of the geometric contact test |x_ij| <= (R_i + R_j)(1 + tol).
+    e_r2_min, e_slope_tol : E window rule, see :func:`postprocess.metrics.linear_segment`.
+
+    Stages: only those present are processed; ``<stage>.partial/`` folders are used with a warning.
+    Columns a metric needs but a thermo.csv lacks -> that metric is skipped with a warning (listed in
+    summary["warnings"]). Corrupt files (:class:`~postprocess.readers.DumpFormatError`,
+    :class:`~postprocess.readers.ThermoError`) raise.
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"run directory {run_dir} does not exist")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        summary, artefacts = _post(run_dir, e_window, vtk, transition_fraction, transition_rows,
+                                   contact_rel_tol, e_r2_min, e_slope_tol)
+    msgs = []
+    for w in caught:
+        msg = str(w.message)
+        if msg not in msgs:
+            msgs.append(msg)
+        if not issubclass(w.category, (DeprecationWarning, RuntimeWarning)) or "demspec" in msg:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    summary["warnings"] = [m for m in msgs if "Glyph" not in m]
+    summary = _clean(summary)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if report:
+        from .report import write_report
+        write_report(run_dir, summary, artefacts)
+    return summary
+
+
+def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope_tol):
+    mdir, pdir, vdir = run_dir / "metrics", run_dir / "plots", run_dir / "vtk"
+    art: dict = {"metrics": [], "plots": {}, "vtk": []}
+    s: dict = {"run_dir": str(run_dir.resolve()), "post_date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+
+    scen_path = run_dir / "scenario.toml"
+    scenario = {}
+    if scen_path.exists():
+        s["scenario_sha256"] = hashlib.sha256(scen_path.read_bytes()).hexdigest()
+        try:
+            scenario = tomllib.loads(scen_path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            warnings.warn(f"{scen_path}: not valid TOML ({exc}); scenario details skipped")
+    else:
+        s["scenario_sha256"] = None
+        warnings.warn(f"{scen_path} missing: no scenario name, provenance hash or [reading]")
+    s["scenario_name"] = scenario.get("name")
+    s["material"] = material_kind(scenario)
+    s["stage_status"] = {}
+
+    packing = None
+    radii = None
+    if (run_dir / "packing.csv").exists():
+        packing = read_packing(run_dir / "packing.csv")
+        radii = packing["radius"].to_numpy()
+        s["n_particles"] = int(len(packing))
+        s["solid_volume_m3"] = metrics.solid_volume(radii)
+    else:
+        s["n_particles"] = None
+        warnings.warn(f"{run_dir / 'packing.csv'} missing: no packing density")
+    gen = run_dir / "generate.json"
+    if gen.exists():
+        try:
+            g = json.loads(gen.read_text())
+            s["generate"] = {k: g[k] for k in ("achieved_density", "n_particles", "honoured") if k in g}
+        except json.JSONDecodeError:
+            warnings.warn(f"{gen}: unreadable")
+
+    # ---------------------------------------------------------------- stage.json
+    stages = {}
+    dirs = {}
+    for st in ALL_STAGES:
+        d, status = stage_dir(run_dir, st)
+        s["stage_status"][st] = status
+        dirs[st] = d
+        if d is None:
+            continue
+        if status == "partial":
+            warnings.warn(f"{d}: stage not complete; using what it holds")
+        js = read_stage_json(d / "stage.json")
+        info = {k: js.get(k) for k in STAGE_KEYS}
+        if info["engine_version"] is None:
+            info["engine_version"] = js.get("version")
+        for k in ("started", "finished", "started_utc", "finished_utc", "date"):
+            if k in js:
+                info[k] = js[k]
+        if (d / "stage.json").exists():
+            info["stage_json_mtime_utc"] = _dt.datetime.fromtimestamp((d / "stage.json").stat().st_mtime,
+                                                                      _dt.timezone.utc).isoformat(timespec="seconds")
+        stages[st] = info
+    s["stages"] = stages
+    engines = [v for v in (stages.get(st, {}).get("engine") for st in ENGINE_STAGES) if v]
+    s["engine"] = engines[0] if engines else None
+    versions = [v for v in (stages.get(st, {}).get("engine_version") for st in ENGINE_STAGES) if v]
+    s["engine_version"] = versions[0] if versions else None
+    ranks = [v for v in (stages.get(st, {}).get("ranks") for st in ENGINE_STAGES) if v is not None]
+    s["ranks"] = ranks[0] if ranks else None
+
+    # ---------------------------------------------------------------- compaction
+    comp = frames = comp_thermo = None
+    fit15 = fit16 = None
+    fit16_mask = None
+    s["compaction"] = None
+    d = dirs["compaction"]
+    if d is not None and (d / "thermo.csv").exists():
+        comp_thermo = read_thermo(d / "thermo.csv")
+        if radii is not None:
+            try:
+                comp = metrics.compaction_table(comp_thermo, radii, len(radii), source=str(d / "thermo.csv"))
+            except MissingColumnsError as exc:
+                warnings.warn(f"compaction metrics skipped: {exc}")
+        if comp is not None:
+            art["metrics"].append(_write_csv(comp, mdir / "compaction.csv"))
+    if d is not None and (d / "particles.dump").exists():
+        radii_by_id = packing.set_index("id")["radius"] if packing is not None else None
+        frames = metrics.frames_table(d / "particles.dump", comp_thermo, radii_by_id, comp, rel_tol)
+        art["metrics"].append(_write_csv(frames, mdir / "compaction_frames.csv"))
+    if comp is not None:
+        cs = metrics.compaction_summary(comp, frames, threshold_fraction=tr_frac, k=tr_rows)
+        s["compaction"] = cs
+        s.update({k: cs[k] for k in ("D_initial", "D_transition", "T_transition", "Z_min", "Z_max")})
+        s["D_final"] = cs["D_final"]
+        # fits on the solid phase (t >= T_1); without a transition, Eq. 16 uses rows with p > 0
+        T1 = cs["T_transition"]
+        if "side_wall_pressure_Pa" in comp:
+            p = comp["side_wall_pressure_Pa"]
+            fit16_mask = ((comp["time_s"] >= T1) if T1 is not None else (p > 0)) & (p > 0)
+            try:
+                fit16 = fits.fit_pressure(comp["packing_density"][fit16_mask], p[fit16_mask])
+                fit16["fit_rows"] = "t >= T_1 and p > 0" if T1 is not None else "p > 0 (no transition found)"
+            except ValueError as exc:
+                warnings.warn(f"Eq. (16) fit skipped: {exc}")
+        zcol = "coordination_number_thermo"
+        if T1 is not None and cs["D_transition"]:
+            if zcol in comp:
+                m = comp["time_s"] >= T1
+                Dz, Zz, src = comp["packing_density"][m], comp[zcol][m], "thermo"
+            elif frames is not None and len(frames) and "packing_density" in frames:
+                m = frames["time_s"] >= T1
+                col = "coordination_number_dump" if frames["coordination_number_dump"].notna().any() \
+                    else "coordination_number_geometric"
+                Dz, Zz, src = frames["packing_density"][m], frames[col][m], col
+            else:
+                Dz = None
+            if Dz is not None:
+                try:
+                    fit15 = fits.fit_coordination(Dz, Zz, cs["D_transition"])
+                    fit15["fit_rows"] = f"t >= T_1 ({src}); D_i fixed at D_1"
+                except ValueError as exc:
+                    warnings.warn(f"Eq. (15) fit skipped: {exc}")
+    s["fit_eq15"] = fit15
+    s["fit_eq16"] = fit16
+    label = f"DEM {s['material'] or s['scenario_name'] or 'run'} (ours, p_c in Pa)"
+    t2 = pd.DataFrame(fits.table2_rows(label, fit16))
+    art["metrics"].append(_write_csv(t2, mdir / "table2.csv"))
+    art["table2"] = t2
+
+    # ---------------------------------------------------------------- fragmentation
+    s["Z_before_bonding"] = s["Z_after_bonding"] = None
+    d = dirs["fragmentation"]
+    if d is not None and (d / "fragmentation.json").exists():
+        try:
+            fj = json.loads((d / "fragmentation.json").read_text())
+            s["Z_before_bonding"] = fj.get("z_before")
+            s["Z_after_bonding"] = fj.get("z_after")
+            s["fragmentation"] = {k: v for k, v in fj.items() if not isinstance(v, (list, dict))}
+        except json.JSONDecodeError as exc:
+            warnings.warn(f"{d / 'fragmentation.json'}: unreadable ({exc})")
+
+    # ---------------------------------------------------------------- stabilisation
+    stab = traj = None
+    s["distortion_percent"] = s["ke_translational_final_J"] = s["ke_rotational_final_J"] = None
+    d = dirs["stabilisation"]
+    if d is not None and (d / "thermo.csv").exists():
+        th = read_thermo(d / "thermo.csv")
+        box = None
+        if comp_thermo is not None:
+            box = metrics.compacted_box(comp_thermo)
+            if len(box) < 6:
+                box = None
+        stab = metrics.stabilisation_table(th, box, source=str(d / "thermo.csv"))
+        s["distortion_reference"] = ("final compaction wall positions" if box is not None
+                                     else "body bounding box at the start of stabilisation")
+        art["metrics"].append(_write_csv(stab, mdir / "stabilisation.csv"))
+        for c, k in (("ke_translational_J", "ke_translational_final_J"), ("ke_rotational_J", "ke_rotational_final_J")):
+            if c in stab:
+                s[k] = float(stab[c].iloc[-1])
+        if "distortion_percent" in stab:
+            s["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
+            s["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
+            last = stab.iloc[-1]
+            s["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
+        else:
+            warnings.warn(f"{d / 'thermo.csv'}: no bounding-box columns (xmin_m..zmax_m): no distortion")
+        if (d / "trajectories.dump").exists():
+            traj = metrics.trajectories_long(d / "trajectories.dump", th)
+            art["metrics"].append(_write_csv(traj[["id", "time_s", "x_m", "y_m", "z_m", "step"]],
+                                             mdir / "trajectories.csv"))
+            s["trajectory_particles"] = int(traj["id"].nunique()) if len(traj) else 0
+    elif d is not None and (d / "trajectories.dump").exists():
+        traj = metrics.trajectories_long(d / "trajectories.dump", None)
+        art["metrics"].append(_write_csv(traj, mdir / "trajectories.csv"))
+
+    # ---------------------------------------------------------------- compression
+    mod = None
+    s["E_macro_Pa"] = s["E_window_strain"] = s["E_r2"] = None
+    d = dirs["compression"]
+    if d is not None and (d / "thermo.csv").exists():
+        th = read_thermo(d / "thermo.csv")
+        try:
+            mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
+                                              source=str(d / "thermo.csv"))
+        except (MissingColumnsError, ValueError) as exc:
+            warnings.warn(f"compression metrics skipped: {exc}")
+        if mod is not None:
+            art["metrics"].append(_write_csv(mod["table"], mdir / "compression.csv"))
+            s["compression"] = {k: v for k, v in mod.items() if k != "table"}
+            s["E_macro_Pa"] = mod["E_Pa"]
+            s["E_window_strain"] = mod["window_strain"]
+            s["E_r2"] = mod["r2"]
+            s["E_rule"] = mod["rule"]
+
+    # ---------------------------------------------------------------- VTK of the last frame of each stage
+    if vtk:
+        for st in ENGINE_STAGES:
+            d = dirs[st]
+            if d is None or not (d / "particles.dump").exists():
+                continue
+            fr = read_last_frame(d / "particles.dump", required=("id", "x", "y", "z"))
+            if fr is not None:
+                art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
+                                                   f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))
+
+    # ---------------------------------------------------------------- plots
+    P = art["plots"]
+    P["fig4"] = plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png") if comp is not None else None
+    P["fig5"] = plots.fig5_coordination(comp, frames, fit15, s, pdir / "fig5_coordination.png") \
+        if comp is not None else None
+    P["fig6"] = plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png") \
+        if comp is not None else None
+    P["fig7"] = plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png")
+    P["fig8"] = plots.fig8_distortion(stab, pdir / "fig8_distortion.png")
+    P["fig9"] = plots.fig9_trajectories(traj, pdir / "fig9_trajectories.png")
+    P["fig9b"] = plots.fig9_displacements(traj, pdir / "fig9b_displacements.png")
+    P["fig10"] = plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png") if mod else None
+    s["plots"] = {k: str(v.relative_to(run_dir)) for k, v in P.items() if v is not None}
+    s["metrics_files"] = [str(p.relative_to(run_dir)) for p in art["metrics"]]
+    s["vtk_files"] = [str(p.relative_to(run_dir)) for p in art["vtk"]]
+    art["scenario"] = scenario
+    art["scenario_text"] = scen_path.read_text() if scen_path.exists() else None
+    return s, art

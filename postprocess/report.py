@@ -1,0 +1,146 @@
+"""RUN_DIR/report.md and report.html (jinja2 templates in postprocess/templates/): our values beside the
+paper's, the scenario's [reading] section verbatim, Table 2 layout, figures, provenance."""
+from __future__ import annotations
+
+import base64
+import re
+from pathlib import Path
+
+import jinja2
+
+from .fits import PAPER_EQ15, PAPER_TABLE2
+
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+#: Values the paper reports (Maknickas, Kacianauskas & Kutas 2008), per material. None = not reported.
+PAPER_VALUES = {
+    "mono": {"D_transition": 0.60, "T_transition": 0.349, "Z_min": 5.72, "Z_max": 6.9,
+             "Z_before_bonding": 8.0, "Z_after_bonding": 10.49, "distortion_percent": 0.11, "E_macro_Pa": 1.78e9,
+             "D_c": PAPER_TABLE2["DEM mono"]["D_c"], "p_c": PAPER_TABLE2["DEM mono"]["p_c"],
+             "f": PAPER_TABLE2["DEM mono"]["f"], **{f"eq15_{k}": v for k, v in PAPER_EQ15["mono"].items()}},
+    "poly": {"D_transition": 0.61, "T_transition": 0.137, "Z_min": 4.292, "Z_max": None,
+             "Z_before_bonding": 6.9, "Z_after_bonding": 10.3, "distortion_percent": 0.07, "E_macro_Pa": 3.7e9,
+             "D_c": PAPER_TABLE2["DEM poly"]["D_c"], "p_c": PAPER_TABLE2["DEM poly"]["p_c"],
+             "f": PAPER_TABLE2["DEM poly"]["f"], **{f"eq15_{k}": v for k, v in PAPER_EQ15["poly"].items()}},
+}
+
+# (key in summary / paper dict, label, unit, scale for display, note)
+ROWS = [
+    ("D_initial", "initial packing density D_0", "1", 1, ""),
+    ("D_transition", "transition packing density D_1", "1", 1, "Section 4.1: D_1M ~ 0.60, D_1P ~ 0.61"),
+    ("T_transition", "transition time T_1", "s", 1, "T_1M = 0.349 s, T_1P = 0.137 s"),
+    ("Z_min", "coordination number at transition Z_min", "1", 1, ""),
+    ("Z_max", "final coordination number Z_max", "1", 1, "paper: mono 6.9; poly not reported"),
+    ("eq15_Z_0", "Eq. (15) Z_0", "1", 1, "D_i fixed at D_1 (only two constants are identifiable)"),
+    ("eq15_C", "Eq. (15) C", "1", 1, ""),
+    ("eq15_D_i", "Eq. (15) D_i", "1", 1, ""),
+    ("D_c", "Eq. (16) D_c", "1", 1, "Table 2"),
+    ("p_c", "Eq. (16) p_c", "Pa (ours); paper: unit not stated", 1, "Table 2"),
+    ("f", "Eq. (17)-(18) quality factor f", "depends on the unit of p", 1,
+     "ours with p in Pa; delta^2 of Eq. 18 has the unit of p"),
+    ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
+    ("Z_after_bonding", "Z after bonding (alpha = 1.4)", "1", 1, ""),
+    ("distortion_percent", "final shape distortion", "%", 1, "largest face deviation, % of box length"),
+    ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
+    ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
+    ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
+]
+
+
+def ours_flat(summary: dict) -> dict:
+    out = dict(summary)
+    f15 = summary.get("fit_eq15") or {}
+    for k in ("Z_0", "C", "D_i"):
+        out[f"eq15_{k}"] = f15.get(k)
+    f16 = summary.get("fit_eq16") or {}
+    for k in ("D_c", "p_c", "f"):
+        out[k] = f16.get(k)
+    return out
+
+
+def fmt(v, scale=1.0) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, (int, float)):
+        x = v * scale
+        if x == 0:
+            return "0"
+        if abs(x) >= 1e5 or abs(x) < 1e-3:
+            return f"{x:.4g}"
+        return f"{x:.5g}"
+    return str(v)
+
+
+def reading_section(scenario_text: str | None) -> str | None:
+    """The [reading] table of the scenario file, verbatim (comments included), or None."""
+    if not scenario_text:
+        return None
+    lines = scenario_text.splitlines()
+    start = None
+    for i, line in enumerate(lines):
+        if re.match(r"^\s*\[reading\]\s*(#.*)?$", line):
+            start = i
+            break
+    if start is None:
+        return None
+    end = len(lines)
+    for j in range(start + 1, len(lines)):
+        if re.match(r"^\s*\[", lines[j]):
+            end = j
+            break
+    block = lines[start:end]
+    while block and not block[-1].strip():
+        block.pop()
+    return "\n".join(block)
+
+
+def comparison_rows(summary: dict) -> list[dict]:
+    ours = ours_flat(summary)
+    paper = PAPER_VALUES.get(summary.get("material") or "", {})
+    rows = []
+    for key, label, unit, scale, note in ROWS:
+        rows.append({"label": label, "unit": unit, "ours": fmt(ours.get(key), scale),
+                     "paper": fmt(paper.get(key), scale) if paper else "—", "note": note})
+    return rows
+
+
+def _img_b64(path: Path) -> str:
+    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+
+FIGURE_CAPTIONS = {
+    "fig4": "Fig. 4 — side- and end-wall pressure (a) and packing density (b) vs time during compaction; "
+            "dashed line: detected transition T_1.",
+    "fig5": "Fig. 5 — coordination number vs packing density: engine contact count, dump c_contacts, "
+            "geometric overlap count, and the Eq. (15) fit.",
+    "fig6": "Fig. 6 — side-wall pressure vs packing density with the Eq. (16) fit.",
+    "fig7": "Fig. 7 — translational and rotational kinetic energy during stabilisation (log scale).",
+    "fig8": "Shape distortion of each face vs time during stabilisation.",
+    "fig9": "Fig. 9 — trajectories of the sampled particles during stabilisation (x-z and y-z projections).",
+    "fig9b": "Displacements of the sampled particles from their start, magnified.",
+    "fig10": "Fig. 10 — end-wall pressure vs axial strain in compression; fitted linear segment highlighted.",
+}
+
+
+def write_report(run_dir: Path, summary: dict, artefacts: dict) -> tuple[Path, Path]:
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), autoescape=False,
+                             keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+    env.filters["fmt"] = fmt
+    figures = [{"key": k, "path": p, "caption": FIGURE_CAPTIONS.get(k, k)}
+               for k, p in (summary.get("plots") or {}).items()]
+    t2 = artefacts.get("table2")
+    table2 = [] if t2 is None else t2.to_dict("records")
+    ctx = {"s": summary, "rows": comparison_rows(summary), "reading": reading_section(artefacts.get("scenario_text")),
+           "figures": figures, "table2": table2, "stages": summary.get("stages") or {},
+           "paper_material": summary.get("material")}
+    md = env.get_template("report.md.j2").render(**ctx)
+    html_env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), autoescape=True,
+                                  trim_blocks=True, lstrip_blocks=True)
+    html_env.filters["fmt"] = fmt
+    for f in figures:
+        f["src"] = _img_b64(run_dir / f["path"])
+    html = html_env.get_template("report.html.j2").render(**ctx)
+    md_path, html_path = run_dir / "report.md", run_dir / "report.html"
+    md_path.write_text(md)
+    html_path.write_text(html)
+    return md_path, html_path
