@@ -104,6 +104,23 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
     return ctx
 
 
+def bond_damping(scenario: dict, classes: physics.SizeClasses) -> dict | None:
+    """Mass-proportional viscous damping F = -c m v for the bonded stages (fix viscous, per-type scale).
+
+    Eq. (7) damps the bilateral springs with gamma_n m_ij v_n; LIGGGHTS harmonic bonds have no dashpot, so the
+    bonded body would ring for ever. With fragmentation.bond_damping = "viscous" each particle of class k gets
+    c m_k with c = fragmentation.bond_damping_rate [1/s] (0 = gamma_n / 2: for two equal particles m_ij = m/2).
+    Unlike Eq. (7) it damps absolute velocity (also rigid drift); "none" switches it off.
+    """
+    f = scenario["fragmentation"]
+    if f["bond_damping"] == "none":
+        return None
+    rate = f["bond_damping_rate"] or scenario["material"]["damping_normal"] / 2.0
+    masses = physics.particle_mass(scenario["material"]["density"], classes.radii)
+    gamma = rate * float(masses[0])
+    return {"rate": rate, "gamma": gamma, "scale": [(t + 1, float(masses[t] / masses[0])) for t in range(1, classes.count)]}
+
+
 def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: str, data_file: str,
                    n_bonds: int, longest_bond: float) -> dict:
     """What the bonded stages add to the common context: hybrid atom style, harmonic bonds, contact handling."""
@@ -115,6 +132,7 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
         "exclude_contacts": scenario["fragmentation"]["contacts"] == "exclude",
         "bounding_box": True,
         "n_bonds": n_bonds,
+        "viscous": bond_damping(scenario, classes),
         # bonds must survive on several MPI ranks: ghosts out to the longest bond (engine-facts.md)
         "comm_cutoff": max(ctx["comm_cutoff"], longest_bond * 1.05 + ctx["skin"]),
     })

@@ -101,6 +101,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "overlap_factor_alpha": Key("float", 1.4, lambda v: v >= 1, "must be >= 1 (Eq. 5: alpha >= 1)"),
         "rest_length": Key("str", "current", choices=("current", "contact")),
         "contacts": Key("str", "exclude", choices=("exclude", "keep")),
+        "bond_damping": Key("str", "viscous", choices=("viscous", "none")),
+        "bond_damping_rate": Key("float", 0.0, **NONNEG),
         "stabilisation_time": Key("float", 0.06, **NONNEG),
         "trajectory_particles": Key("int", 100, **NONNEG),
     },
