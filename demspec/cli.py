@@ -3,6 +3,8 @@
     demspec info SCENARIO                 derived physics: k_n, k_t per size class, dt, steps per stage, D0
     demspec generate SCENARIO [-o DIR]    packing, data file, wall meshes, compaction deck
     demspec run SCENARIO [-o DIR]         generate (if needed) and run the stages in order, then post
+    demspec submit SCENARIO [--profile P] one Slurm job per stage, chained (afterok), the last runs post
+    demspec status RUN_DIR / cancel RUN_DIR
     demspec post RUN_DIR                  metrics, fits, plots, summary.json, report
 
 Exit codes: 0 success, 1 engine or stage failure, 2 bad input (nothing written).
@@ -52,6 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated stages: compaction,fragmentation,stabilisation,compression (default all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--no-post", action="store_true", help="do not run `demspec post` after the last stage")
+    p = sub.add_parser("submit", help="submit the stages as chained Slurm jobs (one job per stage)")
+    _add_scenario_args(p, writes=True)
+    p.add_argument("--profile", type=Path, default=None, metavar="CLUSTER.toml",
+                   help="cluster profile (partition, account, tasks, wall times, modules, launcher)")
+    p.add_argument("--dry-run", action="store_true", help="print the job scripts and sbatch commands only")
+    p = sub.add_parser("status", help="state of each stage of a run (pending / running / done / failed)")
+    p.add_argument("run_dir", type=Path)
+    p = sub.add_parser("cancel", help="cancel the submitted job chain of a run")
+    p.add_argument("run_dir", type=Path)
     p = sub.add_parser("post", help="metrics, fits, plots and report of a run directory")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--e-window", nargs=2, type=float, default=None, metavar=("STRAIN_LO", "STRAIN_HI"),
@@ -144,7 +155,29 @@ def cmd_post(args) -> int:
     return 0
 
 
-COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "post": cmd_post}
+def cmd_submit(args) -> int:
+    from runner import hpc
+
+    s = load_scenario(args.scenario, args.overrides)
+    run_dir = _prepare_run_dir(args, s)
+    return hpc.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
+                      overrides=args.overrides, force=args.force)
+
+
+def cmd_status(args) -> int:
+    from runner import hpc
+
+    return hpc.status(args.run_dir)
+
+
+def cmd_cancel(args) -> int:
+    from runner import hpc
+
+    return hpc.cancel(args.run_dir)
+
+
+COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit": cmd_submit, "status": cmd_status,
+            "cancel": cmd_cancel, "post": cmd_post}
 
 
 def main(argv=None) -> int:
