@@ -107,9 +107,9 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
         msg = str(w.message)
         if msg not in msgs:
             msgs.append(msg)
-        if not issubclass(w.category, (DeprecationWarning, RuntimeWarning)) or "demspec" in msg:
+        if not issubclass(w.category, DeprecationWarning):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    summary["warnings"] = [m for m in msgs if "Glyph" not in m]
+    summary["warnings"] = msgs
     summary = _clean(summary)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if report:

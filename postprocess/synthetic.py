@@ -107,9 +107,9 @@ def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction
                        seed: int = 0) -> dict:
     """Write a run directory with the documented files, built from known curves (see SYNTH).
 
-    compaction: six walls at v inwards, side pressure = p_c (D - D_c)^(5/4) for D > D_c, engine
-    Z = Eq. (15) with (Z_0, C, D_i = D at the pressure threshold) ... (see tests); dumps of the affinely
-    shrunk simple-cubic lattice. stabilisation: decaying kinetic energies, bounding box growing by a known
+    compaction: six walls at v inwards, side pressure = p_c (D - D_c)^(5/4) for D > D_c (end walls 1.1 x),
+    engine Z = Eq. (15) with (Z_0, C, D_i = D_c) for D > D_c and 0 below; dumps of the affinely shrunk
+    simple-cubic lattice (c_contacts = geometric contacts). stabilisation: decaying kinetic energies, bounding box growing by a known
     amount. compression: end walls closing, pressure = toe then E * strain. Returns the ground truth.
     """
     import json
@@ -196,7 +196,8 @@ def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction
             th[f"{ax}min_m"] = lo[k] - grow
             th[f"{ax}max_m"] = hi[k] + (2 if ax == "z" else 1) * grow
         pd.DataFrame(th).to_csv(d / "thermo.csv", index=False)
-        truth["distortion_percent"] = 100 * 2 * grow[-1] / (hi[2] - lo[2])
+        truth["distortion_percent"] = max(100 * (2 if ax == "z" else 1) * grow[-1] / (hi[k] - lo[k])
+                                          for k, ax in enumerate("xyz"))
         truth["ke_translational_final_J"] = th["ke_translational_J"][-1]
         ids = np.array([3, 17, 42, 99, 120])
         tframes = []
