@@ -310,13 +310,18 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
             s["E_r2"] = mod["r2"]
             s["E_rule"] = mod["rule"]
 
-    # ---------------------------------------------------------------- VTK of the last frame of each stage
+    # ---------------------------------------------------------------- VTK: final.dump, else the last frame of particles.dump
     if vtk:
         for st in ENGINE_STAGES:
             d = dirs[st]
-            if d is None or not (d / "particles.dump").exists():
+            if d is None:
                 continue
-            fr = read_last_frame(d / "particles.dump", required=("id", "x", "y", "z"))
+            fr = None
+            for name in ("final.dump", "particles.dump"):  # the stage's end state, else its last dump frame
+                if (d / name).exists():
+                    fr = read_last_frame(d / name, required=("id", "x", "y", "z"))
+                    if fr is not None:
+                        break
             if fr is not None:
                 art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
                                                    f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))

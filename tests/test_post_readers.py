@@ -199,3 +199,19 @@ def test_thermo_reader_required_columns_and_truncation(tmp_path):
     p.write_text("step,time_s\n0,0\n100,abc\n200,2e-5\n")
     with pytest.raises(ThermoError, match=r"line 3.*time_s"):
         read_thermo(p)
+
+
+def test_liggghts_trailing_spaces(tmp_path):
+    """LIGGGHTS 3.8.0 ends the ATOMS header and every atom line with a space (checked on a real run)."""
+    text = ("ITEM: TIMESTEP\n50\nITEM: NUMBER OF ATOMS\n3\nITEM: BOX BOUNDS ff ff ff\n0 0.02\n0 0.02\n0 0.04\n"
+            "ITEM: ATOMS id type x y z radius vx vy vz omegax omegay omegaz c_contacts \n"
+            "2 1 0.0037 0 0 0.0019 0.001 0 0 0 0 0 4 \n"
+            "1 1 0 0 0 0.0019 0.001 0 0 0 0 0 3 \n"
+            "3 1 0.0074 0 0 0.0019 0.001 0 0 0 0 0 4 \n")
+    path = tmp_path / "lig.dump"
+    path.write_text(text)
+    fr = next(iter_dump(path, required=DUMP_COLUMNS))
+    assert list(fr.columns) == list(DUMP_COLUMNS)
+    np.testing.assert_array_equal(fr.ids, [1, 2, 3])
+    np.testing.assert_array_equal(fr["x"], [0.0, 0.0037, 0.0074])
+    np.testing.assert_array_equal(fr["c_contacts"], [3, 4, 4])
