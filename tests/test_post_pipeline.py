@@ -108,8 +108,9 @@ def test_partial_stage_and_truncated_dump_are_reported(tmp_path):
     shutil.move(tmp_path / "compaction", tmp_path / "compaction.partial")
     dump = tmp_path / "compaction.partial" / "particles.dump"
     dump.write_text(dump.read_text()[:-500])
-    with pytest.warns(TruncatedFrameWarning):
+    with pytest.warns(UserWarning) as rec:  # TruncatedFrameWarning + "stage not complete"
         s = post(tmp_path, report=False)
+    assert any(issubclass(w.category, TruncatedFrameWarning) for w in rec)
     assert s["stage_status"]["compaction"] == "partial"
     assert any("truncated last frame" in w for w in s["warnings"])
     assert any("not complete" in w for w in s["warnings"])
@@ -119,7 +120,8 @@ def test_missing_columns_skip_metric_with_warning(tmp_path):
     make_synthetic_run(tmp_path, stages=("compaction", "compression"))
     th = pd.read_csv(tmp_path / "compression" / "thermo.csv").drop(columns=["wall_zhi_force_N"])
     th.to_csv(tmp_path / "compression" / "thermo.csv", index=False)
-    s = post(tmp_path, report=False, vtk=False)
+    with pytest.warns(UserWarning, match="compression metrics skipped"):
+        s = post(tmp_path, report=False, vtk=False)
     assert s["E_macro_Pa"] is None
     assert any("wall_zhi_force_N" in w and "compression" in w for w in s["warnings"])
     assert s["D_transition"] is not None
