@@ -63,6 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path)
     p = sub.add_parser("cancel", help="cancel the submitted job chain of a run")
     p.add_argument("run_dir", type=Path)
+    p = sub.add_parser("compare", help="table and overlaid plots of two runs' metrics (e.g. LIGGGHTS vs LAMMPS)")
+    p.add_argument("run_a", type=Path)
+    p.add_argument("run_b", type=Path)
+    p.add_argument("-o", "--output", type=Path, default=None, metavar="DIR",
+                   help="where to write the comparison (default RUN_A/compare-<name of RUN_B>/)")
     p = sub.add_parser("post", help="metrics, fits, plots and report of a run directory")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--e-window", nargs=2, type=float, default=None, metavar=("STRAIN_LO", "STRAIN_HI"),
@@ -176,8 +181,18 @@ def cmd_cancel(args) -> int:
     return hpc.cancel(args.run_dir)
 
 
+def cmd_compare(args) -> int:
+    from postprocess import compare
+
+    for run_dir in (args.run_a, args.run_b):
+        if not (run_dir / "scenario.toml").is_file():
+            raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
+    out = args.output or args.run_a / f"compare-{args.run_b.name}"
+    return compare.compare(args.run_a, args.run_b, out)
+
+
 COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit": cmd_submit, "status": cmd_status,
-            "cancel": cmd_cancel, "post": cmd_post}
+            "cancel": cmd_cancel, "compare": cmd_compare, "post": cmd_post}
 
 
 def main(argv=None) -> int:

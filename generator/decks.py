@@ -100,7 +100,7 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
         "stop_description": stop_description,
         "thermo_columns": BASE_COLUMNS + WALL_COLUMNS(WALLS),
     })
-    render_to(deck_path, "liggghts", "compaction.in.j2", ctx)
+    render_to(deck_path, scenario["engine"]["name"], "compaction.in.j2", ctx)
     return ctx
 
 
@@ -154,7 +154,7 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
         "trajectory_interval": max(1, min(ctx["thermo_interval"], steps // 200 or 1)),
         "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS,
     })
-    render_to(deck_path, "liggghts", "stabilisation.in.j2", ctx)
+    render_to(deck_path, scenario["engine"]["name"], "stabilisation.in.j2", ctx)
     return ctx
 
 
@@ -190,5 +190,5 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         "specimen_length": length,
         "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + WALL_COLUMNS(("zlo", "zhi")) + BBOX_COLUMNS,
     })
-    render_to(deck_path, "liggghts", "compression.in.j2", ctx)
+    render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
     return ctx

@@ -142,10 +142,11 @@ def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], in
     return info
 
 
-def template_hash(engine: str, *names: str) -> str:
+def template_hash(engine: str, stage: str) -> str:
+    """Hash of every template of the engine (a stage deck includes shared layers)."""
     from generator.render import TEMPLATES
 
-    return file_hash(*[TEMPLATES / engine / n for n in names])
+    return file_hash(*sorted((TEMPLATES / engine).glob("*.j2")), extra=stage)
 
 
 def scenario_part(ctx: RunContext, *sections: str) -> str:
@@ -252,8 +253,7 @@ def stabilisation(ctx: RunContext) -> dict:
 
     frag = ctx.stage_dir("fragmentation")
     inputs_hash = file_hash(require(frag / "bonded.data", "bonded data file"),
-                            extra=template_hash("liggghts", "stabilisation.in.j2", "_system.in.j2", "_contacts.in.j2",
-                                                "_computes.in.j2", "_output.in.j2")
+                            extra=template_hash(ctx.scenario["engine"]["name"], "stabilisation")
                             + scenario_part(ctx, "fragmentation", "material", "timestep", "output", "gravity", ""))
     if is_done(ctx, "stabilisation", inputs_hash):
         return {"skipped": True}
@@ -276,8 +276,7 @@ def compression(ctx: RunContext) -> dict:
 
     stab, frag = ctx.stage_dir("stabilisation"), ctx.stage_dir("fragmentation")
     inputs_hash = file_hash(require(stab / "final.dump", "stabilised state"), require(frag / "bonds.csv", "bonds"),
-                            extra=template_hash("liggghts", "compression.in.j2", "_system.in.j2", "_contacts.in.j2",
-                                                "_walls.in.j2", "_computes.in.j2", "_output.in.j2")
+                            extra=template_hash(ctx.scenario["engine"]["name"], "compression")
                             + scenario_part(ctx, "compression", "fragmentation", "material", "timestep", "output",
                                             "gravity"))
     if is_done(ctx, "compression", inputs_hash):
