@@ -11,6 +11,7 @@ install: install-system install-python
 install-system:
 	$(SUDO) apt-get update
 	$(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y liggghts liggghts-doc openmpi-bin coreutils
+	$(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends slurm-wlm slurmctld slurmd slurm-client munge
 
 install-python:
 	python3 -m venv $(VENV)
