@@ -24,7 +24,6 @@ import copy
 import difflib
 import json
 import math
-import os
 import re
 import shlex
 import shutil
@@ -252,7 +251,7 @@ def launcher_command(launcher: str, args: str = "") -> str:
 # ---- which stages are done (the same markers and input hashes as runner.stages) ------------------------------------
 
 class _Probe(Exception):
-    def __init__(self, inputs_hash: str):
+    def __init__(self, inputs_hash: str | None):
         self.inputs_hash = inputs_hash
 
 
@@ -270,8 +269,11 @@ def stage_inputs_hash(run_dir: Path, scenario: dict, stage: str) -> str | None:
     def probe(_ctx, _stage, inputs_hash):
         raise _Probe(inputs_hash)
 
-    real = stages.is_done
-    stages.is_done = probe
+    def guard(_ctx, _stage):               # a stage that starts work before checking its marker: do not run it
+        raise _Probe(None)
+
+    real_is_done, real_begin = stages.is_done, stages.begin
+    stages.is_done, stages.begin = probe, guard
     try:
         stages.STAGE_FUNCTIONS[stage](ctx)
     except _Probe as p:
@@ -279,7 +281,7 @@ def stage_inputs_hash(run_dir: Path, scenario: dict, stage: str) -> str | None:
     except (stages.StageError, OSError, KeyError, ValueError):
         return None          # an input is missing or unreadable: the stage cannot be done
     finally:
-        stages.is_done = real
+        stages.is_done, stages.begin = real_is_done, real_begin
     raise stages.StageError(f"{stage}: did not check its completion marker before running (runner.hpc probe)")
 
 
@@ -542,6 +544,7 @@ def submit(scenario: dict, run_dir: Path, profile: Path | None = None, dry_run: 
         job.script.chmod(0o755)
     record = {"scheduler": "slurm", "scenario": s["name"], "run_dir": str(run_dir), "profile": prof["path"],
               "submitted_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+              "scenario_path": str(scenario_path) if scenario_path else None, "overrides": list(overrides),
               "skipped_done": list(skipped), "jobs": []}
     if previous:
         record["previous"] = [dict((k, v) for k, v in previous.items() if k != "previous")] + previous.get("previous", [])
