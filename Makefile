@@ -4,7 +4,8 @@ PY      := $(VENV)/bin/python
 DEMSPEC := $(VENV)/bin/demspec
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: install install-system install-python test specimen-tiny specimen-mono specimen-poly bench clean
+.PHONY: install install-system install-python test specimen-tiny specimen-mono specimen-poly submit-mono submit-poly bench clean
+PROFILE ?= decks/cluster-local.toml
 
 install: install-system install-python
 
@@ -31,6 +32,12 @@ specimen-mono:
 specimen-poly:
 	$(DEMSPEC) info decks/poly.toml
 	$(DEMSPEC) run decks/poly.toml
+
+submit-mono:
+	$(DEMSPEC) submit decks/mono.toml --profile $(PROFILE)
+
+submit-poly:
+	$(DEMSPEC) submit decks/poly.toml --profile $(PROFILE)
 
 bench:
 	$(PY) bench/bench_packing.py

@@ -164,7 +164,7 @@ def cmd_submit(args) -> int:
     from runner import hpc
 
     s = load_scenario(args.scenario, args.overrides)
-    run_dir = _prepare_run_dir(args, s)
+    run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
     return hpc.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
                       overrides=args.overrides, force=args.force)
 

@@ -2,11 +2,13 @@
 the engine's own thermo lines, and turn failures into one clear message (the engine's ERROR line + the log path)."""
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shlex
 import shutil
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,18 +39,57 @@ class EngineResult:
     stdout: Path
 
 
+VENV_BIN = Path(sys.prefix) / "bin"
+LOG_NAMES = {"liggghts": "log.liggghts", "lammps": "log.lammps"}
+
+
+def _lammps_binary() -> str:
+    """The real `lmp` of the `lammps` wheel (site-packages/lammps/lmp), else the venv's `lmp` wrapper script."""
+    spec = importlib.util.find_spec("lammps")
+    for folder in (spec.submodule_search_locations or []) if spec else []:
+        if (Path(folder) / "lmp").is_file():
+            return str(Path(folder) / "lmp")
+    return str(VENV_BIN / "lmp") if (VENV_BIN / "lmp").is_file() else "lmp"
+
+
+def resolve(engine: dict) -> dict:
+    """engine.executable / engine.mpi_launcher with per-engine defaults.
+
+    LAMMPS (the PyPI `lammps[mpi]` wheel in this venv): an executable left at the LIGGGHTS default "liggghts" (or
+    "lmp") means the wheel's `lmp`, and the default launcher "mpirun" means the venv's MPICH `mpiexec` (the wheel is
+    built against MPICH; OpenMPI's mpirun cannot start it). Anything else (a cluster profile's paths) is kept.
+    """
+    engine = dict(engine)
+    if engine.get("name") == "lammps":
+        if engine["executable"] in ("liggghts", "lmp"):
+            engine["executable"] = _lammps_binary()
+        if engine["mpi_launcher"] == "mpirun" and (VENV_BIN / "mpiexec").is_file():
+            engine["mpi_launcher"] = str(VENV_BIN / "mpiexec")
+    return engine
+
+
+def engine_env(engine: dict) -> dict:
+    """The environment of the engine process: LAMMPS needs the venv's lib/ (libmpi.so.12 of the mpich wheel)."""
+    env = dict(os.environ)
+    if engine.get("name") == "lammps" and (Path(sys.prefix) / "lib").is_dir():
+        lib = str(Path(sys.prefix) / "lib")
+        env["LD_LIBRARY_PATH"] = lib + (":" + env["LD_LIBRARY_PATH"] if env.get("LD_LIBRARY_PATH") else "")
+    return env
+
+
 def engine_command(engine: dict, deck: str) -> list[str]:
     """The command that runs `deck` with the scenario's [engine] settings.
 
     ranks > 1 goes through the MPI launcher (`--allow-run-as-root` added for mpirun when running as root).
     `stdbuf -o0` keeps the engine's stdout unbuffered so that an aborting MPI run does not lose its ERROR line.
     """
+    engine = resolve(engine)
     command = shlex.split(engine["executable"]) + ["-in", deck]
     if engine["ranks"] > 1:
         launcher = shlex.split(engine["mpi_launcher"])
         if os.path.basename(launcher[0]) == "mpirun" and os.geteuid() == 0 and "--allow-run-as-root" not in launcher:
             launcher.append("--allow-run-as-root")
-        command = launcher + ["-np", str(engine["ranks"])] + command
+        command = launcher + ["-n", str(engine["ranks"])] + command  # -n: mpirun, mpiexec and srun all take it
     if shutil.which("stdbuf"):
         command = ["stdbuf", "-o0", "-e0"] + command
     return command
@@ -85,7 +126,7 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
     last_step = 0
     with open(stdout_path, "w") as out:
         proc = subprocess.Popen(command, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                bufsize=1, start_new_session=False)
+                                bufsize=1, start_new_session=False, env=engine_env(engine))
         try:
             for line in proc.stdout:
                 out.write(line)
@@ -106,7 +147,7 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
             bar.close()
     wall = time.monotonic() - start
     if error_line is None:
-        log = workdir / "log.liggghts"
+        log = workdir / LOG_NAMES.get(engine.get("name"), "log.liggghts")
         if log.exists():
             error_line = find_error(log.read_text(errors="replace").splitlines())
     if error_line is not None or returncode != 0:
