@@ -26,11 +26,11 @@ specimen-tiny:
 	$(DEMSPEC) run decks/tiny.toml --force
 
 specimen-mono:
-	$(DEMSPEC) info decks/mono.toml
+	$(DEMSPEC) info decks/mono.toml --rate
 	$(DEMSPEC) run decks/mono.toml
 
 specimen-poly:
-	$(DEMSPEC) info decks/poly.toml
+	$(DEMSPEC) info decks/poly.toml --rate
 	$(DEMSPEC) run decks/poly.toml
 
 submit-mono:

@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="print the derived physics of a scenario")
     _add_scenario_args(p, writes=False)
+    p.add_argument("--rate", action="store_true",
+                   help="also measure the engine's particle-steps/s on 2000 compaction steps and estimate run times")
     p = sub.add_parser("generate", help="write packing, data file, meshes and the compaction deck")
     _add_scenario_args(p, writes=True)
     p = sub.add_parser("run", help="run the stages in order (resumable)")
@@ -98,7 +100,28 @@ def cmd_info(args) -> int:
           f"critical {d['dt_critical_s']:.5g} s)")
     for stage, steps in d["stage_steps"].items():
         print(f"  {stage:<17} {d['stage_time_s'][stage]:.6g} s = {steps} steps")
+    if args.rate:
+        rate = measure_rate(args.scenario, args.overrides, d["dt_s"])
+        print(f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {s['engine']['ranks']} rank(s), "
+              f"first 2000 steps of compaction: the gas phase, dense stages run slower)")
+        for stage, steps in d["stage_steps"].items():
+            print(f"  {stage:<17} ~{steps * d['n_particles'] / rate / 60:.1f} min at that rate")
     return 0
+
+
+def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: int = 2000) -> float:
+    """particle-steps/s of the scenario's compaction deck over its first `steps` steps, in a throw-away run."""
+    import tempfile
+
+    from generator.generate import generate
+    from runner.stages import RunContext, run_stages
+
+    s = load_scenario(scenario_path, list(overrides) + ["compaction.stop='time'", f"compaction.time={steps * dt!r}"])
+    with tempfile.TemporaryDirectory(prefix="demspec-rate-") as tmp:
+        run_dir = Path(tmp) / "run"
+        generate(s, run_dir)
+        ctx = RunContext(run_dir=run_dir, scenario=s, progress=False, log=lambda message: None)
+        return run_stages(ctx, ("compaction",))["compaction"]["particle_steps_per_s"]
 
 
 def _prepare_run_dir(args, s: dict) -> Path:
