@@ -17,7 +17,7 @@ install-system:
 install-python:
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install --upgrade pip
-	$(VENV)/bin/pip install -e '.[test]'
+	$(VENV)/bin/pip install -e '.[test,lammps]'
 
 test:
 	$(VENV)/bin/pytest -q

@@ -115,7 +115,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dump_interval": Key("int", 50000, lambda v: v >= 1, "must be an integer >= 1"),
     },
     "engine": {
-        "name": Key("str", "liggghts", choices=("liggghts",)),
+        "name": Key("str", "liggghts", choices=("liggghts", "lammps")),
         "executable": Key("str", "liggghts", lambda v: bool(v.strip()), "a non-empty command"),
         "mpi_launcher": Key("str", "mpirun", lambda v: bool(v.strip()), "a non-empty command"),
         "ranks": Key("int", 1, lambda v: v >= 1, "must be an integer >= 1"),
@@ -280,6 +280,12 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
         if travel >= box[axis]:
             raise ScenarioError("compaction.wall_velocity", c["wall_velocity"],
                                 f"the {axis} walls would meet (travel {travel:g} m >= box.{axis} = {box[axis]:g} m)")
+
+    if s["engine"]["name"] == "lammps" and s["fragmentation"]["rest_length"] == "contact":
+        # LAMMPS BPM bonds take their rest length from the distance at the first force computation
+        raise ScenarioError("fragmentation.rest_length", "contact",
+                            "not supported with engine.name = 'lammps' (BPM bonds are stress-free at bonding: "
+                            "use rest_length = 'current', or engine.name = 'liggghts' for Eq. 19's R_i + R_j)")
 
     r_min = physics.smallest_radius(s)
     dt_eq14 = physics.time_step(s["material"]["density"], s["material"]["youngs_modulus"],
