@@ -159,11 +159,14 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
 
 
 def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
-                     n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str) -> dict:
+                     n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
+                     rest_state: dict | None = None) -> dict:
     """Render in.compression: end walls start just off the body's ends and move towards each other.
 
     Each wall starts `wall_gap` = 1 % of the smallest radius away from the body and moves at
     compression.wall_velocity; the stage ends when the axial strain (both walls together) reaches final_strain.
+    rest_state (LAMMPS BPM only): {"dump": path, "step": timestep} of the bonding positions, loaded for one force
+    computation so that BPM stores the fragmentation rest lengths (the LIGGGHTS decks write r0 into the data file).
     """
     from generator.walls import write_wall_meshes
 
@@ -188,6 +191,7 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         "steps": steps,
         "wall_gap": gap,
         "specimen_length": length,
+        "rest_state": rest_state,
         "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + WALL_COLUMNS(("zlo", "zhi")) + BBOX_COLUMNS,
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
