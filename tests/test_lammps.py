@@ -1,0 +1,195 @@
+"""The LAMMPS backend (engine.name = "lammps") against LIGGGHTS on decks/tiny.toml, and `demspec compare`.
+
+Both engines run the whole specimen from the same packing (same scenario, same generated inputs). Tolerances,
+measured on this deck (docs/lammps.md):
+- gas phase (before any particle touches a wall or another particle) the two engines integrate the same free
+  flight: kinetic energies agree to 1e-9 (measured: identical to the 12 printed digits);
+- the first wall contact that a thermo row catches: same step, force within 1e-3 (measured 3.4e-5: mesh wall vs
+  region plane);
+- after that the compaction is chaotic: moving ONE particle of a jittered tiny packing by 1 nm changes the
+  LIGGGHTS tail-mean side-wall force by 1.7 % (LIGGGHTS against itself). So the check is on the mean |force| of
+  the four side walls over the last 20 % of the stage: 2 % (measured 0.16 %), and per wall 10 % (measured 4.7 %);
+- E: 1 % (measured 5e-5). The bond networks differ (the compacted states differ); run from the SAME compacted
+  state (LIGGGHTS's) the LAMMPS bonded stages reproduce LIGGGHTS to 1e-10 (measured 2e-11) and E to 1e-8.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import DECKS, demspec
+
+SIDE = ("xlo", "xhi", "ylo", "yhi")
+WALLS = SIDE + ("zlo", "zhi")
+
+
+@pytest.fixture(scope="session")
+def lammps():
+    """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
+    from runner.engine import resolve
+
+    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
+    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
+    return engine["executable"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, liggghts, lammps):
+    root = tmp_path_factory.mktemp("engines")
+    a, b = root / "liggghts", root / "lammps"
+    demspec("run", DECKS / "tiny.toml", "-o", a, "--no-progress", check=True)
+    demspec("run", DECKS / "tiny.toml", "--set", "engine.name=lammps", "-o", b, "--no-progress", check=True)
+    return a, b
+
+
+def thermo(run, stage="compaction"):
+    return pd.read_csv(run / stage / "thermo.csv")
+
+
+def test_same_packing_and_inputs(runs):
+    a, b = runs
+    assert (a / "packing.csv").read_bytes() == (b / "packing.csv").read_bytes()
+    assert (a / "inputs" / "packing.data").read_bytes() == (b / "inputs" / "packing.data").read_bytes()
+    deck = (b / "compaction" / "in.compaction").read_text()
+    assert "pair_style      granular" in deck and "wall/gran/region granular hooke" in deck
+    assert deck.count("region   wall_") == 6 and "contacts" in deck
+    for stage in ("compaction", "stabilisation", "compression"):
+        info = json.loads((b / stage / "stage.json").read_text())
+        assert info["engine"] == "lammps" and info["engine_version"].startswith("LAMMPS")
+        assert (b / stage / "log.lammps").stat().st_size > 0
+
+
+def test_same_columns_in_both_engines(runs):
+    a, b = runs
+    for stage in ("compaction", "stabilisation", "compression"):
+        assert list(thermo(a, stage).columns) == list(thermo(b, stage).columns), stage
+        heads = [next(l for l in (r / stage / "particles.dump").open() if l.startswith("ITEM: ATOMS")).split()
+                 for r in runs]
+        assert heads[0] == heads[1], stage
+        assert heads[1][2:] == "id type x y z radius vx vy vz omegax omegay omegaz c_contacts".split()
+    assert len(thermo(a)) == len(thermo(b))
+    assert np.allclose(thermo(a)["time_s"], thermo(b)["time_s"], rtol=1e-12)
+
+
+def test_gas_phase_identical_and_first_wall_contact(runs):
+    ta, tb = (thermo(r) for r in runs)
+    touched = lambda t: (t[[f"wall_{w}_force_N" for w in WALLS]] != 0).any(axis=1).to_numpy()  # noqa: E731
+    first = int(np.argmax(touched(ta) | touched(tb)))
+    assert first > 10
+    ke_a, ke_b = ta["ke_translational_J"][:first], tb["ke_translational_J"][:first]
+    assert np.allclose(ke_a, ke_b, rtol=1e-9, atol=0)
+    assert touched(ta)[first] and touched(tb)[first]           # the same row catches the first wall contact
+    for w in WALLS:
+        fa, fb = ta[f"wall_{w}_force_N"][first], tb[f"wall_{w}_force_N"][first]
+        assert fb == pytest.approx(fa, rel=1e-3, abs=1e-9), w
+
+
+def test_compaction_wall_forces_agree(runs):
+    ta, tb = (thermo(r) for r in runs)
+    tail = ta["time_s"] > 0.8 * ta["time_s"].iloc[-1]
+    side = lambda t: np.mean([t[f"wall_{w}_force_N"][tail].abs().mean() for w in SIDE])  # noqa: E731
+    assert side(ta) > 1000.0                                       # a dense packing pushes the walls
+    assert side(tb) == pytest.approx(side(ta), rel=0.02)
+    for w in SIDE:
+        fa, fb = ta[f"wall_{w}_force_N"][tail].mean(), tb[f"wall_{w}_force_N"][tail].mean()
+        assert np.sign(fa) == np.sign(fb) and fb == pytest.approx(fa, rel=0.10), w
+
+
+def test_youngs_modulus_agrees(runs):
+    ea, eb = (json.loads((r / "summary.json").read_text())["E_macro_Pa"] for r in runs)
+    assert ea > 1e8
+    assert eb == pytest.approx(ea, rel=0.01)
+
+
+def test_lammps_walls_zero_before_touching_positive_after(runs):
+    _, b = runs
+    s = json.loads((b / "generate.json").read_text())
+    t = thermo(b)
+    # lattice: 2 mm from a cell centre to the wall, radius 1.9 mm -> the side walls touch after 0.1 mm of travel
+    t_touch = (0.002 - 0.0019) / 0.2
+    # the last 10 % is the dense phase (before it the walls still lose contact between rows: 82-88 % of the rows of
+    # the last 20 % are non-zero, in both engines)
+    before, after = t[t["time_s"] < 0.99 * t_touch], t[t["time_s"] > 0.9 * t["time_s"].iloc[-1]]
+    assert len(before) >= 5 and len(after) >= 10 and s["physics"]["n_particles"] == 200
+    for w in SIDE:
+        assert (before[f"wall_{w}_force_N"] == 0).all(), w
+        sign = -1 if w.endswith("lo") else 1                       # the particles push each wall outwards
+        assert (sign * t[f"wall_{w}_force_N"] >= 0).all(), w      # never pulled
+        assert (sign * after[f"wall_{w}_force_N"] > 0).all(), w
+    # compression: the end walls start a gap off the body's ends; zero until they touch, then pushed outwards
+    c = thermo(b, "compression")
+    gap = c["zmin_m"].iloc[0] - c["wall_zlo_position_m"].iloc[0]
+    assert gap > 0
+    v = abs(c["wall_zlo_position_m"].iloc[-1] - c["wall_zlo_position_m"].iloc[0]) / c["time_s"].iloc[-1]
+    early, late = c[c["time_s"] < 0.9 * gap / v], c[c["time_s"] > 0.5 * c["time_s"].iloc[-1]]
+    assert len(early) >= 2
+    assert (early["wall_zhi_force_N"] == 0).all() and (early["wall_zlo_force_N"] == 0).all()
+    assert (late["wall_zhi_force_N"] > 0).all() and (late["wall_zlo_force_N"] < 0).all()
+
+
+def test_bonded_stages_match_from_the_same_compacted_state(runs, tmp_path):
+    """LAMMPS fragmentation..compression from LIGGGHTS's compaction: same bonds, same rest lengths (BPM r0 from the
+    bonding positions), so the bonded stages reproduce LIGGGHTS to round-off."""
+    a, _ = runs
+    c = tmp_path / "same"
+    c.mkdir()
+    for name in ("packing.csv", "generate.json", "inputs", "compaction"):
+        (shutil.copytree if (a / name).is_dir() else shutil.copy)(a / name, c / name)
+    (c / "scenario.toml").write_text((a / "scenario.toml").read_text().replace('name = "liggghts"', 'name = "lammps"'))
+    demspec("run", c / "scenario.toml", "-o", c, "--stages", "fragmentation,stabilisation,compression",
+            "--no-progress", check=True)
+    assert (c / "fragmentation" / "bonds.csv").read_text() == (a / "fragmentation" / "bonds.csv").read_text()
+    assert "bpm/sphere" in (c / "fragmentation" / "bonded.data").read_text()
+    for stage in ("stabilisation", "compression"):
+        ta, tc = thermo(a, stage), thermo(c, stage)
+        assert len(ta) == len(tc)
+        for col in ta.columns[1:]:
+            scale = np.abs(ta[col]).max() or 1.0
+            assert np.abs(ta[col] - tc[col]).max() <= 1e-10 * scale, (stage, col)
+    ea, ec = (json.loads((r / "summary.json").read_text())["E_macro_Pa"] for r in (a, c))
+    assert ec == pytest.approx(ea, rel=1e-8)
+
+
+def test_lammps_two_ranks_same_compaction(runs, tmp_path):
+    _, b = runs
+    run = tmp_path / "mpi"
+    demspec("run", DECKS / "tiny.toml", "--set", "engine.name=lammps", "--set", "engine.ranks=2", "-o", run,
+            "--stages", "compaction", "--no-progress", "--no-post", check=True)
+    info = json.loads((run / "compaction" / "stage.json").read_text())
+    assert info["ranks"] == 2
+    assert "2 by 1 by 1 MPI processor grid" in (run / "compaction" / "stdout.txt").read_text() or \
+        "MPI processor grid" in (run / "compaction" / "stdout.txt").read_text()
+    t1, t2 = thermo(b), thermo(run)
+    assert np.allclose(t1["ke_translational_J"], t2["ke_translational_J"], rtol=1e-6, atol=1e-12)
+
+
+def test_rest_length_contact_is_not_supported(tmp_path):
+    proc = demspec("generate", DECKS / "tiny.toml", "--set", "engine.name=lammps", "--set",
+                   "fragmentation.rest_length=contact", "-o", tmp_path / "x")
+    assert proc.returncode == 2
+    assert "fragmentation.rest_length" in proc.stderr + proc.stdout and "not supported" in proc.stderr + proc.stdout
+    assert not (tmp_path / "x").exists()
+
+
+def test_compare_writes_table_and_plots(runs, tmp_path):
+    a, b = runs
+    out = tmp_path / "cmp"
+    proc = demspec("compare", a, b, "-o", out, check=True)
+    assert proc.returncode == 0
+    table = pd.read_csv(out / "compare.csv")
+    for q in ("E_macro_Pa", "D(t) compaction", "side-wall p(t) compaction", "Z(t) compaction",
+              "KE translational compaction", "KE translational stabilisation", "stress-strain compression"):
+        assert q in set(table["quantity"]), q
+    e = table.set_index("quantity").loc["E_macro_Pa"]
+    assert abs(e["relative"]) < 0.01 and e["B_minus_A"] == pytest.approx(e["B"] - e["A"])
+    assert "| E_macro_Pa |" in (out / "compare.md").read_text()
+    curves = pd.read_csv(out / "curves.csv")
+    d = curves[curves["curve"] == "D(t) compaction"]
+    assert np.allclose(d["B_minus_A"], 0, atol=1e-12)              # the walls move identically in both engines
+    for name in ("density", "pressure", "coordination", "kinetic_energy", "stress_strain", "E"):
+        png = out / f"compare_{name}.png"
+        assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG", name
