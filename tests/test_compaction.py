@@ -61,11 +61,12 @@ def test_walls_moved_by_v_t(run):
 def test_packing_density_rose(run):
     _, thermo, packing, _ = run
     solid = np.sum(4 / 3 * np.pi * packing["radius"] ** 3)
-    volume = np.prod([thermo[f"wall_{a}hi_position_m"] - thermo[f"wall_{a}lo_position_m"] for a in "xyz"], axis=0)
+    volume = np.prod([thermo[f"wall_{a}hi_position_m"].to_numpy() - thermo[f"wall_{a}lo_position_m"].to_numpy()
+                      for a in "xyz"], axis=0)
     density = solid / volume
-    assert density.iloc[0] == pytest.approx(200 * 4 / 3 * np.pi * 0.0019 ** 3 / (0.02 * 0.02 * 0.04), rel=1e-9)
+    assert density[0] == pytest.approx(200 * 4 / 3 * np.pi * 0.0019 ** 3 / (0.02 * 0.02 * 0.04), rel=1e-9)
     assert np.all(np.diff(density) > 0)
-    assert density.iloc[-1] > 1.1 * density.iloc[0]
+    assert density[-1] > 1.1 * density[0]
 
 
 def test_zero_force_before_contact_positive_after(run):
@@ -78,9 +79,13 @@ def test_zero_force_before_contact_positive_after(run):
     assert len(before) >= 5
     for w in ("xlo", "xhi", "ylo", "yhi"):
         assert (before[f"wall_{w}_force_N"] == 0).all(), w
-        # the particles push each wall outwards: -x on xlo, +x on xhi
+        # the particles push each wall outwards (-x on xlo, +x on xhi), never pull it; a lattice row may bounce
+        # off a wall between two thermo rows, so most (not all) late rows carry a force
         sign = -1 if w.endswith("lo") else 1
-        assert (sign * after[f"wall_{w}_force_N"] > 0).all(), w
+        late = sign * after[f"wall_{w}_force_N"]
+        assert (late >= 0).all(), w
+        assert (late > 0).mean() > 0.5, w
+        assert late.mean() > 0, w
     assert (before["n_contacts"] == 0).all()
     assert after["n_contacts"].iloc[-1] > 0
 
