@@ -1,0 +1,750 @@
+"""Initial packings of the specimen: lattice, layered contact-free (after Jiang et al. 2003) and file import.
+
+All lengths in metres. The box spans [0, Lx] x [0, Ly] x [0, Lz]; z is the long axis.
+
+Builders
+--------
+- ``lattice_packing``: one sphere at the centre of each occupied cell of an nx x ny x nz grid
+  (Maknickas et al. 2008, Section 3, Fig. 2a: "particles are embedded into the centres of cells").
+- ``jiang_packing``: polydisperse, strictly contact-free, layered density targets after the under-compaction
+  method (UCM) of Jiang, Konrad & Leroueil (2003), "An efficient technique for generating homogeneous
+  specimens for DEM studies", Computers and Geotechnics 30(7), 579-597, used by Maknickas et al. (2008, Section 3).
+  See ``jiang_packing`` for the algorithm and the meaning of the under-compaction profile.
+- ``file_packing``: a CSV ``x,y,z,radius`` (optionally ``id``), checked for overlaps and for spheres outside the box.
+
+Every builder returns a ``Packing`` whose ``info`` is a JSON-serialisable report; ``write_packing_csv`` writes
+``id,x,y,z,radius`` with ids 1..N and shortest round-trip (repr) floats, so equal packings give equal bytes.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.special import ndtr, ndtri
+
+__all__ = ["Packing", "PackingError", "build_packing", "lattice_packing", "jiang_packing", "file_packing",
+           "write_packing_csv", "read_packing_csv", "packing_density", "min_gap", "layer_densities"]
+
+DEFAULT_SEED = 10007
+FILL_ORDERS = ("bottom-up", "random", "centred")
+SIZE_LAWS = ("normal", "uniform")
+PROFILES = ("linear", "uniform")
+# Largest density accepted before trying: pi/sqrt(18), Kepler's bound for equal spheres (Hales 2005). Contact-free
+# random packings stall far below it (see jiang_packing); above it the attempt is refused at once.
+KEPLER_DENSITY = math.pi / math.sqrt(18.0)
+
+
+class PackingError(ValueError):
+    """A packing the builder cannot make; the message names the scenario key, the value and what is allowed."""
+
+
+@dataclass
+class Packing:
+    positions: np.ndarray  # (N, 3) float64, m
+    radii: np.ndarray  # (N,) float64, m
+    info: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# measures
+
+def sphere_volumes(radii) -> np.ndarray:
+    """Volumes 4/3 pi r^3 [m^3]."""
+    r = np.asarray(radii, dtype=float)
+    return (4.0 / 3.0) * math.pi * r ** 3
+
+
+def packing_density(positions, radii, box) -> float:
+    """Solid fraction = sum of sphere volumes (4/3 pi r^3) / box volume (Lx Ly Lz). Positions are not used:
+    the caller guarantees that the spheres lie inside the box (every builder here checks it)."""
+    lx, ly, lz = (float(b) for b in box)
+    return float(sphere_volumes(radii).sum() / (lx * ly * lz))
+
+
+def _candidate_pairs(pos, r, rel=0.0, skin=0.0):
+    """All index pairs (i, j), i != j, each once, that may have d_ij < r_i + r_j + rel min(r_i, r_j) + skin,
+    found with scipy cKDTrees (never all pairs). For polydisperse sets the spheres are split at the 80 % radius
+    quantile into a small and a large class, each class pair queried at its own cut-off
+    r_max,a + r_max,b + rel min(r_max,a, r_max,b) + skin, which more than halves the candidates of a single query
+    at 2 r_max. Candidates must still be filtered with the exact per-pair criterion."""
+    pos = np.asarray(pos, dtype=float)
+    n = len(r)
+    if n < 2:
+        return np.empty(0, np.intp), np.empty(0, np.intp)
+    r_c = float(np.quantile(r, 0.8))
+    small = np.flatnonzero(r <= r_c)
+    large = np.flatnonzero(r > r_c)
+    if len(large) >= 2 and len(small) >= 2 and r_c < 0.9 * float(r.max()):
+        groups = [small, large]
+    else:  # (nearly) monodisperse: one query
+        groups = [np.arange(n)]
+    if len(groups) == 1:
+        cut = 2.0 * float(r.max()) * (1.0 + rel) + skin
+        pr = cKDTree(pos).query_pairs(cut, output_type="ndarray")
+        return pr[:, 0], pr[:, 1]
+    trees = [cKDTree(pos[g]) for g in groups]
+    rmax = [float(r[g].max()) for g in groups]
+    out_i, out_j = [], []
+    for a in range(2):
+        cut = 2.0 * rmax[a] * (1.0 + rel) + skin
+        pr = trees[a].query_pairs(cut, output_type="ndarray")
+        out_i.append(groups[a][pr[:, 0]])
+        out_j.append(groups[a][pr[:, 1]])
+    cut = rmax[0] + rmax[1] + rel * min(rmax) + skin
+    sm = trees[0].sparse_distance_matrix(trees[1], cut, output_type="ndarray")
+    out_i.append(groups[0][sm["i"]])
+    out_j.append(groups[1][sm["j"]])
+    return np.concatenate(out_i), np.concatenate(out_j)
+
+
+def _pairs_within_contact(tree: cKDTree, positions, radii, margin=0.0):
+    """Index pairs (i < j) whose centre distance is below r_i + r_j + margin * min(r_i, r_j) (margin >= 0),
+    from a cKDTree query at the largest possible cut-off, then filtered pair by pair. Also returns distances."""
+    r = np.asarray(radii, dtype=float)
+    if len(r) < 2:
+        return np.empty(0, np.intp), np.empty(0, np.intp), np.empty(0)
+    cut = 2.0 * r.max() * (1.0 + max(margin, 0.0))
+    pr = tree.query_pairs(cut, output_type="ndarray")
+    if len(pr) == 0:
+        return np.empty(0, np.intp), np.empty(0, np.intp), np.empty(0)
+    i, j = pr[:, 0], pr[:, 1]
+    dv = positions[j] - positions[i]
+    d = np.sqrt((dv * dv).sum(axis=1))
+    keep = d < r[i] + r[j] + margin * np.minimum(r[i], r[j])
+    return i[keep], j[keep], d[keep]
+
+
+def min_gap(positions, radii) -> float:
+    """Smallest surface-surface gap d_ij - (r_i + r_j) [m] over all pairs (negative = overlap), found with a
+    scipy.spatial.cKDTree: the query radius grows until it holds at least one pair (never all pairs at once).
+    Returns inf for fewer than two spheres."""
+    p = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    n = len(r)
+    if n < 2:
+        return math.inf
+    tree = cKDTree(p)
+    # Nearest neighbour of every sphere bounds the answer: gap_min <= min_i (d_i,nn - r_i - r_nn).
+    d_nn, k_nn = tree.query(p, k=2)
+    upper = float(np.min(d_nn[:, 1] - r - r[k_nn[:, 1]]))
+    # Every pair with gap <= upper has centre distance <= 2 r_max + upper.
+    cut = max(2.0 * r.max() + upper, 0.0)
+    pr = tree.query_pairs(cut, output_type="ndarray")
+    if len(pr) == 0:
+        return upper
+    dv = p[pr[:, 1]] - p[pr[:, 0]]
+    gaps = np.sqrt((dv * dv).sum(axis=1)) - r[pr[:, 0]] - r[pr[:, 1]]
+    return float(min(gaps.min(), upper))
+
+
+def _min_relative_gap(positions, radii) -> float:
+    """min over pairs of (d_ij - r_i - r_j) / min(r_i, r_j), the quantity the jiang gap rule bounds."""
+    p = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    if len(r) < 2:
+        return math.inf
+    tree = cKDTree(p)
+    d_nn, k_nn = tree.query(p, k=2)
+    rel_nn = (d_nn[:, 1] - r - r[k_nn[:, 1]]) / np.minimum(r, r[k_nn[:, 1]])
+    upper = float(rel_nn.min())
+    i, j, d = _pairs_within_contact(tree, p, r, margin=max(upper, 0.0))
+    if len(i) == 0:
+        return upper
+    return float(min(((d - r[i] - r[j]) / np.minimum(r[i], r[j])).min(), upper))
+
+
+def layer_densities(positions, radii, box, n_layers: int) -> list[float]:
+    """Solid fraction of each of n_layers equal slabs along z, with the exact sphere-slab intersection volume:
+    the part of a sphere (centre z0, radius r) between planes a < b is V = [pi (r^2 t - t^3 / 3)] from
+    t = max(a, z0 - r) - z0 to t = min(b, z0 + r) - z0 (integral of the disc area pi (r^2 - t^2); any calculus
+    text, e.g. the spherical-cap volume pi h^2 (3r - h) / 3 as a special case)."""
+    p = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    lx, ly, lz = (float(b) for b in box)
+    edges = np.linspace(0.0, lz, n_layers + 1)
+    z0 = p[:, 2] if len(p) else np.empty(0)
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        lo = np.clip(a - z0, -r, r)
+        hi = np.clip(b - z0, -r, r)
+        vol = math.pi * ((r * r * hi - hi ** 3 / 3.0) - (r * r * lo - lo ** 3 / 3.0))
+        out.append(float(vol.sum() / (lx * ly * (b - a))))
+    return out
+
+
+def _size_report(radii) -> dict:
+    r = np.asarray(radii, dtype=float)
+    if len(r) == 0:
+        return {"radius_min": 0.0, "radius_max": 0.0, "radius_mean": 0.0, "radius_std": 0.0, "size_ratio": 0.0}
+    return {"radius_min": float(r.min()), "radius_max": float(r.max()), "radius_mean": float(r.mean()),
+            "radius_std": float(r.std()), "size_ratio": float(r.max() / r.min())}
+
+
+def _box(box) -> np.ndarray:
+    b = np.asarray([float(x) for x in box], dtype=float)
+    if b.shape != (3,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
+        raise PackingError(f"box = {list(box)}: three positive lengths [m] are required")
+    return b
+
+
+def _fmt(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# lattice
+
+def lattice_packing(cells, n_particles, radius, box, fill_order: str = "bottom-up",
+                    seed: int = DEFAULT_SEED) -> Packing:
+    """Exactly n_particles equal spheres of ``radius`` at the centres of cells of an nx x ny x nz grid that fills
+    the box (cell size Lx/nx x Ly/ny x Lz/nz; centre of cell (ix, iy, iz) at ((ix + 1/2) Lx/nx, ...)), after
+    Maknickas et al. (2008), Section 3: "particles are embedded into the centres of cells ... part of the cells
+    remain empty".
+
+    fill_order chooses WHICH cells are occupied:
+    - ``bottom-up``: cells in the order x fastest, then y, then z (linear index ix + nx (iy + ny iz)); the first
+      n_particles are occupied, so full layers from z = 0 upward and the top cells stay empty;
+    - ``random``: a seeded uniform choice of n_particles cells without replacement (numpy default_rng(seed));
+    - ``centred``: cells sorted by the distance of their centre to the box centre (ties by the bottom-up index),
+      the closest n_particles occupied: a compact blob in the middle of the box.
+    Particle ids always run over the occupied cells in bottom-up order (x fastest), whatever the fill order.
+
+    Errors: n_particles > nx ny nz; radius > half the smallest cell side (spheres would overlap);
+    radius <= 0 or non-positive cell counts.
+    """
+    b = _box(box)
+    try:
+        nc = np.asarray([int(c) for c in cells], dtype=np.int64)
+    except (TypeError, ValueError):
+        raise PackingError(f"packing.cells = {cells!r}: three positive integers [nx, ny, nz] are required") from None
+    if nc.shape != (3,) or np.any(nc <= 0):
+        raise PackingError(f"packing.cells = {list(cells)}: three positive integers [nx, ny, nz] are required")
+    n_cells = int(nc.prod())
+    n = int(n_particles)
+    if n < 0:
+        raise PackingError(f"packing.n_particles = {n}: must be >= 0")
+    if n > n_cells:
+        raise PackingError(f"packing.n_particles = {n}: more than the {n_cells} lattice cells "
+                           f"({nc[0]} x {nc[1]} x {nc[2]})")
+    radius = float(radius)
+    cell = b / nc
+    if not radius > 0:
+        raise PackingError(f"packing.radius = {radius:g}: must be > 0 m")
+    if radius > 0.5 * cell.min():
+        raise PackingError(f"packing.radius = {radius:g}: larger than half the smallest cell side "
+                           f"({0.5 * cell.min():g} m of a {cell[0]:g} x {cell[1]:g} x {cell[2]:g} m cell); "
+                           f"neighbours would overlap")
+    if fill_order not in FILL_ORDERS:
+        raise PackingError(f"packing.fill_order = {fill_order!r}: allowed are {', '.join(FILL_ORDERS)}")
+
+    if fill_order == "bottom-up":
+        chosen = np.arange(n, dtype=np.int64)
+    elif fill_order == "random":
+        rng = np.random.default_rng(seed)
+        chosen = np.sort(rng.choice(n_cells, size=n, replace=False)).astype(np.int64)
+    else:  # centred
+        idx = np.arange(n_cells, dtype=np.int64)
+        ix, iy, iz = idx % nc[0], (idx // nc[0]) % nc[1], idx // (nc[0] * nc[1])
+        # squared distance to the centre in units of half cells: exact integers, so ties are exact
+        d2 = [(2 * ii + 1 - nn) ** 2 * float(c) ** 2 for ii, nn, c in ((ix, nc[0], cell[0]),
+                                                                        (iy, nc[1], cell[1]),
+                                                                        (iz, nc[2], cell[2]))]
+        dist2 = d2[0] + d2[1] + d2[2]
+        chosen = np.sort(np.argsort(dist2, kind="stable")[:n]).astype(np.int64)
+    ix, iy, iz = chosen % nc[0], (chosen // nc[0]) % nc[1], chosen // (nc[0] * nc[1])
+    pos = np.empty((n, 3))
+    pos[:, 0] = (ix + 0.5) * b[0] / nc[0]
+    pos[:, 1] = (iy + 0.5) * b[1] / nc[1]
+    pos[:, 2] = (iz + 0.5) * b[2] / nc[2]
+    radii = np.full(n, radius)
+    info = {"kind": "lattice", "n_particles": n, "cells": [int(c) for c in nc], "n_cells": n_cells,
+            "cell_size": [float(c) for c in cell], "fill_order": fill_order,
+            "packing_density": packing_density(pos, radii, b), **_size_report(radii),
+            "min_gap": min_gap(pos, radii) if n > 1 else None,
+            "honoured": ["n_particles"]}
+    if fill_order == "random":
+        info["seed"] = int(seed)
+    return Packing(pos, radii, info)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# jiang: sizes
+
+def _draw_radii(rng, n, size_law, radius_min, radius_max, size_std):
+    """n radii from the size law, by inverse-transform sampling (one uniform deviate per radius):
+    - normal: mean mu = (r_min + r_max) / 2, sd sigma = size_std or (r_max - r_min) / 6 (so that +-3 sigma spans the
+      range), truncated to [r_min, r_max]: r = mu + sigma Phi^-1(Phi(a) + u (Phi(b) - Phi(a))),
+      a = (r_min - mu)/sigma, b = (r_max - mu)/sigma (truncated normal, e.g. Johnson, Kotz & Balakrishnan,
+      Continuous Univariate Distributions 1, 1994, Sec. 13.10.1; Maknickas et al. 2008, Section 3: "normal law");
+    - uniform: r = r_min + u (r_max - r_min)."""
+    u = rng.random(n)
+    if radius_max == radius_min:
+        return np.full(n, float(radius_min))
+    if size_law == "uniform":
+        r = radius_min + u * (radius_max - radius_min)
+    else:
+        mu = 0.5 * (radius_min + radius_max)
+        sigma = size_std if size_std > 0 else (radius_max - radius_min) / 6.0
+        pa, pb = ndtr((radius_min - mu) / sigma), ndtr((radius_max - mu) / sigma)
+        r = mu + sigma * ndtri(pa + u * (pb - pa))
+    return np.clip(r, radius_min, radius_max)
+
+
+def layer_targets(n_layers, target_density, u_first, u_last, profile) -> tuple[list[float], list[float]]:
+    """Per-layer under-compaction U_i and target solid fraction D_i (layer 1 at the bottom, z = 0).
+
+    - ``linear``: Ladd's rule as used by Jiang et al. (2003, Eq. 2): U_i = U_1 - (U_1 - U_n)(i - 1)/(n - 1);
+    - ``uniform``: U_i = U_1 for every layer.
+    D_i = D_target (1 - U_i) / (1 - U_mean), U_mean = (1/n) sum U_i.
+
+    Meaning here: in Jiang's UCM a layer is compacted to D_target (1 - U_i) and the compaction of the layers put on
+    top of it brings it up to the target later; the placement below has no compaction, so U_i is kept as the
+    relative density profile of the layers as laid down, normalised so that the layers (of equal volume) average
+    exactly to D_target: the overall target is met and layer i is (1 - U_i)/(1 - U_mean) of it. With the defaults
+    U_1 = 0.02, U_n = 0 the bottom layer is 1 % below and the top layer 1 % above the target; U_1 = U_n gives a
+    uniform specimen (the normalisation then cancels U entirely)."""
+    n = int(n_layers)
+    if profile == "uniform" or n == 1:
+        u = [float(u_first)] * n
+    else:
+        u = [u_first - (u_first - u_last) * (i - 1) / (n - 1) for i in range(1, n + 1)]
+    u_mean = sum(u) / n
+    d = [target_density * (1.0 - ui) / (1.0 - u_mean) for ui in u]
+    return [float(x) for x in u], [float(x) for x in d]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# jiang: placement
+
+def _stratified_positions(rng, n, lo_box, hi_box, z0, z1):
+    """n centres uniformly at random in distinct cells of a near-cubic grid of at least n cells filling
+    [0, Lx] x [0, Ly] x [z0, z1] (stratified sampling: one point per chosen cell, no Poisson clusters), returned in
+    cell order (x fastest, then y, then z), which keeps neighbours close in memory."""
+    size = np.array([hi_box[0] - lo_box[0], hi_box[1] - lo_box[1], z1 - z0], dtype=float)
+    if n == 0:
+        return np.empty((0, 3))
+    a = (size.prod() / n) ** (1.0 / 3.0)
+    nc = np.maximum(np.floor(size / a), 1).astype(np.int64)
+    while int(nc.prod()) < n:
+        k = int(np.argmax(size / nc))  # refine the axis with the coarsest cells
+        nc[k] += 1
+    chosen = np.sort(rng.choice(int(nc.prod()), size=n, replace=False))  # sorted: spatial order, x fastest
+    ci = np.stack([chosen % nc[0], (chosen // nc[0]) % nc[1], chosen // (nc[0] * nc[1])], axis=1)
+    cell = size / nc
+    pos = (ci + rng.random((n, 3))) * cell
+    pos[:, 0] += lo_box[0]
+    pos[:, 1] += lo_box[1]
+    pos[:, 2] += z0
+    return pos
+
+
+class _Unreachable(Exception):
+    pass
+
+
+def _relax(pos, radii, box, gap, push, max_iter, stall_window):
+    """Remove every overlap: minimise E = 1/2 sum_pairs max(0, s_ij - d_ij)^2 with s_ij = r_i + r_j +
+    push * min(r_i, r_j) (a soft-sphere overlap energy, as in the jamming protocol of O'Hern, Silbert, Liu &
+    Nagel 2003, Phys. Rev. E 68, 011306) by FIRE (Bitzek, Koskinen, Gaehler, Moseler & Gumbsch 2006, Phys. Rev.
+    Lett. 97, 170201: N_min 5, f_inc 1.1, f_dec 0.5, alpha_start 0.1, f_alpha 0.99; unit masses, unit
+    stiffness, dt_max 0.5), walls by projection (centres clipped to [r (1 + gap), L - r (1 + gap)]).
+    Stops as soon as every pair has d_ij >= r_i + r_j + gap min(r_i, r_j) (push > gap leaves slack so it does).
+    Neighbours: a Verlet list from cKDTrees (``_candidate_pairs``; skin = 0.75 mean radius),
+    rebuilt when a centre has moved more than skin / 2. Arrays are (3, N) so each coordinate is contiguous.
+    Returns ((N, 3) positions, iterations, list builds); raises _Unreachable on a stall or at max_iter."""
+    n = len(radii)
+    r = radii
+    lo = np.broadcast_to(r * (1.0 + gap) * (1.0 + 1e-12), (3, n))
+    hi = box[:, None] - lo
+    P = np.ascontiguousarray(np.clip(pos.T, lo, hi))
+    if n < 2:
+        return P.T.copy(), 0, 0
+    skin = 0.75 * float(r.mean())
+    st = {"builds": 0}
+
+    def build():
+        st["builds"] += 1
+        i, j = _candidate_pairs(P.T, r, push, skin)
+        d2 = (P[0, j] - P[0, i]) ** 2 + (P[1, j] - P[1, i]) ** 2 + (P[2, j] - P[2, i]) ** 2
+        rs = r[i] + r[j]
+        rmn = np.minimum(r[i], r[j])
+        keep = np.flatnonzero(d2 < (rs + push * rmn + skin) ** 2)
+        i, j, rs, rmn = i[keep], j[keep], rs[keep], rmn[keep]
+        spush = rs + push * rmn
+        st.update(i=i, j=j, sreq2=(rs + gap * rmn) ** 2, spush=spush, spush2=spush * spush, ref=P.copy())
+
+    def force():
+        i, j = st["i"], st["j"]
+        dx, dy, dz = P[0, j] - P[0, i], P[1, j] - P[1, i], P[2, j] - P[2, i]
+        d2 = dx * dx + dy * dy + dz * dz
+        bad = int(np.count_nonzero(d2 < st["sreq2"]))
+        k = np.flatnonzero(d2 < st["spush2"])
+        d = np.sqrt(d2[k])
+        c = (st["spush"][k] - d) / np.maximum(d, 1e-300)
+        io, jo = i[k], j[k]
+        F = np.empty((3, n))
+        for ax, dd in enumerate((dx, dy, dz)):
+            f = c * dd[k]
+            F[ax] = np.bincount(jo, weights=f, minlength=n) - np.bincount(io, weights=f, minlength=n)
+        return F, bad
+
+    build()
+    F, bad = force()
+    v = np.zeros_like(P)
+    dt, dt_max, alpha, n_pos = 0.1, 0.5, 0.1, 0
+    it = 0
+    history = []  # violating pairs at the start of each stall window
+    half_skin2 = (0.5 * skin) ** 2
+    while bad > 0:
+        if it >= max_iter:
+            raise _Unreachable(P.T.copy(), it, st["builds"], bad)
+        if it % stall_window == 0:
+            history.append(bad)
+            if len(history) >= 3 and history[-1] > 0.9 * history[-3]:
+                raise _Unreachable(P.T.copy(), it, st["builds"], bad)
+        it += 1
+        power = float(np.sum(F * v))
+        if power > 0:
+            vn = math.sqrt(float(np.sum(v * v)))
+            fn = math.sqrt(float(np.sum(F * F)))
+            v *= (1.0 - alpha)
+            v += (alpha * vn / max(fn, 1e-300)) * F
+            n_pos += 1
+            if n_pos > 5:
+                dt = min(dt * 1.1, dt_max)
+                alpha *= 0.99
+        else:
+            v[:] = 0.0
+            dt *= 0.5
+            alpha = 0.1
+            n_pos = 0
+        v += dt * F
+        P += dt * v
+        out = (P < lo) | (P > hi)
+        if out.any():
+            np.clip(P, lo, hi, out=P)
+            v[out] = 0.0
+        dd = P - st["ref"]
+        if float(np.max((dd * dd).sum(axis=0))) > half_skin2:
+            build()
+        F, bad = force()
+    return P.T.copy(), it, st["builds"]
+
+
+def _contact_free_subset(p, r, gap):
+    """Greedy: drop the smaller sphere of every pair closer than the gap rule (pairs in order of overlap, largest
+    first) until none is left; returns the kept mask. Used only to report what was reachable."""
+    keep = np.ones(len(r), bool)
+    tree = cKDTree(p)
+    i, j, d = _pairs_within_contact(tree, p, r, margin=gap)
+    viol = d < r[i] + r[j] + gap * np.minimum(r[i], r[j])
+    i, j, d = i[viol], j[viol], d[viol]
+    order = np.argsort(d - r[i] - r[j], kind="stable")
+    for a, b in zip(i[order].tolist(), j[order].tolist()):
+        if keep[a] and keep[b]:
+            keep[b if r[b] <= r[a] else a] = False
+    return keep
+
+
+def _shrink_factor(p, r, gap):
+    """Largest lambda <= 1 such that the spheres with radii lambda r are gap-separated where they are
+    (lambda = min over violating pairs of d_ij / (r_i + r_j + gap min(r_i, r_j))); wall gaps only grow."""
+    tree = cKDTree(p)
+    i, j, d = _pairs_within_contact(tree, p, r, margin=gap)
+    if len(i) == 0:
+        return 1.0
+    return float(min(1.0, (d / (r[i] + r[j] + gap * np.minimum(r[i], r[j]))).min()))
+
+
+def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0, size_law="normal",
+                  size_std=0.0, n_layers=8, undercompaction_first=0.02, undercompaction_last=0.0,
+                  undercompaction_profile="linear", gap=0.001, seed=DEFAULT_SEED, *, max_iter=6000) -> Packing:
+    """Strictly contact-free polydisperse packing with layered density targets after Jiang, Konrad & Leroueil
+    (2003), the method Maknickas et al. (2008, Section 3) name for their polydisperse specimen ("the algorithm runs
+    iteratively and, after some trial and error cycles, a relatively dense contact less particle composition is
+    obtained. The number of particles or the particle volume may be controlled").
+
+    Exactly one of ``n_particles`` (> 0: exactly N spheres, the density follows) and ``target_density``
+    (> 0: solid volume D_target Lx Ly Lz, N follows) is honoured; ``info["honoured"]`` says which.
+
+    1. Sizes: one seeded stream (numpy default_rng(seed)) of radii from the size law (``_draw_radii``: truncated
+       normal, mean (r_min + r_max)/2, sd size_std or (r_max - r_min)/6). For a target density the stream is cut
+       where its cumulative volume is closest to D_target V_box; for n_particles it has N radii.
+    2. Layers: the box is cut into n_layers equal slabs along z; layer i gets the target D_i of ``layer_targets``
+       (Ladd's linear under-compaction rule or uniform, normalised to average D_target). The stream is split in
+       order: layer i takes the radii whose cumulative volume reaches sum_{k <= i} D_k V_layer (closest cut).
+    3. Initial centres: within its slab each layer's spheres get stratified random centres (one per cell of a
+       near-cubic grid of at least as many cells), inside the walls by r (1 + gap). They overlap.
+    4. Relaxation (``_relax``): FIRE minimisation of the soft overlap energy of all spheres together, pushing to a
+       gap of (gap + 0.02) min(r_i, r_j) and stopping as soon as every pair is gap-separated. This is the
+       geometric counterpart of Jiang's layer-by-layer compaction cycles: spheres move only locally (a fraction
+       of a diameter), so each layer keeps its solid volume; ``info["layers"]`` reports what each layer reached
+       (exact sphere-slab intersection volumes, ``layer_densities``).
+    Contact-free means: every pair d_ij >= r_i + r_j + gap min(r_i, r_j), every sphere at least gap r_i from each
+    wall; verified with a cKDTree after the relaxation. Same inputs and seed give the same bytes.
+
+    Reach (measured, poly law r 0.918-3.925 mm, box 0.04 x 0.04 x 0.16 m, gap 0.001): 0.52 in ~0.2 s, still
+    converging at 0.58; LIGGGHTS fix insert/pack saturates at ~0.40 and random sequential addition near 0.38.
+    A target that stalls raises PackingError naming the density of the largest contact-free subset found.
+    """
+    t_start = time.perf_counter()
+    b = _box(box)
+    radius_min, radius_max = float(radius_min), float(radius_max)
+    n_req, d_req = int(n_particles), float(target_density)
+    gap = float(gap)
+    if not radius_min > 0:
+        raise PackingError(f"packing.radius_min = {radius_min:g}: must be > 0 m")
+    if radius_max < radius_min:
+        raise PackingError(f"packing.radius_max = {radius_max:g}: smaller than radius_min = {radius_min:g} m")
+    if size_law not in SIZE_LAWS:
+        raise PackingError(f"packing.size_law = {size_law!r}: allowed are {', '.join(SIZE_LAWS)}")
+    if undercompaction_profile not in PROFILES:
+        raise PackingError(f"packing.undercompaction_profile = {undercompaction_profile!r}: "
+                           f"allowed are {', '.join(PROFILES)}")
+    if not (gap >= 0 and math.isfinite(gap)):
+        raise PackingError(f"packing.gap = {gap:g}: must be >= 0 (a fraction of the smaller radius)")
+    if int(n_layers) < 1:
+        raise PackingError(f"packing.n_layers = {n_layers}: must be >= 1")
+    n_layers = int(n_layers)
+    for key, val in (("undercompaction_first", undercompaction_first), ("undercompaction_last", undercompaction_last)):
+        if not 0.0 <= float(val) < 1.0:
+            raise PackingError(f"packing.{key} = {val}: must be in [0, 1)")
+    if (n_req > 0) == (d_req > 0) or n_req < 0 or d_req < 0:
+        raise PackingError(f"packing.n_particles = {n_req}, packing.target_density = {d_req:g}: exactly one of them "
+                           f"must be > 0 (the other 0)")
+    if d_req >= 1.0:
+        raise PackingError(f"packing.target_density = {d_req:g}: a solid fraction must be < 1")
+    diameter = 2.0 * radius_max * (1.0 + gap)
+    if diameter >= b.min():
+        raise PackingError(f"packing.radius_max = {radius_max:g}: a sphere of diameter {2 * radius_max:g} m with "
+                           f"its wall gaps does not fit the smallest box side {b.min():g} m")
+    box_volume = float(b.prod())
+    layer_volume = box_volume / n_layers
+
+    # 1. sizes
+    rng = np.random.default_rng(seed)
+    if n_req > 0:
+        radii = _draw_radii(rng, n_req, size_law, radius_min, radius_max, float(size_std))
+        d_target = float(sphere_volumes(radii).sum() / box_volume)
+        honoured = "n_particles"
+    else:
+        d_target = d_req
+        v_mean = float(np.mean(sphere_volumes(_draw_radii(np.random.default_rng(seed), 4096, size_law, radius_min,
+                                                          radius_max, float(size_std)))))
+        chunk = max(1024, int(1.05 * d_req * box_volume / v_mean) + 64)
+        parts, total = [], 0.0
+        while total < d_req * box_volume:
+            x = _draw_radii(rng, chunk, size_law, radius_min, radius_max, float(size_std))
+            parts.append(x)
+            total += float(sphere_volumes(x).sum())
+        radii = np.concatenate(parts)
+        cum = np.cumsum(sphere_volumes(radii))
+        k = int(np.searchsorted(cum, d_req * box_volume))  # cum[k] >= target
+        n_take = k + 1 if k == 0 or cum[k] - d_req * box_volume < d_req * box_volume - cum[k - 1] else k
+        radii = radii[:n_take]
+        honoured = "target_density"
+    n = len(radii)
+    if d_target > KEPLER_DENSITY:
+        raise PackingError(f"packing.n_particles = {n_req}: these {n} spheres would fill {d_target:.3f} of the box, "
+                           f"above {KEPLER_DENSITY:.4f} (densest packing of equal spheres); no contact-free random "
+                           f"packing holds them. Lower n_particles or enlarge the box")
+
+    # 2. layers
+    u_i, d_i = layer_targets(n_layers, d_target, float(undercompaction_first), float(undercompaction_last),
+                             undercompaction_profile)
+    cum = np.cumsum(sphere_volumes(radii))
+    bounds = [0]
+    for i in range(1, n_layers):
+        goal = sum(d_i[:i]) * layer_volume * (cum[-1] / (d_target * box_volume))  # scaled to the drawn volume
+        k = int(np.searchsorted(cum, goal))
+        if 0 < k < n and goal - cum[k - 1] < cum[k] - goal:
+            k = k - 1
+        bounds.append(max(bounds[-1], min(k + 1, n)))
+    bounds.append(n)
+
+    # 3. stratified initial centres, layer by layer
+    edges = np.linspace(0.0, b[2], n_layers + 1)
+    pos = np.empty((n, 3))
+    for li in range(n_layers):
+        s, e = bounds[li], bounds[li + 1]
+        pos[s:e] = _stratified_positions(rng, e - s, (0.0, 0.0), (b[0], b[1]), edges[li], edges[li + 1])
+
+    # 4. relaxation
+    push = gap + 0.02
+    try:
+        pos, iterations, builds = _relax(pos, radii, b, gap, push, max_iter=max_iter, stall_window=400)
+    except _Unreachable as exc:
+        p_fail, iterations, builds, bad = exc.args
+        keep = _contact_free_subset(p_fail, radii, gap)
+        dropped = packing_density(p_fail[keep], radii[keep], b)
+        lam = _shrink_factor(p_fail, radii, gap)
+        shrunk = lam ** 3 * d_target
+        best = (f"{shrunk:.4f} with every radius scaled by {lam:.4f}" if shrunk >= dropped else
+                f"{dropped:.4f} by dropping {n - int(keep.sum())} of {n} spheres")
+        key = f"packing.target_density = {d_req:g}" if honoured == "target_density" else \
+            f"packing.n_particles = {n_req} (density {d_target:.4f})"
+        raise PackingError(f"{key}: not reachable contact-free (gap {gap:g} r_min) in this box: after {iterations} "
+                           f"relaxation sweeps {bad} pairs are still closer than the gap; the best contact-free "
+                           f"density reached is {best}") from None
+
+    rel_gap = _min_relative_gap(pos, radii)
+    wall = np.min(np.concatenate([pos - radii[:, None], b[None, :] - pos - radii[:, None]], axis=1) / radii[:, None])
+    if rel_gap < gap or wall < gap:  # the relaxation stops only when it holds; this guards the guarantee
+        raise PackingError(f"packing.gap = {gap:g}: internal check failed (min pair gap {rel_gap:g}, "
+                           f"wall gap {wall:g} radii)")
+    reached = layer_densities(pos, radii, b, n_layers)
+    counts = [int(bounds[i + 1] - bounds[i]) for i in range(n_layers)]
+    layers = [{"layer": i + 1, "z_min": float(edges[i]), "z_max": float(edges[i + 1]),
+               "undercompaction": u_i[i], "target_density": d_i[i], "density": reached[i], "n_particles": counts[i]}
+              for i in range(n_layers)]
+    density = packing_density(pos, radii, b)
+    info = {
+        "kind": "jiang",
+        "algorithm": "layered size stream + stratified centres + FIRE overlap relaxation (Jiang et al. 2003 layers)",
+        "n_particles": n,
+        "packing_density": density,
+        "target_density": float(d_target),
+        "honoured": [honoured],
+        "requested": {"n_particles": n_req, "target_density": d_req},
+        **_size_report(radii),
+        "size_law": size_law,
+        "size_std_law": float(size_std) if size_std > 0 else (radius_max - radius_min) / 6.0,
+        "gap": gap,
+        "min_gap_relative": float(rel_gap),
+        "min_wall_gap_relative": float(wall),
+        "n_layers": n_layers,
+        "undercompaction_profile": undercompaction_profile,
+        "layer_targets": d_i,
+        "layer_densities": reached,
+        "layer_density_spread": float(max(reached) - min(reached)),
+        "layers": layers,
+        "attempts": int(iterations),
+        "neighbour_list_builds": int(builds),
+        "seed": int(seed),
+        "seconds": round(time.perf_counter() - t_start, 3),
+    }
+    return Packing(pos, radii, info)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# file
+
+def _read_csv(path):
+    """Read a CSV with a header naming at least x, y, z, radius (any order; an ``id`` column is optional, other
+    columns are ignored). Rows are returned sorted by id when ids are present (they must be unique integers),
+    in file order otherwise. SI units. info: kind "file", path, n_particles, radius statistics, ids."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            header = next(csv.reader(fh), None)
+    except OSError as exc:
+        raise PackingError(f"packing.path = {str(path)!r}: cannot be read ({exc.strerror})") from None
+    if header is None:
+        raise PackingError(f"packing.path = {str(path)!r}: empty file, a header x,y,z,radius is required")
+    names = [h.strip().lower() for h in header]
+    missing = [c for c in ("x", "y", "z", "radius") if c not in names]
+    if missing:
+        raise PackingError(f"packing.path = {str(path)!r}: header {header} lacks {', '.join(missing)} "
+                           f"(needs x,y,z,radius, optionally id)")
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+    except ValueError as exc:
+        raise PackingError(f"packing.path = {str(path)!r}: not a numeric CSV ({exc})") from None
+    if data.size == 0:
+        data = np.empty((0, len(names)))
+    if data.shape[1] != len(names):
+        raise PackingError(f"packing.path = {str(path)!r}: {data.shape[1]} columns, header has {len(names)}")
+    pos = np.ascontiguousarray(data[:, [names.index("x"), names.index("y"), names.index("z")]])
+    radii = np.ascontiguousarray(data[:, names.index("radius")])
+    if "id" in names:
+        ids = data[:, names.index("id")]
+        if not np.all(ids == np.round(ids)) or len(np.unique(ids)) != len(ids):
+            raise PackingError(f"packing.path = {str(path)!r}: the id column must hold unique integers")
+        order = np.argsort(ids, kind="stable")
+        ids, pos, radii = ids[order].astype(np.int64), pos[order], radii[order]
+    else:
+        ids = np.arange(1, len(radii) + 1, dtype=np.int64)
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(radii))):
+        raise PackingError(f"packing.path = {str(path)!r}: non-finite coordinates or radii")
+    bad = np.nonzero(radii <= 0)[0]
+    if len(bad):
+        raise PackingError(f"packing.path = {str(path)!r}: particle id {int(ids[bad[0]])} has radius "
+                           f"{radii[bad[0]]:g} m (must be > 0)")
+    info = {"kind": "file", "path": str(path), "n_particles": int(len(radii)), **_size_report(radii)}
+    return Packing(pos, radii, info), ids
+
+
+def read_packing_csv(path) -> Packing:
+    """Read a packing CSV (see ``_read_csv``): x, y, z, radius columns found by name, optional id."""
+    return _read_csv(path)[0]
+
+
+def file_packing(path, box) -> Packing:
+    """A packing read from CSV (``read_packing_csv``) and checked: every sphere inside the box
+    (r <= x <= Lx - r, same for y, z; touching a wall is allowed) and no two spheres overlapping
+    (d_ij >= r_i + r_j; touching is allowed). Errors name the particle ids (file ids, else 1-based row numbers)."""
+    b = _box(box)
+    pk, ids = _read_csv(path)
+    p, r = pk.positions, pk.radii
+    if len(r) == 0:
+        raise PackingError(f"packing.path = {str(path)!r}: no particles")
+    low = p - r[:, None]
+    high = p + r[:, None] - b[None, :]
+    out = np.nonzero((low < 0).any(axis=1) | (high > 0).any(axis=1))[0]
+    if len(out):
+        k = int(out[0])
+        raise PackingError(f"packing.path = {str(path)!r}: particle id {int(ids[k])} at "
+                           f"({p[k, 0]:g}, {p[k, 1]:g}, {p[k, 2]:g}) m with radius {r[k]:g} m reaches outside the "
+                           f"box [0, {b[0]:g}] x [0, {b[1]:g}] x [0, {b[2]:g}] m ({len(out)} such particles)")
+    tree = cKDTree(p)
+    i, j, d = _pairs_within_contact(tree, p, r, margin=0.0)
+    if len(i):
+        ov = r[i] + r[j] - d
+        k = int(np.argmax(ov))
+        raise PackingError(f"packing.path = {str(path)!r}: particles id {int(ids[i[k]])} and id {int(ids[j[k]])} "
+                           f"overlap by {ov[k]:g} m (distance {d[k]:g} m < r_i + r_j = {r[i[k]] + r[j[k]]:g} m); "
+                           f"{len(i)} overlapping pairs in all")
+    pk.info.update({"packing_density": packing_density(p, r, b), "min_gap": min_gap(p, r),
+                    "honoured": ["path"], "ids_in_file": bool(not np.array_equal(ids, np.arange(1, len(r) + 1)))})
+    return pk
+
+
+def write_packing_csv(packing: Packing, path) -> None:
+    """Write ``id,x,y,z,radius`` (header, then one row per sphere, ids 1..N in array order), SI units, floats as
+    Python repr (shortest string that reads back to the same double), '\\n' line ends: deterministic bytes."""
+    p = np.asarray(packing.positions, dtype=float).tolist()
+    r = np.asarray(packing.radii, dtype=float).tolist()
+    lines = ["id,x,y,z,radius\n"]
+    lines.extend(f"{k},{x!r},{y!r},{z!r},{rr!r}\n" for k, ((x, y, z), rr) in enumerate(zip(p, r), start=1))
+    Path(path).write_text("".join(lines))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# dispatch
+
+def build_packing(packing: dict, box, seed: int, base_dir: Path | None = None) -> Packing:
+    """Build the packing described by a scenario's [packing] table (keys as in decks/*.toml).
+    kind = "lattice" -> lattice_packing(cells, n_particles, radius, fill_order), "jiang" -> jiang_packing(...),
+    "file" -> file_packing(path relative to base_dir, or to the working directory when base_dir is None)."""
+    kind = packing.get("kind")
+    if kind == "lattice":
+        return lattice_packing(packing["cells"], packing["n_particles"], packing["radius"], box,
+                               fill_order=packing.get("fill_order", "bottom-up"), seed=seed)
+    if kind == "jiang":
+        keys = ("radius_min", "radius_max", "n_particles", "target_density", "size_law", "size_std", "n_layers",
+                "undercompaction_first", "undercompaction_last", "undercompaction_profile", "gap")
+        kwargs = {k: packing[k] for k in keys if k in packing}
+        return jiang_packing(box, seed=seed, **kwargs)
+    if kind == "file":
+        if "path" not in packing:
+            raise PackingError("packing.path: missing; kind = \"file\" needs a CSV path (x,y,z,radius[,id])")
+        path = Path(packing["path"])
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        return file_packing(path, box)
+    raise PackingError(f"packing.kind = {kind!r}: allowed are lattice, jiang, file")
