@@ -22,7 +22,7 @@ N = (5, 5, 8)
 
 
 def lattice_csv(path):
-    d = 2 * R
+    d = 2 * R * (1 + 1e-9)     # touching to round-off (the file importer rejects overlaps)
     gap = 0.0005
     rows = [(gap + R + i * d, gap + R + j * d, gap + R + k * d) for k in range(N[2]) for j in range(N[1])
             for i in range(N[0])]
