@@ -41,7 +41,7 @@ def poly():
 # ---------------------------------------------------------------------------------------------------------- lattice
 
 def test_lattice_mono_bottom_up_exact_n_cell_centres_and_density():
-    pk = build_packing(MONO["packing"], MONO_BOX, MONO["seed"])
+    pk = build_packing({**MONO["packing"], "fill_order": "bottom-up"}, MONO_BOX, MONO["seed"])
     assert isinstance(pk, Packing)
     assert pk.positions.shape == (3500, 3) and pk.radii.shape == (3500,)
     assert np.all(pk.radii == 0.0019)
@@ -57,6 +57,13 @@ def test_lattice_mono_bottom_up_exact_n_cell_centres_and_density():
     assert pk.info["kind"] == "lattice" and pk.info["n_particles"] == 3500
     assert pk.info["min_gap"] == pytest.approx(0.004 - 0.0038)
     assert pk.info["size_ratio"] == 1.0
+
+
+def test_lattice_mono_scenario_as_written():
+    pk = build_packing(MONO["packing"], MONO_BOX, MONO["seed"])  # whatever fill order the deck chooses
+    assert len(pk.radii) == 3500 and pk.info["fill_order"] == MONO["packing"]["fill_order"]
+    assert len(np.unique(pk.positions, axis=0)) == 3500
+    assert min_gap(pk.positions, pk.radii) >= 0.004 - 0.0038 - 1e-12
 
 
 def test_lattice_random_order_is_seeded_distinct_cells():
