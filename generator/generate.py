@@ -101,9 +101,12 @@ def generate(scenario: dict, run_dir: Path) -> dict:
                             title=f"demspec {scenario['name']} packing ({packing.info.get('kind', '')})")
         compaction_deck(scenario, classes, packing.radii, info["solid_volume_m3"], inputs / "in.compaction",
                         data_file="../inputs/packing.data", mesh_dir="../inputs/meshes")
+        # generate.json must be byte-identical for the same scenario: the generator's timing is left out of it
+        packing_info = {k: v for k, v in packing.info.items() if k != "seconds"}
         report = {"scenario": scenario["name"], "scenario_hash": scenario_hash(scenario),
-                  "packing": packing.info, "physics": info}
+                  "packing": packing_info, "physics": info}
         (tmp / "generate.json").write_text(json.dumps(report, indent=2, sort_keys=True, default=float) + "\n")
+        report = dict(report, packing=packing.info)
         run_dir.mkdir(parents=True, exist_ok=True)
         for name in GENERATED:
             target = run_dir / name
