@@ -60,7 +60,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "bounding_box": False,
         # dumps at full precision: the next stage and the geometric contact count read them (default %g is 6 digits)
         "state_columns": "id type x y z radius vx vy vz omegax omegay omegaz",
-        "state_format": '"%d %d' + " %.16g" * 10 + '"',
+        "state_format": '"%d %d' + " %.17g" * 10 + '"',
         "thermo_interval": scenario["output"]["thermo_interval"],
         "dump_interval": scenario["output"]["dump_interval"],
     }
