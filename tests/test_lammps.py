@@ -6,11 +6,13 @@ measured on this deck (docs/lammps.md):
   flight: kinetic energies agree to 1e-9 (measured: identical to the 12 printed digits);
 - the first wall contact that a thermo row catches: same step, force within 1e-3 (measured 3.4e-5: mesh wall vs
   region plane);
-- after that the compaction is chaotic: moving ONE particle of a jittered tiny packing by 1 nm changes the
-  LIGGGHTS tail-mean side-wall force by 1.7 % (LIGGGHTS against itself). So the check is on the mean |force| of
-  the four side walls over the last 20 % of the stage: 2 % (measured 0.16 %), and per wall 10 % (measured 4.7 %);
+- after that the compaction of the symmetric lattice is a knife edge: moving ONE particle by 1 nm changes the
+  LIGGGHTS tail-mean side-wall force by 60-70 % (LIGGGHTS against itself, measured). So the side-wall forces are
+  compared row by row, to 1e-3 of the largest force, over the predictability horizon that the test measures with a
+  nudged LIGGGHTS run (see test_compaction_wall_forces_agree);
 - E: 1 % (measured 5e-5). The bond networks differ (the compacted states differ); run from the SAME compacted
-  state (LIGGGHTS's) the LAMMPS bonded stages reproduce LIGGGHTS to 1e-10 (measured 2e-11) and E to 1e-8.
+  state (LIGGGHTS's) the LAMMPS stabilisation reproduces LIGGGHTS to 1e-10 (round-off) and the compression, which
+  adds the mesh-wall vs region-plane contacts, to 1e-4 (measured 6e-7), E to 1e-4.
 """
 from __future__ import annotations
 
@@ -88,15 +90,33 @@ def test_gas_phase_identical_and_first_wall_contact(runs):
         assert fb == pytest.approx(fa, rel=1e-3, abs=1e-9), w
 
 
-def test_compaction_wall_forces_agree(runs):
-    ta, tb = (thermo(r) for r in runs)
-    tail = ta["time_s"] > 0.8 * ta["time_s"].iloc[-1]
-    side = lambda t: np.mean([t[f"wall_{w}_force_N"][tail].abs().mean() for w in SIDE])  # noqa: E731
-    assert side(ta) > 1000.0                                       # a dense packing pushes the walls
-    assert side(tb) == pytest.approx(side(ta), rel=0.02)
-    for w in SIDE:
-        fa, fb = ta[f"wall_{w}_force_N"][tail].mean(), tb[f"wall_{w}_force_N"][tail].mean()
-        assert np.sign(fa) == np.sign(fb) and fb == pytest.approx(fa, rel=0.10), w
+def test_compaction_wall_forces_agree(runs, tmp_path):
+    """Side-wall forces agree over the compaction's predictability horizon, measured in the same test.
+
+    The tiny lattice is symmetric, and a symmetric lattice under six closing walls is a knife edge: moving ONE
+    particle by 1 nm changes the tail-mean side-wall force of LIGGGHTS itself by 60-70 % (measured). So the engines
+    are compared where the dynamics is still predictable: up to the first thermo row at which a 1-nm-nudged LIGGGHTS
+    run departs from the unperturbed one by more than 1e-3 of the stage's largest side-wall force. Inside that
+    horizon (which covers the first wall contacts) LAMMPS must agree with LIGGGHTS to 1e-3 as well.
+    """
+    a, b = runs
+    packing = pd.read_csv(a / "packing.csv")
+    packing.loc[0, "x"] += 1e-9
+    nudged = tmp_path / "nudged.csv"
+    packing.to_csv(nudged, index=False, float_format="%.17g")
+    c = tmp_path / "nudged"
+    demspec("run", DECKS / "tiny.toml", "-o", c, "--stages", "compaction", "--no-progress", "--no-post",
+            "--set", "packing.kind='file'", "--set", f"packing.path='{nudged}'", check=True)
+    ta, tb, tc = (thermo(r) for r in (a, b, c))
+    cols = [f"wall_{w}_force_N" for w in SIDE]
+    scale = ta[cols].abs().to_numpy().max()
+    assert scale > 1000.0                                           # a dense packing pushes the walls
+    chaos = np.abs(tc[cols].to_numpy() - ta[cols].to_numpy()).max(axis=1) / scale
+    horizon = int(np.argmax(chaos > 1e-3)) if (chaos > 1e-3).any() else len(ta)
+    touched = np.flatnonzero((ta[cols] != 0).any(axis=1).to_numpy()[:horizon])
+    assert len(touched) >= 1, "the horizon must include a wall contact"
+    engines = np.abs(tb[cols].to_numpy() - ta[cols].to_numpy()).max(axis=1) / scale
+    assert engines[:horizon].max() < 1e-3, (horizon, engines[:horizon].max())
 
 
 def test_youngs_modulus_agrees(runs):
@@ -144,14 +164,16 @@ def test_bonded_stages_match_from_the_same_compacted_state(runs, tmp_path):
             "--no-progress", check=True)
     assert (c / "fragmentation" / "bonds.csv").read_text() == (a / "fragmentation" / "bonds.csv").read_text()
     assert "bpm/sphere" in (c / "fragmentation" / "bonded.data").read_text()
-    for stage in ("stabilisation", "compression"):
+    # stabilisation has no walls: round-off only (1e-10). Compression adds the end-wall contacts, where a mesh wall
+    # and a region plane differ by ~3e-5 at first touch (see the compaction test): 1e-4 of each column's scale.
+    for stage, tol in (("stabilisation", 1e-10), ("compression", 1e-4)):
         ta, tc = thermo(a, stage), thermo(c, stage)
         assert len(ta) == len(tc)
         for col in ta.columns[1:]:
             scale = np.abs(ta[col]).max() or 1.0
-            assert np.abs(ta[col] - tc[col]).max() <= 1e-10 * scale, (stage, col)
+            assert np.abs(ta[col] - tc[col]).max() <= tol * scale, (stage, col)
     ea, ec = (json.loads((r / "summary.json").read_text())["E_macro_Pa"] for r in (a, c))
-    assert ec == pytest.approx(ea, rel=1e-8)
+    assert ec == pytest.approx(ea, rel=1e-4)
 
 
 def test_lammps_two_ranks_same_compaction(runs, tmp_path):
