@@ -177,3 +177,29 @@ def test_two_mpi_ranks_agree_with_one(full_run, tmp_path):
         # so compare the forces to 2 % of the largest wall force of the stage
         assert np.max(np.abs(a[walls].to_numpy() - b[walls].to_numpy())) < 0.02 * scale, stage
     assert json.loads((two / "compaction" / "stage.json").read_text())["ranks"] == 2
+
+
+def test_contacts_kept_after_bonding(tmp_path, liggghts):
+    """fragmentation.contacts = "keep": no exclusion, the Hooke contacts act on top of the bonds."""
+    run_dir = tmp_path / "keep"
+    demspec("run", DECKS / "tiny.toml", "-o", run_dir, "--set", "fragmentation.contacts='keep'", "--no-progress",
+            "--no-post", check=True)
+    deck = (run_dir / "stabilisation" / "in.stabilisation").read_text()
+    assert "exclude molecule" not in deck
+    thermo = pd.read_csv(run_dir / "stabilisation" / "thermo.csv")
+    assert thermo["n_contacts"].iloc[0] > 0           # the compacted contacts are still there
+
+
+def test_make_specimen_tiny_under_a_minute(liggghts):
+    """`make specimen-tiny` (README quick start): the whole tiny specimen with postprocessing, < 60 s."""
+    start = time.monotonic()
+    proc = subprocess.run(["make", "specimen-tiny", "VENV=" + str(DEMSPEC.parent.parent)], cwd=DECKS.parent,
+                          capture_output=True, text=True, timeout=300)
+    elapsed = time.monotonic() - start
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert elapsed < 60, elapsed
+    run_dir = DECKS.parent / "runs" / "tiny"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["n_particles"] == 200 and summary["E_macro_Pa"] > 0
+    for name in ("report.md", "report.html", "plots/fig4_compaction.png", "plots/fig10_compression.png"):
+        assert (run_dir / name).stat().st_size > 0, name
