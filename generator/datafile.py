@@ -1,6 +1,12 @@
 """Engine data files (LAMMPS/LIGGGHTS `read_data` format), atoms and optional bonds. SI units.
 
 The atom type of a particle is its size class (generator.physics.size_classes); the last type is the walls'.
+Floats are written with 17 significant digits, so a file read back reproduces the state exactly.
+
+    write_granular_data   LIGGGHTS/LAMMPS `atom_style granular`/`sphere`, no bonds (compaction)
+    write_bonded_data     LIGGGHTS `hybrid granular molecular` + harmonic bonds (bonded stages)
+    write_bpm_data        LAMMPS `bpm/sphere` + bpm/spring bonds (bonded stages of the LAMMPS backend)
+    write_specimen_data   the bonded file for the scenario's engine
 """
 from __future__ import annotations
 
@@ -9,23 +15,39 @@ from pathlib import Path
 import numpy as np
 
 
+def _g(v) -> str:
+    return f"{float(v):.17g}"
+
+
+def _header(title: str, counts: list[str], box_lo, box_hi) -> list[str]:
+    lines = [f"# {title}", ""] + counts + [""]
+    lines += [f"{_g(lo)} {_g(hi)} {axis}lo {axis}hi" for axis, lo, hi in zip("xyz", box_lo, box_hi)]
+    return lines
+
+
+def _velocity_lines(velocities) -> list[str]:
+    """Velocities section: `id vx vy vz omegax omegay omegaz`."""
+    if velocities is None:
+        return []
+    return ["", "Velocities", ""] + [f"{i + 1} " + " ".join(_g(c) for c in v[:6])
+                                     for i, v in enumerate(np.asarray(velocities, float))]
+
+
+def _bond_lines(pairs, bond_types) -> list[str]:
+    if not len(pairs):
+        return []
+    return ["", "Bonds", ""] + [f"{b + 1} {int(t)} {i + 1} {j + 1}" for b, ((i, j), t) in enumerate(zip(pairs, bond_types))]
+
+
 def write_granular_data(path: Path, positions, radii, types, density: float, box_lo, box_hi, n_types: int,
                         title: str = "demspec packing", velocities=None) -> None:
     """`atom_style granular` data file: Atoms lines `id type diameter density x y z` (LIGGGHTS order)."""
-    positions = np.asarray(positions, float)
-    radii = np.asarray(radii, float)
-    n = len(radii)
-    lines = [f"# {title}", "", f"{n} atoms", f"{n_types} atom types", ""]
-    for axis, lo, hi in zip("xyz", box_lo, box_hi):
-        lines.append(f"{lo:.17g} {hi:.17g} {axis}lo {axis}hi")
+    positions, radii = np.asarray(positions, float), np.asarray(radii, float)
+    lines = _header(title, [f"{len(radii)} atoms", f"{n_types} atom types"], box_lo, box_hi)
     lines += ["", "Atoms", ""]
-    for i in range(n):
-        x, y, z = positions[i]
-        lines.append(f"{i + 1} {int(types[i])} {2 * radii[i]:.17g} {density:.17g} {x:.17g} {y:.17g} {z:.17g}")
-    if velocities is not None:
-        lines += ["", "Velocities", ""]
-        for i, v in enumerate(np.asarray(velocities, float)):
-            lines.append(f"{i + 1} {v[0]:.17g} {v[1]:.17g} {v[2]:.17g} {v[3]:.17g} {v[4]:.17g} {v[5]:.17g}")
+    lines += [f"{i + 1} {int(t)} {_g(2 * r)} {_g(density)} {_g(x[0])} {_g(x[1])} {_g(x[2])}"
+              for i, (x, r, t) in enumerate(zip(positions, radii, types))]
+    lines += _velocity_lines(velocities)
     Path(path).write_text("\n".join(lines) + "\n")
 
 
@@ -37,32 +59,19 @@ def write_bonded_data(path: Path, positions, radii, types, density: float, box_l
     Atoms lines: `id type x y z diameter density molecule` (the hybrid style's order, checked in LIGGGHTS 3.8.0).
     Bond Coeffs: `type K r0` with K = k_n/2 (harmonic energy K (r - r0)^2). All particles share one molecule id, so
     `neigh_modify exclude molecule all` can switch off the contacts inside the body.
-    Velocities lines: `id vx vy vz omegax omegay omegaz`.
     """
-    positions = np.asarray(positions, float)
-    radii = np.asarray(radii, float)
+    positions, radii = np.asarray(positions, float), np.asarray(radii, float)
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    n, m = len(radii), len(pairs)
-    lines = [f"# {title}", "", f"{n} atoms", f"{m} bonds", f"{n_types} atom types", f"{max(m, 1)} bond types", ""]
-    for axis, lo, hi in zip("xyz", box_lo, box_hi):
-        lines.append(f"{lo:.17g} {hi:.17g} {axis}lo {axis}hi")
+    m = len(pairs)
+    lines = _header(title, [f"{len(radii)} atoms", f"{m} bonds", f"{n_types} atom types", f"{max(m, 1)} bond types"],
+                    box_lo, box_hi)
     lines += ["", "Atoms", ""]
-    for i in range(n):
-        x, y, z = positions[i]
-        lines.append(f"{i + 1} {int(types[i])} {x:.17g} {y:.17g} {z:.17g} {2 * radii[i]:.17g} {density:.17g} {molecule}")
-    if velocities is not None:
-        lines += ["", "Velocities", ""]
-        for i, v in enumerate(np.asarray(velocities, float)):
-            lines.append(f"{i + 1} {v[0]:.17g} {v[1]:.17g} {v[2]:.17g} {v[3]:.17g} {v[4]:.17g} {v[5]:.17g}")
+    lines += [f"{i + 1} {int(t)} {_g(x[0])} {_g(x[1])} {_g(x[2])} {_g(2 * r)} {_g(density)} {molecule}"
+              for i, (x, r, t) in enumerate(zip(positions, radii, types))]
+    lines += _velocity_lines(velocities)
     lines += ["", "Bond Coeffs", ""]
-    if m == 0:
-        lines.append("1 0 1")
-    for b in range(m):
-        lines.append(f"{b + 1} {harmonic_k[b]:.17g} {rest_length[b]:.17g}")
-    if m:
-        lines += ["", "Bonds", ""]
-        for b in range(m):
-            lines.append(f"{b + 1} {b + 1} {pairs[b, 0] + 1} {pairs[b, 1] + 1}")
+    lines += [f"{b + 1} {_g(k)} {_g(r0)}" for b, (k, r0) in enumerate(zip(harmonic_k, rest_length))] or ["1 0 1"]
+    lines += _bond_lines(pairs, np.arange(1, m + 1))
     Path(path).write_text("\n".join(lines) + "\n")
 
 
@@ -77,35 +86,37 @@ def write_bpm_data(path: Path, positions, radii, types, density: float, box_lo, 
     the LIGGGHTS decks). There is no rest length: BPM stores the distance at the first force computation (the decks
     make that the bonding state). critical_strain only matters with `break yes` (the decks use `break no`).
     All particles share one molecule id (`neigh_modify exclude molecule/intra all` switches off contacts inside
-    the body). Velocities lines: `id vx vy vz omegax omegay omegaz`.
+    the body).
     A BPM bond_style can only be defined once the box exists, i.e. after read_data, so the decks read this file
     with `nocoeff` and `include` the same coefficients from `<path>.coeff` (bond_coeff lines, written here too).
     """
-    positions = np.asarray(positions, float)
-    radii = np.asarray(radii, float)
+    positions, radii = np.asarray(positions, float), np.asarray(radii, float)
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     stiffness = np.asarray(stiffness, float).reshape(-1)
-    n, m = len(radii), len(pairs)
+    m = len(pairs)
     values, bond_type = np.unique(stiffness, return_inverse=True) if m else (np.array([0.0]), np.array([], int))
-    lines = [f"# {title}", "", f"{n} atoms", f"{m} bonds", f"{n_types} atom types", f"{len(values)} bond types", ""]
-    for axis, lo, hi in zip("xyz", box_lo, box_hi):
-        lines.append(f"{lo:.17g} {hi:.17g} {axis}lo {axis}hi")
+    lines = _header(title, [f"{len(radii)} atoms", f"{m} bonds", f"{n_types} atom types", f"{len(values)} bond types"],
+                    box_lo, box_hi)
     lines += ["", "Atoms # bpm/sphere", ""]
-    for i in range(n):
-        x, y, z = positions[i]
-        lines.append(f"{i + 1} {int(types[i])} {molecule} {2 * radii[i]:.17g} {density:.17g} {x:.17g} {y:.17g} {z:.17g}")
-    if velocities is not None:
-        lines += ["", "Velocities", ""]
-        for i, v in enumerate(np.asarray(velocities, float)):
-            lines.append(f"{i + 1} {v[0]:.17g} {v[1]:.17g} {v[2]:.17g} {v[3]:.17g} {v[4]:.17g} {v[5]:.17g}")
+    lines += [f"{i + 1} {int(t)} {molecule} {_g(2 * r)} {_g(density)} {_g(x[0])} {_g(x[1])} {_g(x[2])}"
+              for i, (x, r, t) in enumerate(zip(positions, radii, types))]
+    lines += _velocity_lines(velocities)
     lines += ["", "Bond Coeffs # bpm/spring", ""]
-    for t, k in enumerate(values):
-        lines.append(f"{t + 1} {k:.17g} {critical_strain:.17g} 0")
-    if m:
-        lines += ["", "Bonds", ""]
-        for b in range(m):
-            lines.append(f"{b + 1} {int(bond_type[b]) + 1} {pairs[b, 0] + 1} {pairs[b, 1] + 1}")
+    lines += [f"{t + 1} {_g(k)} {_g(critical_strain)} 0" for t, k in enumerate(values)]
+    lines += _bond_lines(pairs, np.asarray(bond_type, int) + 1)
     Path(path).write_text("\n".join(lines) + "\n")
     coeffs = [f"# bond_style bpm/spring coefficients of {Path(path).name}: type k critical_strain gamma"]
-    coeffs += [f"bond_coeff {t + 1} {k:.17g} {critical_strain:.17g} 0" for t, k in enumerate(values)]
+    coeffs += [f"bond_coeff {t + 1} {_g(k)} {_g(critical_strain)} 0" for t, k in enumerate(values)]
     Path(f"{path}.coeff").write_text("\n".join(coeffs) + "\n")
+
+
+def write_specimen_data(engine: str, path: Path, positions, radii, types, density: float, box_lo, box_hi,
+                        n_types: int, pairs, stiffness, rest_length, velocities=None, title: str = "") -> None:
+    """The bonded specimen's data file for `engine`: LIGGGHTS harmonic bonds (K = k_n/2, r0 per bond) or LAMMPS
+    BPM springs (k = k_n; BPM takes r0 from the state of its first force computation, which the decks arrange)."""
+    if engine == "lammps":
+        write_bpm_data(path, positions, radii, types, density, box_lo, box_hi, n_types, pairs, stiffness,
+                       velocities=velocities, title=title)
+    else:
+        write_bonded_data(path, positions, radii, types, density, box_lo, box_hi, n_types, pairs,
+                          np.asarray(stiffness, float) / 2.0, rest_length, velocities=velocities, title=title)

@@ -204,7 +204,7 @@ def fragmentation(ctx: RunContext) -> dict:
     fragmentation.json (coordination number before and after bonding, bonds per particle, longest bond).
     """
     from generator.bonds import bond_report, build_bonds, write_bonds_csv
-    from generator.datafile import write_bonded_data, write_bpm_data
+    from generator.datafile import write_specimen_data
     from generator.generate import box_bounds
 
     compaction_dir = ctx.stage_dir("compaction")
@@ -228,14 +228,10 @@ def fragmentation(ctx: RunContext) -> dict:
     classes = _classes(ctx, radii)
     velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
     lo, hi = box_bounds(ctx.scenario)
-    title = f"demspec {ctx.scenario['name']} bonded specimen (alpha {f['overlap_factor_alpha']})"
-    if ctx.scenario["engine"]["name"] == "lammps":      # BPM: rest length = the bonding state of these positions
-        write_bpm_data(partial / "bonded.data", positions, radii, classes.assign(radii), m["density"], lo, hi,
-                       classes.count + 1, bonds.pairs, bonds.stiffness, velocities=velocities, title=title)
-    else:
-        write_bonded_data(partial / "bonded.data", positions, radii, classes.assign(radii), m["density"], lo, hi,
-                          classes.count + 1, bonds.pairs, bonds.harmonic_K, bonds.rest_length, velocities=velocities,
-                          title=title)
+    write_specimen_data(ctx.scenario["engine"]["name"], partial / "bonded.data", positions, radii,
+                        classes.assign(radii), m["density"], lo, hi, classes.count + 1, bonds.pairs, bonds.stiffness,
+                        bonds.rest_length, velocities=velocities,
+                        title=f"demspec {ctx.scenario['name']} bonded specimen (alpha {f['overlap_factor_alpha']})")
     write_bonds_csv(bonds, partial / "bonds.csv")
     (partial / "fragmentation.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     ctx.log(f"fragmentation: {report['n_bonds']} bonds, Z {report['z_before']:.3f} -> {report['z_after']:.3f}, "
@@ -275,7 +271,7 @@ def stabilisation(ctx: RunContext) -> dict:
 
 def compression(ctx: RunContext) -> dict:
     """Uniaxial compression of the stabilised body between two end walls (Section 4.3)."""
-    from generator.datafile import write_bonded_data, write_bpm_data
+    from generator.datafile import write_specimen_data
     from generator.decks import compression_deck
     from generator.generate import box_bounds
 
@@ -298,19 +294,15 @@ def compression(ctx: RunContext) -> dict:
         velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
         lo, hi = box_bounds(ctx.scenario)
         pairs = bonds[["i_id", "j_id"]].to_numpy() - 1
+        write_specimen_data(ctx.scenario["engine"]["name"], partial / "specimen.data", positions, radii,
+                            classes.assign(radii), m["density"], lo, hi, classes.count + 1, pairs,
+                            bonds["stiffness_N_per_m"].to_numpy(), bonds["rest_length_m"].to_numpy(),
+                            velocities=velocities, title=f"demspec {ctx.scenario['name']} stabilised specimen")
         rest_state = None
         if ctx.scenario["engine"]["name"] == "lammps":
             # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
-            write_bpm_data(partial / "specimen.data", positions, radii, classes.assign(radii), m["density"], lo, hi,
-                           classes.count + 1, pairs, bonds["stiffness_N_per_m"].to_numpy(), velocities=velocities,
-                           title=f"demspec {ctx.scenario['name']} stabilised specimen")
             rest_state = {"dump": "../compaction/final.dump",
                           "step": int(final_state(ctx.stage_dir("compaction")).timestep)}
-        else:
-            write_bonded_data(partial / "specimen.data", positions, radii, classes.assign(radii), m["density"], lo,
-                              hi, classes.count + 1, pairs, bonds["harmonic_K_N_per_m"].to_numpy(),
-                              bonds["rest_length_m"].to_numpy(), velocities=velocities,
-                              title=f"demspec {ctx.scenario['name']} stabilised specimen")
         body_lo = (positions - radii[:, None]).min(axis=0)
         body_hi = (positions + radii[:, None]).max(axis=0)
         n_bonds, longest = _bonded_inputs(ctx)
