@@ -236,15 +236,9 @@ def apply_profile(scenario: dict, profile: dict) -> dict:
 
 
 def launcher_command(launcher: str, args: str = "") -> str:
-    """engine.mpi_launcher for a profile launcher.
-
-    runner.engine.engine_command appends `-np <ranks>` to the launcher. mpirun takes that; srun does not (its option
-    is -n/--ntasks), so for srun the launcher is a small shell adaptor: engine_command's
-    `sh -c '...' srun -np N liggghts -in deck` runs `srun --ntasks=N liggghts -in deck`.
-    """
+    """engine.mpi_launcher for a profile launcher (runner.engine.engine_command appends `-n <ranks>`, which
+    mpirun, mpiexec and srun all take)."""
     extra = f" {args.strip()}" if args.strip() else ""
-    if launcher == "srun":
-        return f"sh -c 'n=$2; shift 2; exec srun{extra} --ntasks=$n \"$@\"' srun"
     return f"{launcher}{extra}"
 
 
