@@ -103,6 +103,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "contacts": Key("str", "exclude", choices=("exclude", "keep")),
         "bond_damping": Key("str", "viscous", choices=("viscous", "none")),
         "bond_damping_rate": Key("float", 0.0, **NONNEG),
+        "remove_rigid_motion": Key("str", "yes", choices=("yes", "no")),
         "stabilisation_time": Key("float", 0.06, **NONNEG),
         "trajectory_particles": Key("int", 100, **NONNEG),
     },
