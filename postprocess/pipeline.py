@@ -263,14 +263,14 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     d = dirs["stabilisation"]
     if d is not None and (d / "thermo.csv").exists():
         th = read_thermo(d / "thermo.csv")
-        box = None
-        if comp_thermo is not None:
-            box = metrics.compacted_box(comp_thermo)
-            if len(box) < 6:
-                box = None
-        stab = metrics.stabilisation_table(th, box, source=str(d / "thermo.csv"))
-        s["distortion_reference"] = ("final compaction wall positions" if box is not None
-                                     else "body bounding box at the start of stabilisation")
+        # the reference shape is the compacted body as it is released (its bounding box at the first row): the
+        # final wall positions would add the particle-wall overlaps of the compaction (0.2 mm at 100 MPa) to it
+        stab = metrics.stabilisation_table(th, None, source=str(d / "thermo.csv"))
+        s["distortion_reference"] = "body bounding box at the start of stabilisation (the compacted body)"
+        if comp_thermo is not None and len(metrics.compacted_box(comp_thermo)) == 6:
+            walls = metrics.stabilisation_table(th, metrics.compacted_box(comp_thermo), source=str(d / "thermo.csv"))
+            if "distortion_percent" in walls:
+                s["distortion_vs_compaction_walls_percent"] = float(walls["distortion_percent"].iloc[-1])
         art["metrics"].append(_write_csv(stab, mdir / "stabilisation.csv"))
         for c, k in (("ke_translational_J", "ke_translational_final_J"), ("ke_rotational_J", "ke_rotational_final_J")):
             if c in stab:
