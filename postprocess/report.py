@@ -40,7 +40,7 @@ ROWS = [
      "ours with p in Pa; delta^2 of Eq. 18 has the unit of p"),
     ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
     ("Z_after_bonding", "Z after bonding (alpha = 1.4)", "1", 1, ""),
-    ("distortion_percent", "final shape distortion", "%", 1, "largest face deviation, % of box length"),
+    ("distortion_percent", "final shape distortion", "%", 1, "largest face deviation from the compacted body, % of its length"),
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
