@@ -123,7 +123,8 @@ def test_kill_9_of_the_engine_loses_no_completed_stage(tmp_path, liggghts):
     while time.monotonic() < deadline and not (run_dir / "stabilisation.partial" / "log.liggghts").exists():
         time.sleep(0.1)
     time.sleep(1.0)
-    pids = subprocess.run(["pgrep", "-f", "-x", "liggghts -in in.stabilisation"], capture_output=True, text=True)
+    # only this run's engine: a child of the demspec process (stdbuf execs the engine in place)
+    pids = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "in.stabilisation"], capture_output=True, text=True)
     pids = [int(p) for p in pids.stdout.split()]
     assert pids, "the stabilisation engine was not found running"
     for pid in pids:
