@@ -301,15 +301,21 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
         raise ScenarioError("timestep.dt", s["timestep"]["dt"], f"must be <= the critical step {dt_crit:.3g} s")
 
 
+def read_toml(path: str | Path, what: str) -> dict:
+    """A TOML file as a dict; a missing or invalid file is a ScenarioError naming `what` (e.g. "scenario")."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(what, str(path), "no such file")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(what, str(path), f"is not valid TOML ({exc})") from None
+
+
 def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> dict:
     """Read a scenario TOML file, apply `section.key=value` overrides and validate."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError("scenario", str(path), "no such file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("scenario", str(path), f"is not valid TOML ({exc})") from None
+    raw = read_toml(path, "scenario")
     for text in overrides:
         _apply_override(raw, *parse_override(text))
     return validate(raw, base_dir=path.parent)

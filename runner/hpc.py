@@ -35,7 +35,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from generator.scenario import ScenarioError, dumps_scenario, validate
+from generator.scenario import ScenarioError, dumps_scenario, read_toml, validate
 from runner.stages import StageError
 
 JOB_STAGES = ("compaction", "fragmentation", "stabilisation", "compression", "post")
@@ -208,13 +208,7 @@ def load_profile(path: Path | None) -> dict:
         profile["path"] = None
         return profile
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError("--profile", str(path), "no such file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("--profile", str(path), f"is not valid TOML ({exc})") from None
-    profile = validate_profile(raw, str(path))
+    profile = validate_profile(read_toml(path, "--profile"), str(path))
     profile["path"] = str(path.resolve())
     profile["estimate"]["measured_runs"] = [str((path.parent / p).resolve()) if not Path(p).is_absolute() else p
                                             for p in profile["estimate"]["measured_runs"]]
