@@ -15,9 +15,13 @@ from generator.render import render_to
 from generator.scenario import scenario_hash
 from generator.walls import WALLS, inward_direction, wall_axis
 
-WALL_COLUMNS = lambda names: [c for w in names for c in (f"wall_{w}_position_m", f"wall_{w}_force_N")]  # noqa: E731
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
+
+
+def wall_columns(names) -> list[str]:
+    """thermo.csv columns of the walls `names`: wall_<w>_position_m, wall_<w>_force_N."""
+    return [c for w in names for c in (f"wall_{w}_position_m", f"wall_{w}_force_N")]
 
 
 def _pair_table(n_types: int, particle_value: float, wall_value: float) -> list[list[float]]:
@@ -101,7 +105,7 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
         "stop": c["stop"],
         "target_pressure": c["target_pressure"],
         "stop_description": stop_description,
-        "thermo_columns": BASE_COLUMNS + WALL_COLUMNS(WALLS),
+        "thermo_columns": BASE_COLUMNS + wall_columns(WALLS),
     })
     render_to(deck_path, scenario["engine"]["name"], "compaction.in.j2", ctx)
     return ctx
@@ -196,7 +200,7 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         "wall_gap": gap,
         "specimen_length": length,
         "rest_state": rest_state,
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + WALL_COLUMNS(("zlo", "zhi")) + BBOX_COLUMNS,
+        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(("zlo", "zhi")) + BBOX_COLUMNS,
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
     return ctx

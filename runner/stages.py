@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import pandas as pd
 
 from runner.engine import EngineError, engine_version, run_engine
 from runner.thermo import write_thermo_csv
@@ -177,7 +178,7 @@ def _classes(ctx: RunContext, radii):
 
 def compaction(ctx: RunContext) -> dict:
     """Triaxial compaction: the deck rendered by `demspec generate` (RUN_DIR/inputs/in.compaction)."""
-    from generator.decks import BASE_COLUMNS, WALL_COLUMNS
+    from generator.decks import BASE_COLUMNS, wall_columns
     from generator.walls import WALLS
 
     inputs = ctx.run_dir / "inputs"
@@ -192,7 +193,7 @@ def compaction(ctx: RunContext) -> dict:
         physics = json.loads((ctx.run_dir / "generate.json").read_text())["physics"]
         (partial / "in.compaction").write_text(deck.read_text())
         return {"steps": physics["stage_steps"]["compaction"], "n_particles": physics["n_particles"],
-                "dt": physics["dt_s"], "thermo_columns": BASE_COLUMNS + WALL_COLUMNS(WALLS)}
+                "dt": physics["dt_s"], "thermo_columns": BASE_COLUMNS + wall_columns(WALLS)}
 
     return engine_stage(ctx, "compaction", render, inputs_hash)
 
@@ -219,7 +220,6 @@ def fragmentation(ctx: RunContext) -> dict:
     f, m = ctx.scenario["fragmentation"], ctx.scenario["material"]
     bonds = build_bonds(positions, radii, f["overlap_factor_alpha"], m["youngs_modulus"], m["poisson_ratio"],
                         rest_length=f["rest_length"])
-    import pandas as pd
     thermo = pd.read_csv(compaction_dir / "thermo.csv")
     n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
     report = bond_report(bonds, positions, radii, n_contacts_before)
@@ -258,7 +258,7 @@ def stabilisation(ctx: RunContext) -> dict:
                             + scenario_part(ctx, "fragmentation", "material", "timestep", "output", "gravity", ""))
     if is_done(ctx, "stabilisation", inputs_hash):
         return {"skipped": True}
-    radii = pd_read_packing_radii(ctx)
+    radii = packing_radii(ctx)
 
     def render(partial: Path) -> dict:
         n_bonds, longest = _bonded_inputs(ctx)
@@ -284,8 +284,6 @@ def compression(ctx: RunContext) -> dict:
         return {"skipped": True}
 
     def render(partial: Path) -> dict:
-        import pandas as pd
-
         frame = final_state(stab)
         positions, radii = frame.positions(), frame["radius"]
         bonds = pd.read_csv(frag / "bonds.csv")
@@ -312,9 +310,8 @@ def compression(ctx: RunContext) -> dict:
     return engine_stage(ctx, "compression", render, inputs_hash)
 
 
-def pd_read_packing_radii(ctx: RunContext) -> np.ndarray:
-    import pandas as pd
-
+def packing_radii(ctx: RunContext) -> np.ndarray:
+    """Radii of the generated packing (RUN_DIR/packing.csv), by atom id."""
     return pd.read_csv(ctx.run_dir / "packing.csv")["radius"].to_numpy()
 
 
