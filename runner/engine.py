@@ -124,8 +124,10 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
                                            "[{elapsed}<{remaining}, {rate_fmt}]")
     error_line = None
     last_step = 0
-    with open(stdout_path, "w") as out:
+    with open(stdout_path, "w", encoding="utf-8") as out:
+        # errors="replace": an aborting engine can print stray non-UTF-8 bytes (seen with LIGGGHTS ERROR output)
         proc = subprocess.Popen(command, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                encoding="utf-8", errors="replace",
                                 bufsize=1, start_new_session=False, env=engine_env(engine))
         try:
             for line in proc.stdout:

@@ -238,39 +238,12 @@ def launcher_command(launcher: str, args: str = "") -> str:
 
 # ---- which stages are done (the same markers and input hashes as runner.stages) ------------------------------------
 
-class _Probe(Exception):
-    def __init__(self, inputs_hash: str | None):
-        self.inputs_hash = inputs_hash
-
-
 def stage_inputs_hash(run_dir: Path, scenario: dict, stage: str) -> str | None:
-    """The inputs hash that runner.stages computes for `stage` (None when its inputs do not exist yet).
-
-    Every stage function computes its inputs hash and calls runner.stages.is_done(ctx, stage, hash) before it does
-    any work; the probe replaces is_done for the call and stops the stage right there, so the hash is the stage's
-    own (no copy of its formula here that could drift) and nothing is run or written.
-    """
+    """The inputs hash that runner.stages checks for `stage` (None when its inputs do not exist yet)."""
     from runner import stages
 
     ctx = stages.RunContext(run_dir=Path(run_dir), scenario=scenario, progress=False, log=lambda _: None)
-
-    def probe(_ctx, _stage, inputs_hash):
-        raise _Probe(inputs_hash)
-
-    def guard(_ctx, _stage):               # a stage that starts work before checking its marker: do not run it
-        raise _Probe(None)
-
-    real_is_done, real_begin = stages.is_done, stages.begin
-    stages.is_done, stages.begin = probe, guard
-    try:
-        stages.STAGE_FUNCTIONS[stage](ctx)
-    except _Probe as p:
-        return p.inputs_hash
-    except (stages.StageError, OSError, KeyError, ValueError):
-        return None          # an input is missing or unreadable: the stage cannot be done
-    finally:
-        stages.is_done, stages.begin = real_is_done, real_begin
-    raise stages.StageError(f"{stage}: did not check its completion marker before running (runner.hpc probe)")
+    return stages.inputs_hash(ctx, stage)
 
 
 def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:

@@ -174,6 +174,52 @@ def _classes(ctx: RunContext, radii):
     return physics.classes_for_radii(radii, ctx.scenario["timestep"]["size_class_tolerance"])
 
 
+# ---- what each stage depends on: the hash that decides whether a completed stage can be reused ------------------
+
+def compaction_inputs(ctx: RunContext) -> str:
+    """The rendered deck (comments aside), the data file and the wall meshes."""
+    inputs = ctx.run_dir / "inputs"
+    deck = require(inputs / "in.compaction", "compaction deck (run `demspec generate` first)")
+    meshes = sorted((inputs / "meshes").glob("*.stl"))
+    return file_hash(deck, require(inputs / "packing.data", "data file"), *meshes, extra=ctx.scenario["engine"]["name"])
+
+
+def fragmentation_inputs(ctx: RunContext) -> str:
+    """The compacted state and the scenario sections that shape the bonds."""
+    return file_hash(require(ctx.stage_dir("compaction") / "final.dump", "compacted state"),
+                     extra=scenario_part(ctx, "fragmentation", "material", "timestep"))
+
+
+def stabilisation_inputs(ctx: RunContext) -> str:
+    """The bonded data file, the engine's templates and the sections the deck reads (seed: the sampled ids)."""
+    return file_hash(require(ctx.stage_dir("fragmentation") / "bonded.data", "bonded data file"),
+                     extra=template_hash(ctx.scenario["engine"]["name"], "stabilisation")
+                     + scenario_part(ctx, "fragmentation", "material", "timestep", "output", "gravity", ""))
+
+
+def compression_inputs(ctx: RunContext) -> str:
+    """The stabilised state, the bonds, the engine's templates and the sections the deck reads."""
+    return file_hash(require(ctx.stage_dir("stabilisation") / "final.dump", "stabilised state"),
+                     require(ctx.stage_dir("fragmentation") / "bonds.csv", "bonds"),
+                     extra=template_hash(ctx.scenario["engine"]["name"], "compression")
+                     + scenario_part(ctx, "compression", "fragmentation", "material", "timestep", "output",
+                                     "gravity"))
+
+
+def inputs_hash(ctx: RunContext, stage: str) -> str | None:
+    """The current inputs hash of `stage`, or None when its inputs do not exist yet."""
+    try:
+        return INPUT_HASHES[stage](ctx)
+    except StageError:
+        return None
+
+
+INPUT_HASHES: dict[str, Callable[[RunContext], str]] = {
+    "compaction": compaction_inputs, "fragmentation": fragmentation_inputs,
+    "stabilisation": stabilisation_inputs, "compression": compression_inputs,
+}
+
+
 # ---- the stages ---------------------------------------------------------------------------------------------------
 
 def compaction(ctx: RunContext) -> dict:
@@ -181,11 +227,8 @@ def compaction(ctx: RunContext) -> dict:
     from generator.decks import BASE_COLUMNS, wall_columns
     from generator.walls import WALLS
 
-    inputs = ctx.run_dir / "inputs"
-    deck = require(inputs / "in.compaction", "compaction deck (run `demspec generate` first)")
-    meshes = sorted((inputs / "meshes").glob("*.stl"))
-    inputs_hash = file_hash(deck, require(inputs / "packing.data", "data file"), *meshes,
-                            extra=ctx.scenario["engine"]["name"])
+    deck = ctx.run_dir / "inputs" / "in.compaction"
+    inputs_hash = compaction_inputs(ctx)
     if is_done(ctx, "compaction", inputs_hash):
         return {"skipped": True}
 
@@ -209,8 +252,7 @@ def fragmentation(ctx: RunContext) -> dict:
     from generator.generate import box_bounds
 
     compaction_dir = ctx.stage_dir("compaction")
-    inputs_hash = file_hash(require(compaction_dir / "final.dump", "compacted state"),
-                            extra=scenario_part(ctx, "fragmentation", "material", "timestep"))
+    inputs_hash = fragmentation_inputs(ctx)
     if is_done(ctx, "fragmentation", inputs_hash):
         return {"skipped": True}
     start = time.monotonic()
@@ -252,10 +294,7 @@ def stabilisation(ctx: RunContext) -> dict:
     """Load-free stabilisation of the bonded body (no walls) for fragmentation.stabilisation_time."""
     from generator.decks import stabilisation_deck
 
-    frag = ctx.stage_dir("fragmentation")
-    inputs_hash = file_hash(require(frag / "bonded.data", "bonded data file"),
-                            extra=template_hash(ctx.scenario["engine"]["name"], "stabilisation")
-                            + scenario_part(ctx, "fragmentation", "material", "timestep", "output", "gravity", ""))
+    inputs_hash = stabilisation_inputs(ctx)
     if is_done(ctx, "stabilisation", inputs_hash):
         return {"skipped": True}
     radii = packing_radii(ctx)
@@ -276,10 +315,7 @@ def compression(ctx: RunContext) -> dict:
     from generator.generate import box_bounds
 
     stab, frag = ctx.stage_dir("stabilisation"), ctx.stage_dir("fragmentation")
-    inputs_hash = file_hash(require(stab / "final.dump", "stabilised state"), require(frag / "bonds.csv", "bonds"),
-                            extra=template_hash(ctx.scenario["engine"]["name"], "compression")
-                            + scenario_part(ctx, "compression", "fragmentation", "material", "timestep", "output",
-                                            "gravity"))
+    inputs_hash = compression_inputs(ctx)
     if is_done(ctx, "compression", inputs_hash):
         return {"skipped": True}
 
