@@ -143,6 +143,9 @@ def cmd_generate(args) -> int:
     p, d = report["packing"], report["physics"]
     print(f"generated {run_dir}: {d['n_particles']} particles, D0 = {d['initial_packing_density']:.4f}, "
           f"{d['size_classes']['count']} size class(es), dt = {d['dt_s']:.4g} s")
+    if "radius_mean" in p:
+        print(f"  radii: mean {p['radius_mean']:.4g} m, std {p['radius_std']:.3g} m, size ratio "
+              f"{p.get('size_ratio', 1.0):.3f}" + (f"; honoured: {p['honoured']}" if p.get("honoured") else ""))
     if "layer_densities" in p:
         print("  per-layer density: " + " ".join(f"{x:.3f}" for x in p["layer_densities"]))
     return 0
