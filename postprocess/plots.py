@@ -130,7 +130,7 @@ def fig8_distortion(stab: pd.DataFrame, path: Path) -> Path | None:
         ax.plot(stab["stage_time_s"], stab[f"distortion_{f}_percent"], lw=0.8, label=f)
     ax.plot(stab["stage_time_s"], stab["distortion_percent"], "k-", lw=1.5, label="largest")
     ax.set_xlabel("time since fragmentation t (s)")
-    ax.set_ylabel("face deviation from compacted box (% of box length)")
+    ax.set_ylabel("face deviation from the compacted body (% of its length)")
     ax.set_title("Shape distortion during stabilisation")
     ax.legend(fontsize=8, ncol=2)
     return _save(fig, path)

@@ -424,13 +424,9 @@ def job_states(job_ids: list[str]) -> dict[str, dict[str, str]] | None:
 
 
 def read_jobs(run_dir: Path) -> dict | None:
-    path = Path(run_dir) / "jobs" / "jobs.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return None
+    from runner.stages import read_json
+
+    return read_json(Path(run_dir) / "jobs" / "jobs.json")
 
 
 def _active_jobs(record: dict | None) -> list[dict]:

@@ -60,14 +60,19 @@ def file_hash(*paths: Path, extra: str = "") -> str:
     return h.hexdigest()
 
 
-def read_stage_json(stage_dir: Path) -> dict | None:
-    marker = stage_dir / "stage.json"
-    if not marker.is_file():
+def read_json(path: Path) -> dict | None:
+    """A JSON file as a dict, or None when it is missing or unreadable (a marker being written)."""
+    path = Path(path)
+    if not path.is_file():
         return None
     try:
-        return json.loads(marker.read_text())
+        return json.loads(path.read_text())
     except json.JSONDecodeError:
         return None
+
+
+def read_stage_json(stage_dir: Path) -> dict | None:
+    return read_json(Path(stage_dir) / "stage.json")
 
 
 def is_done(ctx: RunContext, stage: str, inputs_hash: str) -> bool:
