@@ -17,11 +17,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-from generator.generate import generate  # noqa: E402
-from generator.scenario import load_scenario  # noqa: E402
-from runner.engine import run_engine  # noqa: E402
+from demspec.generator.generate import generate  # noqa: E402
+from demspec.generator.scenario import load_scenario  # noqa: E402
+from demspec.runner.engine import run_engine  # noqa: E402
 
 STRIP = re.compile(r"^(compute|variable|dump|dump_modify|write_dump|write_restart)\b")
 

@@ -1,4 +1,4 @@
-"""Benchmark of postprocess.readers.iter_dump against a plain line-by-line Python reader.
+"""Benchmark of runner.readers.iter_dump against a plain line-by-line Python reader.
 
 Writes a synthetic multi-frame LIGGGHTS-style dump (default 20 frames x 50 000 atoms, the 13 columns of
 docs/ARCHITECTURE.md, shuffled ids), reads it with both readers in the same run, checks they agree and
@@ -15,9 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from postprocess.readers import iter_dump  # noqa: E402
-from postprocess.synthetic import DUMP_COLUMNS, random_frame_columns, write_dump  # noqa: E402
+from demspec.runner.readers import iter_dump  # noqa: E402
+from demspec.postprocess.synthetic import DUMP_COLUMNS, random_frame_columns, write_dump  # noqa: E402
 
 
 def naive_reader(path):

@@ -19,9 +19,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from generator.packing import _draw_radii, jiang_packing, sphere_volumes  # noqa: E402
+from demspec.generator.packing import _draw_radii, jiang_packing, sphere_volumes  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -29,9 +29,8 @@ import numpy as np
 from scipy.special import ndtr
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from generator.packing import jiang_packing, min_gap, packing_density  # noqa: E402
+from demspec.generator.packing import jiang_packing, min_gap, packing_density  # noqa: E402
 
 
 def primes_above(start: int, count: int) -> list[int]:

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from generator.scenario import ScenarioError, dumps_scenario, load_scenario
+from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario
 
 EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
 
@@ -78,8 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_info(args) -> int:
-    from generator.generate import derived_physics
-    from generator.packing import build_packing
+    from demspec.generator.generate import derived_physics
+    from demspec.generator.packing import build_packing
 
     s = load_scenario(args.scenario, args.overrides)
     packing = build_packing(s["packing"], (s["box"]["x"], s["box"]["y"], s["box"]["z"]), s["seed"],
@@ -113,8 +113,8 @@ def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: in
     """particle-steps/s of the scenario's compaction deck over its first `steps` steps, in a throw-away run."""
     import tempfile
 
-    from generator.generate import generate
-    from runner.stages import RunContext, run_stages
+    from demspec.generator.generate import generate
+    from demspec.runner.stages import RunContext, run_stages
 
     s = load_scenario(scenario_path, list(overrides) + ["compaction.stop='time'", f"compaction.time={steps * dt!r}"])
     with tempfile.TemporaryDirectory(prefix="demspec-rate-") as tmp:
@@ -135,7 +135,7 @@ def _prepare_run_dir(args, s: dict) -> Path:
 
 
 def cmd_generate(args) -> int:
-    from generator.generate import generate
+    from demspec.generator.generate import generate
 
     s = load_scenario(args.scenario, args.overrides)
     run_dir = _prepare_run_dir(args, s)
@@ -152,8 +152,8 @@ def cmd_generate(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from generator.generate import generate
-    from runner.stages import STAGES, RunContext, run_stages
+    from demspec.generator.generate import generate
+    from demspec.runner.stages import STAGES, RunContext, run_stages
 
     s = load_scenario(args.scenario, args.overrides)
     stages = STAGES if args.stages == "all" else tuple(x.strip() for x in args.stages.split(","))
@@ -169,7 +169,7 @@ def cmd_run(args) -> int:
     run_stages(ctx, stages)
     if not args.no_post:
         try:
-            import postprocess
+            from demspec import postprocess
         except ImportError:
             return 0
         postprocess.post(run_dir)
@@ -177,7 +177,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_post(args) -> int:
-    import postprocess
+    from demspec import postprocess
 
     if not (args.run_dir / "scenario.toml").is_file():
         raise ScenarioError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
@@ -187,7 +187,7 @@ def cmd_post(args) -> int:
 
 
 def cmd_submit(args) -> int:
-    from runner import hpc
+    from demspec.runner import hpc
 
     s = load_scenario(args.scenario, args.overrides)
     run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
@@ -196,19 +196,19 @@ def cmd_submit(args) -> int:
 
 
 def cmd_status(args) -> int:
-    from runner import hpc
+    from demspec.runner import hpc
 
     return hpc.status(args.run_dir)
 
 
 def cmd_cancel(args) -> int:
-    from runner import hpc
+    from demspec.runner import hpc
 
     return hpc.cancel(args.run_dir)
 
 
 def cmd_compare(args) -> int:
-    from postprocess import compare
+    from demspec.postprocess import compare
 
     for run_dir in (args.run_a, args.run_b):
         if not (run_dir / "scenario.toml").is_file():
@@ -222,9 +222,9 @@ COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit"
 
 
 def main(argv=None) -> int:
-    from generator.packing import PackingError
-    from runner.engine import EngineError
-    from runner.stages import StageError
+    from demspec.generator.packing import PackingError
+    from demspec.runner.engine import EngineError
+    from demspec.runner.stages import StageError
 
     args = build_parser().parse_args(argv)
     try:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from generator.physics import normal_stiffness  # Eq. (9)
+from demspec.generator.physics import normal_stiffness  # Eq. (9)
 
 REST_LENGTH_CONVENTIONS = ("current", "contact")
 

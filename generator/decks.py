@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from generator import physics
-from generator.render import render_to
-from generator.scenario import scenario_hash
-from generator.walls import WALLS, inward_direction, wall_axis
+from demspec.generator import physics
+from demspec.generator.render import render_to
+from demspec.generator.scenario import scenario_hash
+from demspec.generator.walls import WALLS, inward_direction, wall_axis
 
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
@@ -176,7 +176,7 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
     rest_state (LAMMPS BPM only): {"dump": path, "step": timestep} of the bonding positions, loaded for one force
     computation so that BPM stores the fragmentation rest lengths (the LIGGGHTS decks write r0 into the data file).
     """
-    from generator.walls import write_wall_meshes
+    from demspec.generator.walls import write_wall_meshes
 
     ctx = bonded_context(scenario, classes, radii, "compression", data_file, n_bonds, longest_bond)
     c = scenario["compression"]

@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from generator import physics
-from generator.datafile import write_granular_data
-from generator.decks import compaction_deck
-from generator.packing import Packing, build_packing, write_packing_csv
-from generator.scenario import dumps_scenario, scenario_hash
-from generator.walls import write_wall_meshes
+from demspec.generator import physics
+from demspec.generator.datafile import write_granular_data
+from demspec.generator.decks import compaction_deck
+from demspec.generator.packing import Packing, build_packing, write_packing_csv
+from demspec.generator.scenario import dumps_scenario, scenario_hash
+from demspec.generator.walls import write_wall_meshes
 
 GENERATED = ("scenario.toml", "packing.csv", "generate.json", "inputs")
 

@@ -221,7 +221,7 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
 
 def _cross_checks(s: dict, base_dir: Path | None) -> None:
     """Checks that involve more than one key (geometry, size bounds, time step)."""
-    from generator import physics  # local import: physics depends on nothing here
+    from demspec.generator import physics  # local import: physics depends on nothing here
 
     box = s["box"]
     p = s["packing"]

@@ -59,7 +59,7 @@ SCALARS = ("E_macro_Pa", "E_r2", "D_initial", "D_transition", "T_transition", "D
 
 def _summary(run: Path) -> dict:
     if not (run / "metrics").is_dir() or not (run / "summary.json").is_file():
-        from postprocess import post
+        from demspec.postprocess import post
 
         post(run)
     return json.loads((run / "summary.json").read_text())

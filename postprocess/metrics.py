@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from .readers import iter_dump, require_columns
+from demspec.runner.readers import iter_dump, require_columns
 
 SIDE_WALLS = ("xlo", "xhi", "ylo", "yhi")
 END_WALLS = ("zlo", "zhi")

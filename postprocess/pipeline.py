@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from . import fits, metrics, plots
-from .readers import (MissingColumnsError, read_last_frame, read_packing, read_stage_json, read_thermo)
+from demspec.runner.readers import (MissingColumnsError, read_last_frame, read_packing, read_stage_json, read_thermo)
 from .vtk import write_vtk_points
 
 ENGINE_STAGES = ("compaction", "stabilisation", "compression")
@@ -92,8 +92,8 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
 
     Stages: only those present are processed; ``<stage>.partial/`` folders are used with a warning.
     Columns a metric needs but a thermo.csv lacks -> that metric is skipped with a warning (listed in
-    summary["warnings"]). Corrupt files (:class:`~postprocess.readers.DumpFormatError`,
-    :class:`~postprocess.readers.ThermoError`) raise.
+    summary["warnings"]). Corrupt files (:class:`~runner.readers.DumpFormatError`,
+    :class:`~runner.readers.ThermoError`) raise.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():

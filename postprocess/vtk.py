@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .readers import Frame
+from demspec.runner.readers import Frame
 
 
 def write_vtk_points(frame: Frame, path: str | Path, title: str | None = None) -> Path:

@@ -35,8 +35,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from generator.scenario import ScenarioError, dumps_scenario, read_toml, validate
-from runner.stages import StageError
+from demspec.generator.scenario import ScenarioError, dumps_scenario, read_toml, validate
+from demspec.runner.stages import StageError
 
 JOB_STAGES = ("compaction", "fragmentation", "stabilisation", "compression", "post")
 ENGINE_STAGES = ("compaction", "stabilisation", "compression")
@@ -240,7 +240,7 @@ def launcher_command(launcher: str, args: str = "") -> str:
 
 def stage_inputs_hash(run_dir: Path, scenario: dict, stage: str) -> str | None:
     """The inputs hash that runner.stages checks for `stage` (None when its inputs do not exist yet)."""
-    from runner import stages
+    from demspec.runner import stages
 
     ctx = stages.RunContext(run_dir=Path(run_dir), scenario=scenario, progress=False, log=lambda _: None)
     return stages.inputs_hash(ctx, stage)
@@ -252,8 +252,8 @@ def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:
     An engine/Python stage is done when RUN_DIR/<stage>/stage.json holds the hash of its current inputs (what
     `demspec run` checks before skipping it); post is done when summary.json is newer than the compression marker.
     """
-    from generator.scenario import load_scenario
-    from runner.stages import read_stage_json
+    from demspec.generator.scenario import load_scenario
+    from demspec.runner.stages import read_stage_json
 
     run_dir = Path(run_dir)
     if scenario is None:
@@ -273,7 +273,7 @@ def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:
 
 def _measured_rates(run_dirs: list[Path]) -> dict[str, float]:
     """Measured particle-steps/s per rank, by stage, from stage.json files (the slowest seen for each stage)."""
-    from runner.stages import read_stage_json
+    from demspec.runner.stages import read_stage_json
 
     rates: dict[str, float] = {}
     for run_dir in run_dirs:
@@ -343,7 +343,7 @@ def demspec_command(profile: dict) -> str:
 
 def _environment():
     import jinja2
-    from generator.render import TEMPLATES
+    from demspec.generator.render import TEMPLATES
 
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES / "hpc")), undefined=jinja2.StrictUndefined,
                              trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
@@ -392,7 +392,7 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
 
 
 def _engine_preview(engine: dict, stage: str) -> list[str]:
-    from runner.engine import engine_command
+    from demspec.runner.engine import engine_command
 
     command = engine_command(engine, f"in.{stage}")
     return command[3:] if command[0] == "stdbuf" else command
@@ -424,7 +424,7 @@ def job_states(job_ids: list[str]) -> dict[str, dict[str, str]] | None:
 
 
 def read_jobs(run_dir: Path) -> dict | None:
-    from runner.stages import read_json
+    from demspec.runner.stages import read_json
 
     return read_json(Path(run_dir) / "jobs" / "jobs.json")
 
@@ -440,8 +440,8 @@ def _physics(scenario: dict, run_dir: Path, generated: bool) -> dict:
     """physics of generate.json (after generating), or computed in memory (dry run of a new run dir)."""
     if generated:
         return json.loads((run_dir / "generate.json").read_text())["physics"]
-    from generator.generate import derived_physics
-    from generator.packing import build_packing
+    from demspec.generator.generate import derived_physics
+    from demspec.generator.packing import build_packing
 
     box = (scenario["box"]["x"], scenario["box"]["y"], scenario["box"]["z"])
     return derived_physics(scenario, build_packing(scenario["packing"], box, scenario["seed"]).radii)
@@ -451,7 +451,7 @@ def submit(scenario: dict, run_dir: Path, profile: Path | None = None, dry_run: 
            scenario_path: Path | None = None, overrides: list[str] = (), force: bool = False) -> int:
     """Generate the run directory (unless it already holds this scenario), write the job scripts of the stages not
     yet done and submit them as an afterok chain (dry run: print scripts and sbatch commands, write nothing)."""
-    from generator.generate import generate
+    from demspec.generator.generate import generate
 
     prof = load_profile(profile)
     s = apply_profile(scenario, prof)
@@ -561,8 +561,8 @@ def last_error_line(*paths: Path) -> str | None:
 def stage_states(run_dir: Path) -> list[dict]:
     """[{stage, state, job_id, detail}] with state in done / failed / running / pending / cancelled /
     not submitted / unknown."""
-    from generator.scenario import load_scenario
-    from runner.stages import read_stage_json
+    from demspec.generator.scenario import load_scenario
+    from demspec.runner.stages import read_stage_json
 
     run_dir = Path(run_dir)
     if not (run_dir / "scenario.toml").is_file():

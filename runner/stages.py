@@ -24,8 +24,8 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from runner.engine import EngineError, engine_version, run_engine
-from runner.thermo import write_thermo_csv
+from demspec.runner.engine import EngineError, engine_version, run_engine
+from demspec.runner.thermo import write_thermo_csv
 
 STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
 
@@ -150,20 +150,20 @@ def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], in
 
 def template_hash(engine: str, stage: str) -> str:
     """Hash of every template of the engine (a stage deck includes shared layers)."""
-    from generator.render import TEMPLATES
+    from demspec.generator.render import TEMPLATES
 
     return file_hash(*sorted((TEMPLATES / engine).glob("*.j2")), extra=stage)
 
 
 def scenario_part(ctx: RunContext, *sections: str) -> str:
-    from generator.scenario import section_hash
+    from demspec.generator.scenario import section_hash
 
     return section_hash(ctx.scenario, *sections) + ctx.scenario["engine"]["name"]
 
 
 def final_state(stage_dir: Path):
     """The end state of an engine stage (its final.dump frame, sorted by id)."""
-    from postprocess.readers import read_last_frame
+    from demspec.runner.readers import read_last_frame
 
     frame = read_last_frame(require(stage_dir / "final.dump", "final state (final.dump)"),
                             required=("id", "type", "x", "y", "z", "radius", "vx", "vy", "vz",
@@ -174,7 +174,7 @@ def final_state(stage_dir: Path):
 
 
 def _classes(ctx: RunContext, radii):
-    from generator import physics
+    from demspec.generator import physics
 
     return physics.classes_for_radii(radii, ctx.scenario["timestep"]["size_class_tolerance"])
 
@@ -229,8 +229,8 @@ INPUT_HASHES: dict[str, Callable[[RunContext], str]] = {
 
 def compaction(ctx: RunContext) -> dict:
     """Triaxial compaction: the deck rendered by `demspec generate` (RUN_DIR/inputs/in.compaction)."""
-    from generator.decks import BASE_COLUMNS, wall_columns
-    from generator.walls import WALLS
+    from demspec.generator.decks import BASE_COLUMNS, wall_columns
+    from demspec.generator.walls import WALLS
 
     deck = ctx.run_dir / "inputs" / "in.compaction"
     inputs_hash = compaction_inputs(ctx)
@@ -252,9 +252,9 @@ def fragmentation(ctx: RunContext) -> dict:
     Writes bonded.data (hybrid granular molecular, one harmonic bond type per bond), bonds.csv and
     fragmentation.json (coordination number before and after bonding, bonds per particle, longest bond).
     """
-    from generator.bonds import bond_report, build_bonds, write_bonds_csv
-    from generator.datafile import write_specimen_data
-    from generator.generate import box_bounds
+    from demspec.generator.bonds import bond_report, build_bonds, write_bonds_csv
+    from demspec.generator.datafile import write_specimen_data
+    from demspec.generator.generate import box_bounds
 
     compaction_dir = ctx.stage_dir("compaction")
     inputs_hash = fragmentation_inputs(ctx)
@@ -297,7 +297,7 @@ def _bonded_inputs(ctx: RunContext) -> tuple:
 
 def stabilisation(ctx: RunContext) -> dict:
     """Load-free stabilisation of the bonded body (no walls) for fragmentation.stabilisation_time."""
-    from generator.decks import stabilisation_deck
+    from demspec.generator.decks import stabilisation_deck
 
     inputs_hash = stabilisation_inputs(ctx)
     if is_done(ctx, "stabilisation", inputs_hash):
@@ -315,9 +315,9 @@ def stabilisation(ctx: RunContext) -> dict:
 
 def compression(ctx: RunContext) -> dict:
     """Uniaxial compression of the stabilised body between two end walls (Section 4.3)."""
-    from generator.datafile import write_specimen_data
-    from generator.decks import compression_deck
-    from generator.generate import box_bounds
+    from demspec.generator.datafile import write_specimen_data
+    from demspec.generator.decks import compression_deck
+    from demspec.generator.generate import box_bounds
 
     stab, frag = ctx.stage_dir("stabilisation"), ctx.stage_dir("fragmentation")
     inputs_hash = compression_inputs(ctx)

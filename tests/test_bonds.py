@@ -6,7 +6,7 @@ import itertools
 import numpy as np
 import pytest
 
-from generator import bonds as B
+from demspec.generator import bonds as B
 
 E, NU = 13e9, 0.2
 R = 1.9e-3

@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 from scipy.spatial import cKDTree
 
-from generator.scenario import load_scenario
-from generator.walls import read_stl_vertices
-from postprocess.readers import iter_dump, read_last_frame
+from demspec.generator.scenario import load_scenario
+from demspec.generator.walls import read_stl_vertices
+from demspec.runner.readers import iter_dump, read_last_frame
 
 WALLS = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
 

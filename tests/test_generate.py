@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 
 from conftest import DECKS, demspec
-from generator.walls import read_stl_vertices
+from demspec.generator.walls import read_stl_vertices
 
 FILES = ["scenario.toml", "packing.csv", "generate.json", "inputs/packing.data", "inputs/in.compaction"] + [
     f"inputs/meshes/wall_{w}.stl" for w in ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")]

@@ -33,7 +33,7 @@ WALLS = SIDE + ("zlo", "zhi")
 @pytest.fixture(scope="session")
 def lammps():
     """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
-    from runner.engine import resolve
+    from demspec.runner.engine import resolve
 
     engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
     assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from generator.packing import (Packing, PackingError, build_packing, file_packing, jiang_packing, lattice_packing,
+from demspec.generator.packing import (Packing, PackingError, build_packing, file_packing, jiang_packing, lattice_packing,
                                layer_targets, min_gap, packing_density, read_packing_csv, write_packing_csv)
 
 ROOT = Path(__file__).resolve().parents[1]

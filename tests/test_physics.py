@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from generator import physics
+from demspec.generator import physics
 
 
 def test_eq9_normal_stiffness():

@@ -14,8 +14,8 @@ import pandas as pd
 import pytest
 
 from conftest import DECKS, demspec
-from generator.physics import normal_stiffness
-from postprocess.metrics import compression_modulus
+from demspec.generator.physics import normal_stiffness
+from demspec.postprocess.metrics import compression_modulus
 
 R = 0.0019
 N = (5, 5, 8)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from postprocess.fits import (PAPER_EQ15, PAPER_TABLE2, coordination_arzt, fit_coordination, fit_pressure,
+from demspec.postprocess.fits import (PAPER_EQ15, PAPER_TABLE2, coordination_arzt, fit_coordination, fit_pressure,
                               pressure_power_law, quality_delta, quality_factor, table2_rows)
 
 

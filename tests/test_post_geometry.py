@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from postprocess.metrics import (compaction_table, coordination_geometric, geometric_contacts,
+from demspec.postprocess.metrics import (compaction_table, coordination_geometric, geometric_contacts,
                                  packing_density_box, solid_volume)
 
 R = 0.0019

@@ -3,7 +3,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from postprocess.metrics import (compression_modulus, detect_transition, frame_times, linear_segment,
+from demspec.postprocess.metrics import (compression_modulus, detect_transition, frame_times, linear_segment,
                                  stabilisation_table)
 
 E = 3.7e9
@@ -27,7 +27,7 @@ def test_linear_segment_recovers_slope_despite_toe():
     assert 0.0002 < seg["x_lo"] < 0.001 and seg["x_hi"] == pytest.approx(0.005)
     assert seg["r2"] >= 0.995
     # R^2 alone would accept the whole curve, toe included: 3.7 % low
-    from postprocess.metrics import _line_fit
+    from demspec.postprocess.metrics import _line_fit
     assert _line_fit(x, y)["slope"] < 0.97 * E
 
 

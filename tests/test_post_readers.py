@@ -1,4 +1,4 @@
-"""Dump and thermo readers: column order, streaming, truncation, corruption (postprocess.readers)."""
+"""Dump and thermo readers: column order, streaming, truncation, corruption (runner.readers)."""
 import types
 import warnings
 
@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from postprocess.readers import (DumpFormatError, MissingColumnsError, ThermoError, TruncatedFrameWarning,
+from demspec.runner.readers import (DumpFormatError, MissingColumnsError, ThermoError, TruncatedFrameWarning,
                                  iter_dump, read_last_frame, read_thermo, require_columns)
-from postprocess.synthetic import DUMP_COLUMNS, format_frame, random_frame_columns, write_dump
+from demspec.postprocess.synthetic import DUMP_COLUMNS, format_frame, random_frame_columns, write_dump
 
 BOX = ((0.0, 0.04), (0.0, 0.04), (0.0, 0.16))
 

@@ -6,7 +6,7 @@ import tomllib
 import pytest
 
 from conftest import DECKS, demspec
-from generator.scenario import SCHEMA, ScenarioError, dumps_scenario, load_scenario, validate
+from demspec.generator.scenario import SCHEMA, ScenarioError, dumps_scenario, load_scenario, validate
 
 
 @pytest.mark.parametrize("name", ["mono", "poly", "tiny"])

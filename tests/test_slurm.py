@@ -65,7 +65,7 @@ def jobs_of(run_dir: Path) -> list[dict]:
 
 def wait_for_chain(cluster: SlurmCluster, run_dir: Path, timeout: float = CHAIN_TIMEOUT_S) -> dict[str, dict]:
     """Wait until no job of the run's chain is pending or running; {stage: scontrol fields}."""
-    from runner.hpc import ACTIVE_STATES
+    from demspec.runner.hpc import ACTIVE_STATES
 
     jobs = jobs_of(run_dir)
     deadline = time.monotonic() + timeout
@@ -243,7 +243,7 @@ def test_bad_profile_is_one_line_exit_2_and_writes_nothing(tmp_path, text, key):
 
 def test_done_stages_agrees_with_the_runner(local_tiny):
     """runner.hpc.done_stages reads the runner's own markers: a finished local run is done but for post."""
-    from runner.hpc import done_stages
+    from demspec.runner.hpc import done_stages
 
     assert done_stages(local_tiny) == {"compaction": True, "fragmentation": True, "stabilisation": True,
                                        "compression": True, "post": False}
