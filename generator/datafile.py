@@ -80,7 +80,11 @@ def write_bpm_data(path: Path, positions, radii, types, density: float, box_lo, 
                    title: str = "demspec bonded specimen (LAMMPS BPM)") -> None:
     """LAMMPS `atom_style bpm/sphere` data file with `bond_style bpm/spring` bonds (the LAMMPS backend).
 
-    Atoms lines: `id type molecule diameter density x y z` (bpm/sphere order). One bond type per distinct
+    Atoms lines: `id molecule type diameter density x y z` (LAMMPS's bpm/sphere order: the molecule id comes
+    BEFORE the type, as in every molecular atom style; checked with write_data and a dump of `type mol mass` in
+    LAMMPS 2025.7.22. Written the other way round, every particle became type 1 and its size class became its
+    molecule id: one viscous rate and one contact table for all classes, contacts between classes not excluded;
+    docs/lammps.md). One bond type per distinct
     stiffness; Bond Coeffs: `type k critical_strain gamma` with k = k_n (energy k/2 (r - r0)^2, the same as the
     LIGGGHTS harmonic K (r - r0)^2 with K = k_n/2) and gamma = 0 (no bond dashpot: the viscous stand-in damps, as in
     the LIGGGHTS decks). There is no rest length: BPM stores the distance at the first force computation (the decks
@@ -98,7 +102,7 @@ def write_bpm_data(path: Path, positions, radii, types, density: float, box_lo, 
     lines = _header(title, [f"{len(radii)} atoms", f"{m} bonds", f"{n_types} atom types", f"{len(values)} bond types"],
                     box_lo, box_hi)
     lines += ["", "Atoms # bpm/sphere", ""]
-    lines += [f"{i + 1} {int(t)} {molecule} {_g(2 * r)} {_g(density)} {_g(x[0])} {_g(x[1])} {_g(x[2])}"
+    lines += [f"{i + 1} {molecule} {int(t)} {_g(2 * r)} {_g(density)} {_g(x[0])} {_g(x[1])} {_g(x[2])}"
               for i, (x, r, t) in enumerate(zip(positions, radii, types))]
     lines += _velocity_lines(velocities)
     lines += ["", "Bond Coeffs # bpm/spring", ""]
