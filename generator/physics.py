@@ -227,3 +227,139 @@ def compression_duration(s: dict, specimen_length: float) -> float:
 def steps(duration: float, dt: float) -> int:
     """Number of time steps to cover `duration` [s] with `dt` [s] (rounded up)."""
     return int(math.ceil(duration / dt - 1e-9))
+
+
+# ---- speed presets: how fast the walls may move and how long a step may be ----------------------------------------
+# speed.preset = "fast" replaces the scenario's wall speeds and time step by the values of three criteria. The
+# criteria are dimensionless, so they carry over to other materials, sizes and boxes; their values live here only
+# (the scenario's [speed] keys default to them) and are verified by the convergence study (docs/speed.md).
+
+FAST_CRITERIA = {
+    # largest inertial number I of the compaction's wall motion at the reference pressure (GDR MiDi 2004 and
+    # da Cruz et al. 2005 put the quasi-static regime at I < ~1e-3)
+    "inertial_number_max": 1.0e-3,
+    # the same bound for the end walls of the compression stage (the modulus is read from it: kept lower)
+    "compression_inertial_number_max": 3.0e-4,
+    # stiffness level kappa = k_n / (d p_ref) of the reference pressure: typical overlaps ~ d / kappa
+    "stiffness_level": 1.0e3,
+    # time step as a fraction of the critical step (critical_time_step); 0.15 of sqrt(m/k_n) is Eq. (14)'s beta ~ 10.5
+    "dt_fraction": 0.15,
+}
+
+
+def inertial_number(strain_rate: float, diameter: float, density: float, pressure: float) -> float:
+    """I = eps_dot d sqrt(rho / p) [1], the inertial number of a granular deformation.
+
+    GDR MiDi (2004), "On dense granular flows", Eur. Phys. J. E 14, 341-365, Eq. (1); da Cruz, Emam, Prochnow, Roux &
+    Chevoir (2005), Phys. Rev. E 72, 021309, Eq. (2): the ratio of the time a grain needs to rearrange under the
+    pressure p [Pa], d sqrt(rho/p), to the time of the imposed deformation, 1/eps_dot [1/s]. d [m] the (mean) grain
+    diameter, rho [kg/m^3] the grain density. Quasi-static for I < ~1e-3, dense flow for 1e-3 < I < ~0.3.
+    """
+    return float(strain_rate * diameter * math.sqrt(density / pressure))
+
+
+def strain_rate_for_inertial_number(inertial: float, diameter: float, density: float, pressure: float) -> float:
+    """eps_dot [1/s] at which the inertial number equals `inertial` (the inverse of inertial_number)."""
+    return float(inertial / (diameter * math.sqrt(density / pressure)))
+
+
+def stiffness_level_pressure(kn: float, diameter: float, stiffness_level: float) -> float:
+    """p = k_n / (kappa d) [Pa], the pressure of a packing of linear (Hooke) contacts at stiffness level kappa.
+
+    Agnolin & Roux (2007), "Internal states of model isotropic granular packings. I.", Phys. Rev. E 76, 061302,
+    Eq. (2): kappa = k_n / (a p) for linear contacts, with a the grain diameter; the typical contact overlap is
+    h / a ~ 1 / kappa. k_n [N/m] (Eq. 9), d [m]; valid for kappa >> 1 (small overlaps), e.g. 1e3 <-> h ~ 1e-3 d.
+    """
+    return float(kn / (stiffness_level * diameter))
+
+
+def wall_strain_rate(wall_speed: float, length: float) -> float:
+    """eps_dot = 2 v / L [1/s]: two opposite walls, each moving inwards at v [m/s], L [m] apart."""
+    return 2.0 * wall_speed / length
+
+
+def mean_radius(s: dict) -> float:
+    """Mean particle radius [m] known before the packing is built: the lattice radius, the centre of the jiang
+    size law (the truncated normal law is symmetric about it), or the mean of the CSV radii."""
+    p = s["packing"]
+    if p["kind"] == "lattice":
+        return p["radius"]
+    if p["kind"] == "jiang":
+        return 0.5 * (p["radius_min"] + p["radius_max"])
+    data = np.genfromtxt(p["path"], delimiter=",", names=True)
+    return float(np.mean(data["radius"]))
+
+
+def reference_pressure(s: dict) -> float:
+    """p_ref [Pa] of the speed criteria: stiffness_level_pressure for two mean-size particles (Eq. 9 with
+    R_ij = R_mean / 2, d = 2 R_mean) at the scenario's speed.stiffness_level."""
+    m, r = s["material"], mean_radius(s)
+    kn = float(normal_stiffness(m["youngs_modulus"], m["poisson_ratio"], r / 2.0))
+    return stiffness_level_pressure(kn, 2.0 * r, s["speed"]["stiffness_level"])
+
+
+def fast_speed(s: dict, specimen_length: float) -> dict:
+    """The numbers of speed.preset = "fast" for a validated scenario (read-only).
+
+    - compaction: all wall speeds scaled by one factor (the loading path, i.e. the wall positions against the
+      travelled distance, is unchanged) so that the fastest axis' strain rate 2 v / L has inertial number
+      speed.inertial_number_max at p_ref (reference_pressure); the stage's time (or max_time) scaled by 1/factor,
+      so the walls travel as far as in the scenario;
+    - compression: the end-wall speed whose strain rate 2 v / L_specimen has inertial number
+      speed.compression_inertial_number_max at p_ref; `specimen_length` [m] is the body's length before it;
+    - time step: speed.dt_fraction x critical_time_step of the smallest particle.
+    Returns the scenario's and the resolved values and the inertial numbers of both.
+    """
+    sp, m, c, box = s["speed"], s["material"], s["compaction"], s["box"]
+    d, rho, p_ref = 2.0 * mean_radius(s), m["density"], reference_pressure(s)
+    rates = [wall_strain_rate(v, box[a]) for a, v in zip("xyz", c["wall_velocity"])]
+    rate_max = strain_rate_for_inertial_number(sp["inertial_number_max"], d, rho, p_ref)
+    factor = rate_max / max(rates)
+    v_comp = 0.5 * specimen_length * strain_rate_for_inertial_number(sp["compression_inertial_number_max"], d, rho,
+                                                                     p_ref)
+    dt = sp["dt_fraction"] * critical_time_step(rho, m["youngs_modulus"], m["poisson_ratio"], smallest_radius(s))
+    return {
+        "reference_pressure_Pa": p_ref, "mean_diameter_m": d,
+        "compaction_speed_factor": factor,
+        "compaction_wall_velocity": [v * factor for v in c["wall_velocity"]],
+        "compaction_time": c["time"] / factor, "compaction_max_time": c["max_time"] / factor,
+        "compaction_inertial_number": {"scenario": inertial_number(max(rates), d, rho, p_ref),
+                                       "fast": inertial_number(rate_max, d, rho, p_ref)},
+        "compression_wall_velocity": v_comp,
+        "compression_inertial_number": {
+            "scenario": inertial_number(wall_strain_rate(s["compression"]["wall_velocity"], specimen_length),
+                                        d, rho, p_ref),
+            "fast": sp["compression_inertial_number_max"]},
+        "dt_s": dt,
+    }
+
+
+SPEED_KEYS = (("compaction", "wall_velocity"), ("compaction", "time"), ("compaction", "max_time"),
+              ("compression", "wall_velocity"), ("timestep", "dt"), ("output", "thermo_interval"))
+
+
+def apply_speed_preset(s: dict) -> None:
+    """Resolve speed.preset in a validated scenario (in place); "paper" keeps the scenario's own rates.
+
+    "fast" sets the keys of SPEED_KEYS to the values of fast_speed. output.thermo_interval is divided by the
+    compaction's step saving, so that the compaction keeps its thermo rows per unit wall travel (the resolution of
+    D_1). The scenario's own values are kept in s["speed_resolution"]["given"] (scenario.dumps_scenario writes
+    those, so a resolved scenario.toml resolves to the same numbers again) and the numbers in
+    s["speed_resolution"]["fast"].
+    """
+    if s["speed"]["preset"] == "paper":
+        s["speed_resolution"] = {"preset": "paper"}
+        return
+    given = {f"{sec}.{key}": s[sec][key] for sec, key in SPEED_KEYS}
+    travel_z = s["compaction"]["wall_velocity"][2] * compaction_duration_upper_bound(s)
+    fast = fast_speed(s, s["box"]["z"] - 2.0 * travel_z)
+    step_saving = fast["compaction_speed_factor"] * fast["dt_s"] / stage_time_step(s)
+    fast["thermo_interval"] = max(1, int(round(s["output"]["thermo_interval"] / step_saving)))
+    s["compaction"]["wall_velocity"] = fast["compaction_wall_velocity"]
+    s["compaction"]["time"] = fast["compaction_time"]
+    s["compaction"]["max_time"] = fast["compaction_max_time"]
+    s["compression"]["wall_velocity"] = fast["compression_wall_velocity"]
+    s["timestep"]["dt"] = fast["dt_s"]
+    s["output"]["thermo_interval"] = fast["thermo_interval"]
+    s["speed_resolution"] = {"preset": s["speed"]["preset"], "given": given, "fast": fast,
+                             "criteria": {k: s["speed"][k] for k in FAST_CRITERIA}}
