@@ -1,0 +1,146 @@
+"""The outputs of a sweep directory (runner/study.py): sweep.csv, one plot per headline metric and varied key, and
+the sweep report.
+
+    SWEEP_DIR/sweep.csv              one row per variant: variant (its directory), the varied keys (column names =
+                                     the full keys as given), status, then every scalar of its summary.json
+    SWEEP_DIR/plots/<metric>_vs_<key>.png      E_macro_Pa, nu_macro, Z_after_bonding, D_transition,
+                                     distortion_percent against each varied key (one line per combination of the
+                                     other keys)
+    SWEEP_DIR/report.md, report.html the table of headline metrics, the plots, which stages were shared
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jinja2
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .report import _img_b64  # noqa: E402
+
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+HEADLINE = ("E_macro_Pa", "nu_macro", "Z_after_bonding", "D_transition", "distortion_percent")
+LABELS = {"E_macro_Pa": ("E (GPa)", 1e-9), "nu_macro": ("Poisson ratio nu", 1.0),
+          "Z_after_bonding": ("Z after bonding", 1.0), "D_transition": ("transition density D_1", 1.0),
+          "distortion_percent": ("shape distortion (%)", 1.0)}
+DPI = 110
+
+
+def summary_scalars(summary: dict) -> dict:
+    """The top-level scalars of a summary.json (numbers, strings, booleans)."""
+    return {k: v for k, v in summary.items() if isinstance(v, (int, float, str, bool)) and not isinstance(v, dict)}
+
+
+def _cell(value):
+    return json.dumps(value) if isinstance(value, list) else value
+
+
+def sweep_table(sweep_dir: Path) -> pd.DataFrame:
+    """One row per variant of SWEEP_DIR/sweep.json (in its order)."""
+    from demspec.runner.study import read_record, variant_status
+
+    sweep_dir = Path(sweep_dir)
+    record = read_record(sweep_dir)
+    if record is None:
+        raise FileNotFoundError(f"{sweep_dir} is not a sweep directory (no sweep.json)")
+    errors = record.get("last_run", {}).get("errors", {})
+    keys = record["keys"]
+    rows = []
+    for v in record["variants"]:
+        run_dir = sweep_dir / v["name"]
+        row = {"variant": v["name"]}
+        row.update({k: _cell(v["values"].get(k)) for k in keys})
+        row["status"] = variant_status(run_dir, error=errors.get(v["name"], ""))
+        summary = run_dir / "summary.json"
+        if summary.is_file():
+            scalars = summary_scalars(json.loads(summary.read_text()))
+            row.update({k: x for k, x in scalars.items() if k not in row})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _numeric(series: pd.Series) -> bool:
+    return pd.api.types.is_numeric_dtype(series) and series.notna().any()
+
+
+def plot_metric(table: pd.DataFrame, metric: str, key: str, others: list[str], path: Path) -> Path | None:
+    """metric against key, one line per combination of the other varied keys."""
+    if metric not in table or not _numeric(table[metric]):
+        return None
+    label, scale = LABELS.get(metric, (metric, 1.0))
+    numeric_x = _numeric(table[key])
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    groups = table.groupby(others, sort=True) if others else [((), table)]
+    for name, group in groups:
+        group = group.sort_values(key) if numeric_x else group
+        x = group[key] if numeric_x else group[key].astype(str)
+        tag = ", ".join(f"{k}={v}" for k, v in zip(others, name if isinstance(name, tuple) else (name,)))
+        ax.plot(x, group[metric] * scale, marker="o", label=tag or None)
+    ax.set_xlabel(key)
+    ax.set_ylabel(label)
+    ax.grid(alpha=0.3)
+    if others:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def shared_stages(sweep_dir: Path, n_variants: int) -> list[dict]:
+    """How many distinct runs of each stage the store holds, against the number of variants."""
+    from demspec.runner.stages import STAGES
+    from demspec.runner.study import STORE
+
+    rows = []
+    for stage in STAGES:
+        folder = Path(sweep_dir) / STORE / stage
+        kept = [p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")] if folder.is_dir() else []
+        rows.append({"stage": stage, "runs": len(kept), "variants": n_variants})
+    return rows
+
+
+def fmt(value) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def write_sweep_outputs(sweep_dir: Path) -> pd.DataFrame:
+    """sweep.csv, plots and report of SWEEP_DIR; returns the table."""
+    from demspec.runner.study import read_record
+
+    sweep_dir = Path(sweep_dir)
+    record = read_record(sweep_dir)
+    table = sweep_table(sweep_dir)
+    table.to_csv(sweep_dir / "sweep.csv", index=False, float_format="%.10g")
+    keys = record["keys"]
+    plots = []
+    for metric in HEADLINE:
+        for key in keys:
+            path = plot_metric(table, metric, key, [k for k in keys if k != key],
+                               sweep_dir / "plots" / f"{metric}_vs_{key.replace('.', '_')}.png")
+            if path is not None:
+                plots.append(path)
+    columns = ["variant", *keys, "status", *[m for m in HEADLINE if m in table]]
+    rows = [[fmt(r[c] * (LABELS[c][1] if c in LABELS and isinstance(r[c], (int, float)) else 1)) for c in columns]
+            for r in table.to_dict("records")]
+    headers = [LABELS[c][0] if c in LABELS else c for c in columns]
+    ctx = {"record": record, "sweep_dir": sweep_dir, "headers": headers, "rows": rows,
+           "shared": shared_stages(sweep_dir, len(table)), "plots": [p.relative_to(sweep_dir) for p in plots],
+           "images": {str(p.relative_to(sweep_dir)): _img_b64(p) for p in plots},
+           "statuses": table["status"].value_counts().to_dict() if len(table) else {}}
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), keep_trailing_newline=True,
+                             trim_blocks=True)
+    (sweep_dir / "report.md").write_text(env.get_template("sweep.md.j2").render(**ctx))
+    html_env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), autoescape=True)
+    (sweep_dir / "report.html").write_text(html_env.get_template("sweep.html.j2").render(**ctx))
+    return table

@@ -1,0 +1,629 @@
+"""Studies: `demspec sweep` (variants of one scenario) and `demspec calibrate` (solve METRIC(KEY) = VALUE).
+
+    SWEEP_DIR/sweep.json            the study: base scenario, --set, --vary, zip, the variants and their overrides
+    SWEEP_DIR/<key=value,...>/      one complete run directory per variant (its resolved scenario.toml, stages, post)
+    SWEEP_DIR/.stages/              the shared stage store: a finished stage is kept once per identity and reused by
+                                    every variant whose stage has the same identity (what the stage's engine reads)
+    SWEEP_DIR/sweep.csv, plots/, report.md, report.html      (postprocess/study.py)
+
+Variants run stage by stage ("waves"): for each stage the variants that still need it are grouped by the stage's
+identity; one variant per group runs it (up to --jobs groups at a time, in separate processes), then the others of
+its group take it from the store. An alpha sweep therefore runs one compaction; a compression-speed sweep one
+compaction, one fragmentation and one stabilisation. A killed sweep resumes where it stopped (completed stages are
+kept by their markers); an unchanged rerun runs nothing.
+
+Calibration (`calibrate`) evaluates the metric with scipy.optimize.brentq over [LO, HI]; every evaluation is a
+variant in DIR/ sharing DIR/.stages/, and only the stages the metric needs are run (Z_after_bonding: compaction and
+fragmentation).
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import re
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario, parse_override, read_toml, \
+    scenario_hash
+from demspec.runner.stages import STAGES, RunContext, StageError, inputs_hash, is_done, run_stages
+
+SWEEP_RECORD = "sweep.json"
+STORE = ".stages"
+VARY_FORMS = "KEY=V1,V2,... (a list) or KEY=LO:HI:N (N evenly spaced values, N >= 2)"
+
+# the last stage each headline metric needs (calibration runs only up to it)
+METRIC_STAGE = {
+    "D_initial": "compaction", "D_transition": "compaction", "T_transition": "compaction", "D_final": "compaction",
+    "Z_min": "compaction", "Z_max": "compaction", "Z_before_bonding": "fragmentation",
+    "Z_after_bonding": "fragmentation", "distortion_percent": "stabilisation",
+    "distortion_max_during_percent": "stabilisation", "ke_translational_final_J": "stabilisation",
+    "ke_rotational_final_J": "stabilisation", "E_macro_Pa": "compression", "E_r2": "compression",
+    "nu_macro": "compression",
+}
+
+
+class StudyError(Exception):
+    """A study could not finish (a variant failed, the interval does not bracket the target): one line."""
+
+
+# ---- --vary: what is varied and how -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Vary:
+    key: str                        # the full key as given, e.g. "fragmentation.overlap_factor_alpha"
+    values: tuple                   # parsed values (TOML), in order
+
+
+def _split_top_level(text: str) -> list[str]:
+    """Split 'a,b,[1,2,3]' at commas outside brackets."""
+    parts, depth, current = [], 0, ""
+    for c in text:
+        if c in "[(":
+            depth += 1
+        elif c in "])":
+            depth -= 1
+        if c == "," and depth == 0:
+            parts.append(current)
+            current = ""
+        else:
+            current += c
+    parts.append(current)
+    return [p.strip() for p in parts]
+
+
+def _number(text: str, option: str, whole: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ScenarioError(option, whole, f"{what} {text!r} is not a number; written {VARY_FORMS}") from None
+    if not math.isfinite(value):
+        raise ScenarioError(option, whole, f"{what} must be finite")
+    return value
+
+
+def rounded(value: float) -> float:
+    """A value as it is named and run: 12 significant digits (linspace and root finders give 1.2000000000000002)."""
+    return float(f"{value:.12g}")
+
+
+def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
+    """'KEY=LO:HI' (calibrate) -> (key, lo, hi)."""
+    key, sep, rest = text.partition("=")
+    parts = rest.split(":")
+    if not sep or not key.strip() or len(parts) != 2:
+        raise ScenarioError(option, text, "is written KEY=LO:HI (the interval to search)")
+    lo, hi = (_number(p.strip(), option, text, w) for p, w in zip(parts, ("LO", "HI")))
+    if not lo < hi:
+        raise ScenarioError(option, text, "needs LO < HI")
+    return key.strip(), lo, hi
+
+
+def parse_vary(text: str, option: str = "--vary") -> Vary:
+    """'KEY=V1,V2,...' or 'KEY=LO:HI:N' -> Vary (values read as TOML, like --set)."""
+    key, sep, rest = text.partition("=")
+    key, rest = key.strip(), rest.strip()
+    if not sep or not key or not rest:
+        raise ScenarioError(option, text, f"is written {VARY_FORMS}")
+    if ":" in rest and not rest.startswith(("[", '"', "'")):
+        parts = rest.split(":")
+        if len(parts) != 3:
+            raise ScenarioError(option, text, f"a range is written KEY=LO:HI:N; {VARY_FORMS}")
+        lo, hi = (_number(p.strip(), option, text, w) for p, w in zip(parts[:2], ("LO", "HI")))
+        try:
+            n = int(parts[2])
+        except ValueError:
+            n = 0
+        if n < 2:
+            raise ScenarioError(option, text, f"N = {parts[2].strip()!r} must be an integer >= 2 (values from LO to HI)")
+        grid = np.linspace(lo, hi, n)
+        integral = all(re.fullmatch(r"\s*-?\d+\s*", p) for p in parts[:2]) and np.allclose(grid, np.round(grid))
+        values = tuple(int(round(v)) for v in grid) if integral else tuple(rounded(v) for v in grid)
+    else:
+        values = tuple(parse_override(f"{key}={piece}")[2] for piece in _split_top_level(rest))
+        if any(piece == "" for piece in _split_top_level(rest)):
+            raise ScenarioError(option, text, f"has an empty value; {VARY_FORMS}")
+    if len(set(map(repr, values))) != len(values):
+        raise ScenarioError(option, text, "lists a value twice")
+    return Vary(key, values)
+
+
+def value_text(value: Any) -> str:
+    """A value as TOML text (for the override) and in directory names."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.12g}" if ("e" in f"{value:.12g}" or "." in f"{value:.12g}") else f"{value:.12g}.0"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, list):
+        return "[" + ",".join(value_text(v) for v in value) + "]"
+    return '"' + str(value).replace('"', '\\"') + '"'
+
+
+def _name_text(value: Any) -> str:
+    text = value_text(value)
+    if isinstance(value, float) and text.endswith(".0"):
+        text = text[:-2]
+    return re.sub(r"[^A-Za-z0-9.,+\-_\[\]=]", "_", text.strip('"'))
+
+
+def short_keys(keys: list[str]) -> dict[str, str]:
+    """The last component of each key, or the full key when two keys share their last component."""
+    last = [k.rpartition(".")[2] for k in keys]
+    return {k: (s if last.count(s) == 1 else k) for k, s in zip(keys, last)}
+
+
+def variant_name(values: dict[str, Any]) -> str:
+    """'overlap_factor_alpha=1.2' (several keys: joined by ',')."""
+    short = short_keys(list(values))
+    return ",".join(f"{short[k]}={_name_text(v)}" for k, v in values.items())
+
+
+# ---- the study: variants of one scenario --------------------------------------------------------------------------
+
+@dataclass
+class Variant:
+    name: str
+    values: dict                    # varied key -> value
+    overrides: list                 # --set of the study, then KEY=VALUE of each varied key
+    scenario: dict
+    run_dir: Path
+
+
+@dataclass
+class Study:
+    scenario_path: Path
+    base_overrides: list
+    varies: list
+    zip: bool
+    out: Path
+    variants: list = field(default_factory=list)
+    base: dict = field(default_factory=dict)     # the scenario with the --set overrides only
+
+    @property
+    def store(self) -> Path:
+        return self.out / STORE
+
+    @property
+    def keys(self) -> list[str]:
+        return [v.key for v in self.varies]
+
+
+def combinations(varies: list[Vary], zipped: bool) -> list[dict]:
+    """The cartesian product of the value lists (zipped: element by element)."""
+    if zipped:
+        lengths = {v.key: len(v.values) for v in varies}
+        if len(set(lengths.values())) > 1:
+            raise ScenarioError("--zip", ", ".join(f"{k}: {n}" for k, n in lengths.items()),
+                                "pairs the --vary lists element by element: they need the same length")
+        rows = zip(*(v.values for v in varies))
+    else:
+        rows = itertools.product(*(v.values for v in varies))
+    return [dict(zip([v.key for v in varies], row)) for row in rows]
+
+
+def make_study(scenario_path: Path, varies: list[Vary], base_overrides: list[str] = (), zipped: bool = False,
+               out: Path | None = None) -> Study:
+    """Validate every variant (ScenarioError on the first bad one) and name it; nothing is written."""
+    if not varies:
+        raise ScenarioError("--vary", "", f"at least one --vary is needed: {VARY_FORMS}")
+    keys = [v.key for v in varies]
+    for key in keys:
+        if keys.count(key) > 1:
+            raise ScenarioError("--vary", key, "is varied twice: give all its values in one --vary")
+        if any(parse_override(o)[0:2] == tuple(key.rpartition(".")[0::2]) for o in base_overrides):
+            raise ScenarioError("--vary", key, "is also given with --set: vary it or set it, not both")
+    base = load_scenario(scenario_path, list(base_overrides))
+    out = Path(out) if out is not None else Path("runs") / f"{base['name']}-sweep"
+    study = Study(Path(scenario_path), list(base_overrides), list(varies), zipped, out, base=base)
+    for values in combinations(varies, zipped):
+        overrides = list(base_overrides) + [f"{k}={value_text(v)}" for k, v in values.items()]
+        s = load_scenario(scenario_path, overrides)
+        name = variant_name(values)
+        study.variants.append(Variant(name, values, overrides, s, out / name))
+    return study
+
+
+def load_sweep_file(path: Path) -> dict:
+    """A sweep file (decks/*.sweep.toml): scenario (relative to the file), [set], [vary], zip, jobs, output."""
+    path = Path(path)
+    raw = read_toml(path, "sweep file")
+    allowed = {"scenario", "description", "set", "vary", "zip", "jobs", "output"}
+    for key in raw:
+        if key not in allowed:
+            raise ScenarioError(f"{path.name}: {key}", raw[key], "unknown key in a sweep file; allowed: "
+                                + ", ".join(sorted(allowed)))
+    if not isinstance(raw.get("scenario"), str):
+        raise ScenarioError(f"{path.name}: scenario", raw.get("scenario"), "the scenario file (relative to the sweep file)")
+    vary = raw.get("vary")
+    if not isinstance(vary, dict) or not vary:
+        raise ScenarioError(f"{path.name}: [vary]", vary, 'a table of KEY = [V1, V2, ...] or KEY = "LO:HI:N"')
+    varies = []
+    for key, spec in vary.items():
+        if isinstance(spec, list):
+            varies.append(parse_vary(f"{key}=" + ",".join(value_text(v) for v in spec), f"{path.name}: [vary]"))
+        elif isinstance(spec, str):
+            varies.append(parse_vary(f"{key}={spec}", f"{path.name}: [vary]"))
+        else:
+            raise ScenarioError(f"{path.name}: vary.{key}", spec, 'a list of values or "LO:HI:N"')
+    sets = raw.get("set", {})
+    if not isinstance(sets, dict):
+        raise ScenarioError(f"{path.name}: [set]", sets, "a table of KEY = VALUE")
+    jobs = raw.get("jobs")
+    if jobs is not None and (not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1):
+        raise ScenarioError(f"{path.name}: jobs", jobs, "must be an integer >= 1")
+    scenario = Path(raw["scenario"])
+    return {"scenario": scenario if scenario.is_absolute() else path.parent / scenario,
+            "overrides": [f"{k}={value_text(v)}" for k, v in sets.items()], "varies": varies,
+            "zip": bool(raw.get("zip", False)), "jobs": jobs,
+            "output": Path(raw["output"]) if raw.get("output") else None}
+
+
+def is_sweep_file(path: Path) -> bool:
+    return Path(path).name.endswith(".sweep.toml")
+
+
+def record_of(study: Study) -> dict:
+    return {"kind": "sweep", "scenario_path": str(study.scenario_path), "scenario_name": study.base["name"],
+            "base_scenario_sha256": scenario_hash(study.base), "set": study.base_overrides,
+            "vary": [{"key": v.key, "values": list(v.values)} for v in study.varies], "zip": study.zip,
+            "keys": study.keys,
+            "variants": [{"name": v.name, "values": v.values, "overrides": v.overrides} for v in study.variants]}
+
+
+def read_record(out: Path) -> dict | None:
+    from demspec.runner.stages import read_json
+
+    return read_json(Path(out) / SWEEP_RECORD)
+
+
+def is_study_dir(path: Path) -> bool:
+    return (Path(path) / SWEEP_RECORD).is_file()
+
+
+def check_out_dir(study: Study, force: bool = False) -> None:
+    """Refuse a SWEEP_DIR that holds a study of a different base scenario (or a plain run) unless --force."""
+    out = study.out
+    if (out / "scenario.toml").is_file():
+        raise ScenarioError("-o", str(out), "is a run directory, not a sweep directory; -o another directory")
+    previous = read_record(out)
+    if previous and previous.get("base_scenario_sha256") != scenario_hash(study.base) and not force:
+        raise ScenarioError("-o", str(out), "holds a sweep of a different base scenario (or --set); use --force to "
+                                            "reuse it or -o another directory")
+    for v in study.variants:
+        existing = v.run_dir / "scenario.toml"
+        if existing.is_file() and existing.read_text() != dumps_scenario(v.scenario) and not force:
+            raise ScenarioError("-o", str(v.run_dir), "holds a run of a different scenario; use --force")
+
+
+def write_record(study: Study, extra: dict | None = None) -> None:
+    study.out.mkdir(parents=True, exist_ok=True)
+    record = dict(record_of(study), **(extra or {}))
+    previous = read_record(study.out) or {}
+    names = {v["name"] for v in record["variants"]}
+    # variants of an earlier, wider sweep in the same directory stay listed (their run dirs are kept)
+    record["variants"] += [v for v in previous.get("variants", []) if v["name"] not in names]
+    tmp = study.out / (SWEEP_RECORD + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.rename(study.out / SWEEP_RECORD)
+
+
+def ensure_generated(scenario: dict, run_dir: Path) -> None:
+    """Generate the run directory unless it already holds this scenario's inputs."""
+    from demspec.generator.generate import generate
+
+    existing = run_dir / "scenario.toml"
+    if not (existing.is_file() and existing.read_text() == dumps_scenario(scenario)
+            and (run_dir / "inputs" / "in.compaction").is_file() and (run_dir / "generate.json").is_file()):
+        generate(scenario, run_dir)
+
+
+# ---- the seam: one variant's stages, with the shared store -------------------------------------------------------
+
+def _context(run_dir: Path, scenario: dict, log: Callable[[str], None] = lambda _: None) -> RunContext:
+    return RunContext(run_dir=Path(run_dir), scenario=scenario, progress=False, log=log)
+
+
+def stage_identity(run_dir: Path, scenario: dict, stage: str) -> str | None:
+    """The identity of `stage` in this run directory (None while its inputs do not exist)."""
+    return inputs_hash(_context(run_dir, scenario), stage)
+
+
+def stage_done(run_dir: Path, scenario: dict, stage: str) -> bool:
+    identity = stage_identity(run_dir, scenario, stage)
+    return identity is not None and is_done(_context(run_dir, scenario), stage, identity)
+
+
+def run_variant_stages(run_dir: Path, scenario: dict, stages: tuple, store: Path,
+                       log: Callable[[str], None] = print) -> dict:
+    """Run `stages` of one variant; a stage whose identity is in `store` is taken from there, one that runs is put
+    there. THE seam between studies and the stage runner."""
+    ctx = _context(run_dir, scenario, log)
+    results = {}
+    for stage in stages:
+        if _adopt_from_store(ctx, stage, Path(store)):
+            results[stage] = {"skipped": True, "from_store": True}
+            continue
+        results.update(run_stages(ctx, (stage,)))
+        _keep_in_store(ctx, stage, Path(store))
+    return results
+
+
+def _store_entry(ctx: RunContext, stage: str, store: Path) -> Path | None:
+    identity = inputs_hash(ctx, stage)
+    return None if identity is None else store / stage / identity
+
+
+def _adopt_from_store(ctx: RunContext, stage: str, store: Path) -> bool:
+    """Interim store until runner.stages has one: hard-linked copy of a kept stage folder."""
+    entry = _store_entry(ctx, stage, store)
+    if entry is None or is_done(ctx, stage, entry.name):
+        return False
+    if not (entry / "stage.json").is_file():
+        return False
+    partial = ctx.run_dir / f"{stage}.partial"
+    if partial.exists():
+        shutil.rmtree(partial)
+    shutil.copytree(entry, partial, copy_function=os.link)
+    final = ctx.stage_dir(stage)
+    if final.exists():
+        shutil.rmtree(final)
+    partial.rename(final)
+    ctx.log(f"{stage}: taken from the shared store ({entry})")
+    return True
+
+
+def _keep_in_store(ctx: RunContext, stage: str, store: Path) -> None:
+    entry = _store_entry(ctx, stage, store)
+    if entry is None or entry.exists() or not is_done(ctx, stage, entry.name):
+        return
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    tmp = entry.parent / f".{entry.name}.tmp-{os.getpid()}"
+    shutil.copytree(ctx.stage_dir(stage), tmp, copy_function=os.link)
+    try:
+        tmp.rename(entry)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)          # another process kept it first
+
+
+# ---- running variants: waves of stages, --jobs processes ----------------------------------------------------------
+
+def default_jobs(ranks: int) -> int:
+    """As many variant stages at a time as the machine has cores for (jobs x ranks <= cores)."""
+    return max(1, (os.cpu_count() or 1) // max(1, ranks))
+
+
+def _stage_task(run_dir: str, scenario: dict, stage: str, store: str, prefix: str) -> tuple[str, str]:
+    """Run one stage of one variant (in a worker process): ('ok', '') or ('failed', the one-line error)."""
+    from demspec.runner.engine import EngineError
+
+    try:
+        run_variant_stages(Path(run_dir), scenario, (stage,), Path(store), log=lambda m: print(f"[{prefix}] {m}",
+                                                                                               flush=True))
+        return "ok", ""
+    except (EngineError, StageError, ScenarioError) as exc:
+        return "failed", f"{stage}: {exc}"
+
+
+def _post_task(run_dir: str, report: bool) -> tuple[str, str]:
+    from demspec import postprocess
+
+    try:
+        postprocess.post(Path(run_dir), vtk=report, report=report)
+        return "ok", ""
+    except Exception as exc:    # noqa: BLE001 -- one line per variant, the sweep goes on
+        return "failed", f"post: {type(exc).__name__}: {exc}"
+
+
+def _map(tasks: list[tuple], function: Callable, jobs: int) -> list[tuple[str, str]]:
+    if jobs <= 1 or len(tasks) <= 1:
+        return [function(*t) for t in tasks]
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=get_context("fork")) as pool:
+        return list(pool.map(function, *zip(*tasks)))
+
+
+def post_done(run_dir: Path, last_stage: str) -> bool:
+    summary, marker = run_dir / "summary.json", run_dir / last_stage / "stage.json"
+    return summary.is_file() and marker.is_file() and summary.stat().st_mtime >= marker.stat().st_mtime
+
+
+def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, jobs: int = 1, post: bool = True,
+                 report: bool = True, log: Callable[[str], None] = print) -> dict[str, str]:
+    """Run the stages of every variant wave by wave (shared stages once); {name: '' or the error that stopped it}."""
+    errors: dict[str, str] = {v.name: "" for v in variants}
+    for v in variants:
+        ensure_generated(v.scenario, v.run_dir)
+    for stage in STAGES:
+        if stage not in stages:
+            continue
+        alive = [v for v in variants if not errors[v.name] and not stage_done(v.run_dir, v.scenario, stage)]
+        groups: dict[str, list[Variant]] = {}
+        for v in alive:
+            groups.setdefault(stage_identity(v.run_dir, v.scenario, stage) or v.name, []).append(v)
+        if not groups:
+            continue
+        log(f"{stage}: {len(alive)} variant(s) need it, {len(groups)} distinct (run once each, {min(jobs, len(groups))} "
+            f"at a time)")
+        leaders = [g[0] for g in groups.values()]
+        results = _map([(str(v.run_dir), v.scenario, stage, str(store), v.name) for v in leaders], _stage_task, jobs)
+        followers = []
+        for (state, message), group in zip(results, groups.values()):
+            if state != "ok":
+                for v in group:
+                    errors[v.name] = message if v is group[0] else f"{message} (shared with {group[0].name})"
+                log(f"{group[0].name}: failed: {message}")
+            else:
+                followers += group[1:]
+        for v in followers:                      # from the store: quick, in this process
+            state, message = _stage_task(str(v.run_dir), v.scenario, stage, str(store), v.name)
+            if state != "ok":
+                errors[v.name] = message
+    last = [s for s in STAGES if s in stages][-1]
+    if post:
+        todo = [v for v in variants if not errors[v.name] and not post_done(v.run_dir, last)]
+        if todo:
+            log(f"post: {len(todo)} variant(s)")
+        for v, (state, message) in zip(todo, _map([(str(v.run_dir), report) for v in todo], _post_task, jobs)):
+            if state != "ok":
+                errors[v.name] = message
+    return errors
+
+
+def variant_status(run_dir: Path, scenario: dict | None = None, error: str = "") -> str:
+    """done (every stage and post) / failed / partial (some stages) / pending (none)."""
+    if error:
+        return "failed"
+    run_dir = Path(run_dir)
+    if not (run_dir / "scenario.toml").is_file():
+        return "pending"
+    scenario = scenario or load_scenario(run_dir / "scenario.toml")
+    done = [s for s in STAGES if stage_done(run_dir, scenario, s)]
+    if len(done) == len(STAGES) and post_done(run_dir, STAGES[-1]):
+        return "done"
+    return "partial" if done or (run_dir / "summary.json").is_file() else "pending"
+
+
+def run_sweep(study: Study, jobs: int | None = None, force: bool = False, log: Callable[[str], None] = print,
+              report: bool = True) -> dict:
+    """Run (or resume) a sweep, then write sweep.csv, the plots and the sweep report. Returns the sweep's record."""
+    from demspec.postprocess.study import write_sweep_outputs
+
+    check_out_dir(study, force)
+    ranks = max(v.scenario["engine"]["ranks"] for v in study.variants)
+    jobs = jobs or default_jobs(ranks)
+    write_record(study)
+    log(f"sweep {study.out}: {len(study.variants)} variant(s) of {study.scenario_path} "
+        f"({', '.join(study.keys)}), {jobs} at a time")
+    start = time.monotonic()
+    errors = run_variants(study.variants, study.store, jobs=jobs, report=report, log=log)
+    wall = time.monotonic() - start
+    statuses = {v.name: variant_status(v.run_dir, v.scenario, errors[v.name]) for v in study.variants}
+    write_record(study, {"last_run": {"wall_time_s": round(wall, 3), "jobs": jobs, "errors": errors,
+                                      "status": statuses}})
+    table = write_sweep_outputs(study.out)
+    log(f"sweep {study.out}: {sum(s == 'done' for s in statuses.values())}/{len(statuses)} variant(s) done in "
+        f"{wall:.1f} s; {study.out / 'sweep.csv'} ({len(table)} rows)")
+    failed = {n: e for n, e in errors.items() if e}
+    if failed:
+        raise StudyError(f"{len(failed)} variant(s) failed: " + "; ".join(f"{n}: {e}" for n, e in failed.items()))
+    return read_record(study.out)
+
+
+# ---- calibration: METRIC(KEY) = TARGET with a bracketing root finder ---------------------------------------------
+
+class _Converged(Exception):
+    """Raised inside the objective to stop brentq as soon as the metric is within the tolerance."""
+
+
+class _Exhausted(Exception):
+    """Raised inside the objective when the evaluation budget is spent."""
+
+
+def parse_target(text: str) -> tuple[str, float]:
+    metric, sep, value = text.partition("=")
+    metric = metric.strip()
+    if not sep or not metric:
+        raise ScenarioError("--target", text, "is written METRIC=VALUE, e.g. Z_after_bonding=10.3")
+    if metric not in METRIC_STAGE:
+        raise ScenarioError("--target", metric, "must be a scalar metric of summary.json: "
+                            + ", ".join(sorted(METRIC_STAGE)))
+    target = _number(value.strip(), "--target", text, "VALUE")
+    if target == 0:
+        raise ScenarioError("--target", text, "VALUE must be non-zero (the tolerance is relative)")
+    return metric, target
+
+
+def calibrate(scenario_path: Path, key: str, lo: float, hi: float, metric: str, target: float, tol: float = 0.02,
+              out: Path | None = None, base_overrides: list[str] = (), max_evaluations: int = 12,
+              log: Callable[[str], None] = print) -> dict:
+    """Solve metric(key) = target on [lo, hi] with scipy.optimize.brentq, every evaluation a variant run.
+
+    Stops as soon as |metric - target| <= tol |target|. Writes DIR/calibration.csv (each evaluation) and
+    DIR/calibration.json (key, value, metric, target, achieved, evaluations, converged, ...). Raises StudyError when
+    [lo, hi] does not bracket the target (naming both end values).
+    """
+    import pandas as pd
+    from scipy.optimize import brentq
+
+    if not (0 < tol < 1):
+        raise ScenarioError("--tol", tol, "must be in (0, 1) (relative to the target)")
+    if metric not in METRIC_STAGE:
+        raise ScenarioError("--target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
+    # validate both ends before anything is written
+    study_lo = make_study(scenario_path, [Vary(key, (rounded(lo), rounded(hi)))], base_overrides, out=out)
+    base = study_lo.base
+    out = Path(out) if out is not None else Path("runs") / f"{base['name']}-calibrate"
+    study_lo.out = out
+    check_out_dir(study_lo)
+    out.mkdir(parents=True, exist_ok=True)
+    stages = STAGES[:STAGES.index(METRIC_STAGE[metric]) + 1]
+    evaluations: list[dict] = []
+    cache: dict[float, float] = {}
+
+    def write_outputs(extra: dict | None = None) -> dict:
+        pd.DataFrame(evaluations).to_csv(out / "calibration.csv", index=False, float_format="%.10g")
+        record = {"kind": "calibration", "scenario_path": str(scenario_path), "scenario_name": base["name"],
+                  "base_scenario_sha256": scenario_hash(base), "set": list(base_overrides), "key": key,
+                  "interval": [lo, hi], "metric": metric, "target": target, "tol": tol,
+                  "stages_run": list(stages), "evaluations": len(evaluations), **(extra or {})}
+        (out / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
+        return record
+
+    def evaluate(x: float) -> float:
+        x = rounded(x)
+        if x in cache:
+            return cache[x]
+        if len(evaluations) >= max_evaluations:
+            raise _Exhausted()
+        study = make_study(scenario_path, [Vary(key, (x,))], base_overrides, out=out)
+        v = study.variants[0]
+        start = time.monotonic()
+        errors = run_variants([v], out / STORE, stages=stages, jobs=1, report=False, log=log)
+        if errors[v.name]:
+            raise StudyError(f"calibrate: the evaluation at {key} = {x:g} failed: {errors[v.name]}")
+        summary = json.loads((v.run_dir / "summary.json").read_text())
+        achieved = summary.get(metric)
+        if not isinstance(achieved, (int, float)) or not math.isfinite(achieved):
+            raise StudyError(f"calibrate: {metric} is missing from {v.run_dir / 'summary.json'} (got {achieved!r})")
+        evaluations.append({"evaluation": len(evaluations) + 1, key: x, metric: achieved, "target": target,
+                            "relative_error": (achieved - target) / abs(target), "run_dir": v.name,
+                            "wall_time_s": round(time.monotonic() - start, 3)})
+        write_outputs()
+        log(f"calibrate: evaluation {len(evaluations)}: {key} = {x:.8g} -> {metric} = {achieved:.6g} "
+            f"(target {target:g}, {100 * (achieved - target) / abs(target):+.2f} %)")
+        cache[x] = achieved - target
+        if abs(achieved - target) <= tol * abs(target):
+            raise _Converged(x)
+        return achieved - target
+
+    value, converged = None, False
+    try:
+        f_lo, f_hi = evaluate(lo), evaluate(hi)
+        if f_lo * f_hi > 0:
+            write_outputs({"value": None, "achieved": None, "converged": False,
+                           "reason": "interval does not bracket the target"})
+            raise StudyError(f"calibrate: [{lo:g}, {hi:g}] does not bracket {metric} = {target:g}: "
+                             f"{metric}({key} = {lo:g}) = {f_lo + target:.6g}, {metric}({key} = {hi:g}) = "
+                             f"{f_hi + target:.6g}; widen --vary {key}=LO:HI")
+        brentq(evaluate, lo, hi, xtol=1e-9 * (hi - lo), rtol=4 * np.finfo(float).eps, maxiter=max_evaluations)
+    except _Converged as hit:
+        value, converged = hit.args[0], True
+    except (_Exhausted, RuntimeError):      # budget spent / brentq's own maxiter: the best evaluation is reported
+        pass
+    if value is None:     # not within tol: report the best evaluation
+        best = min(evaluations, key=lambda e: abs(e["relative_error"]))
+        value = best[key]
+    best = next(e for e in evaluations if e[key] == value)
+    record = write_outputs({"value": value, "achieved": best[metric], "relative_error": best["relative_error"],
+                            "converged": converged, "run_dir": str(out / best["run_dir"])})
+    return record
