@@ -1,24 +1,39 @@
-"""The `demspec` command. Thin: each subcommand calls one function of generator/, runner/ or postprocess/.
-
-    demspec info SCENARIO                 derived physics: k_n, k_t per size class, dt, steps per stage, D0
-    demspec generate SCENARIO [-o DIR]    packing, data file, wall meshes, compaction deck
-    demspec run SCENARIO [-o DIR]         generate (if needed) and run the stages in order, then post
-    demspec submit SCENARIO [--profile P] one Slurm job per stage, chained (afterok), the last runs post
-    demspec status RUN_DIR / cancel RUN_DIR
-    demspec post RUN_DIR                  metrics, fits, plots, summary.json, report
-
-Exit codes: 0 success, 1 engine or stage failure, 2 bad input (nothing written).
-"""
+"""The `demspec` command. Thin: each subcommand calls one function of generator/, runner/ or postprocess/;
+the parser below is the one description of the commands (--help, the bash completion and README follow it)."""
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
+from demspec import __version__
 from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario
 
 EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
+
+DESCRIPTION = """\
+demspec builds a DEM solid specimen as Maknickas, Kacianauskas & Kutas (2008) did, from one scenario file
+(decks/*.toml): it checks the scenario, packs the particles, writes LIGGGHTS or LAMMPS decks, runs the four stages
+(compaction, fragmentation, stabilisation, compression) and reports the numbers beside the paper's."""
+
+EPILOG = """\
+a typical session:
+  demspec info decks/tiny.toml                 what the scenario implies: stiffness, dt, steps per stage
+  demspec run decks/tiny.toml -o runs/tiny     generate, run every stage, post-process; ends with the
+                                               headline numbers (D_1, Z, distortion, E) and the report's path
+  demspec post runs/tiny --e-window 0.001 0.005   post-process again, fitting E on another strain window
+  demspec run decks/tiny.toml -o runs/tiny-a12 --set fragmentation.overlap_factor_alpha=1.2
+  demspec compare runs/tiny runs/tiny-a12      the two runs' numbers and curves side by side
+  demspec clean runs/tiny-a12 --dry-run        what `clean` would delete
+
+A rerun of the same command skips the completed stages (an interrupted run keeps them); a changed scenario
+reruns only the stages whose inputs changed. On a Slurm cluster: `demspec submit SCENARIO --profile P`, then
+`demspec status RUN_DIR`. `demspec COMMAND --help` lists a command's options; README.md has the rest.
+
+exit codes: 0 success, 1 engine or stage failure (the engine's ERROR line and its log are printed),
+2 bad input (one line naming the key or file; nothing written)."""
 
 
 def _fail(message: str, code: int) -> int:
@@ -42,8 +57,10 @@ def _add_scenario_args(p: argparse.ArgumentParser, writes: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="demspec", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="demspec", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"demspec {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("info", help="print the derived physics of a scenario")
     _add_scenario_args(p, writes=False)
     p.add_argument("--rate", action="store_true",
@@ -56,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated stages: compaction,fragmentation,stabilisation,compression (default all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--no-post", action="store_true", help="do not run `demspec post` after the last stage")
+    p.add_argument("--json", action="store_true",
+                   help="print the headline numbers as JSON on stdout (stage messages go to stderr)")
     p = sub.add_parser("submit", help="submit the stages as chained Slurm jobs (one job per stage)")
     _add_scenario_args(p, writes=True)
     p.add_argument("--profile", type=Path, default=None, metavar="CLUSTER.toml",
@@ -74,6 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path)
     p.add_argument("--e-window", nargs=2, type=float, default=None, metavar=("STRAIN_LO", "STRAIN_HI"),
                    help="fit E on this axial-strain window instead of the automatic linear segment")
+    p.add_argument("--json", action="store_true", help="print the headline numbers as JSON")
+    p = sub.add_parser("clean", help="delete a run directory (after checking that demspec made it)")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--dry-run", action="store_true", help="list what would be deleted, delete nothing")
+    p = sub.add_parser("completion", help="print a bash completion script",
+                       description="print a bash completion script; use: eval \"$(demspec completion bash)\"")
+    p.add_argument("shell", choices=["bash"])
     return parser
 
 
@@ -84,7 +110,7 @@ def cmd_info(args) -> int:
     s = load_scenario(args.scenario, args.overrides)
     packing = build_packing(s["packing"], (s["box"]["x"], s["box"]["y"], s["box"]["z"]), s["seed"],
                             base_dir=args.scenario.parent)
-    d = derived_physics(s, packing.radii)
+    d = derived_physics(s, packing.radii, packing.positions)
     c = d["size_classes"]
     print(f"scenario            {s['name']}: {s['description']}")
     print(f"particles           {d['n_particles']} ({s['packing']['kind']})")
@@ -96,8 +122,11 @@ def cmd_info(args) -> int:
     for i in range(c["count"]):
         print(f"  {i + 1:>5} {c['radii_m'][i]:>12.5g} {c['kn_N_per_m'][i]:>15.5g} {c['kt_N_per_m'][i]:>16.5g} "
               f"{c['kn_wall_N_per_m'][i]:>15.5g}")
-    print(f"time step           dt = {d['dt_s']:.5g} s ({d['dt_source']}; Eq. (14) gives {d['dt_eq14_s']:.5g} s, "
-          f"critical {d['dt_critical_s']:.5g} s)")
+    if d["dt_source"] == "Eq. (14)":
+        source = "Eq. (14), smallest particle"
+    else:
+        source = f"{d['dt_source']}; Eq. (14) would give {d['dt_eq14_s']:.5g} s"
+    print(f"time step           dt = {d['dt_s']:.5g} s ({source}; critical {d['dt_critical_s']:.5g} s)")
     for stage, steps in d["stage_steps"].items():
         print(f"  {stage:<17} {d['stage_time_s'][stage]:.6g} s = {steps} steps")
     if args.rate:
@@ -165,24 +194,114 @@ def cmd_run(args) -> int:
     if not (existing.is_file() and existing.read_text() == dumps_scenario(s)
             and (run_dir / "inputs" / "in.compaction").is_file()):
         generate(s, run_dir)
-    ctx = RunContext(run_dir=run_dir, scenario=s, progress=not args.no_progress)
+    # with --json, stdout carries only the JSON: the stage messages go to stderr
+    log = (lambda message: print(message, file=sys.stderr)) if args.json else print
+    ctx = RunContext(run_dir=run_dir, scenario=s, progress=not args.no_progress, log=log)
     run_stages(ctx, stages)
-    if not args.no_post:
-        try:
-            from demspec import postprocess
-        except ImportError:
-            return 0
-        postprocess.post(run_dir)
+    if args.no_post:
+        log(f"post-processing skipped (--no-post): demspec post {run_dir}")
+        return 0
+    _post_and_print(run_dir, None, args.json)
     return 0
 
 
-def cmd_post(args) -> int:
-    from demspec import postprocess
+def _post_and_print(run_dir: Path, e_window, as_json: bool) -> None:
+    """Post-process run_dir and print its headline numbers (the closing block, or JSON)."""
+    import tomllib
 
+    from demspec import postprocess
+    from demspec.postprocess.report import format_headline, headline_numbers
+
+    summary = postprocess.post(run_dir, e_window=e_window)
+    scenario = tomllib.loads((run_dir / "scenario.toml").read_text())
+    numbers = headline_numbers(summary, scenario, run_dir)
+    print(json.dumps(numbers, indent=2) if as_json else format_headline(numbers))
+
+
+def cmd_post(args) -> int:
     if not (args.run_dir / "scenario.toml").is_file():
         raise ScenarioError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
-    summary = postprocess.post(args.run_dir, e_window=tuple(args.e_window) if args.e_window else None)
-    print(json.dumps(summary, indent=2, default=str)[:4000])
+    _post_and_print(args.run_dir, tuple(args.e_window) if args.e_window else None, args.json)
+    return 0
+
+
+def _tree_size(path: Path) -> int:
+    """Bytes under path (a file or a folder)."""
+    if path.is_file() or path.is_symlink():
+        return path.lstat().st_size
+    return sum(p.lstat().st_size for p in path.rglob("*") if p.is_file() or p.is_symlink())
+
+
+def cmd_clean(args) -> int:
+    """Delete a run directory; only one that demspec generated (scenario.toml and generate.json in it)."""
+    run_dir = args.run_dir
+    if not ((run_dir / "scenario.toml").is_file() and (run_dir / "generate.json").is_file()):
+        raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml and "
+                                                     "generate.json in it); nothing removed")
+    entries = sorted(run_dir.iterdir())
+    sizes = {p: _tree_size(p) for p in entries}
+    verb = "would remove" if args.dry_run else "removing"
+    print(f"{verb} {run_dir}/ ({sum(sizes.values()) / 1e6:.3g} MB):")
+    for p in entries:
+        print(f"  {p.name}{'/' if p.is_dir() else ''}  {sizes[p] / 1e6:.3g} MB")
+    if (run_dir / "jobs").is_dir():
+        print(f"  note: jobs/ holds a submitted job chain; `demspec cancel {run_dir}` stops jobs still queued")
+    if not args.dry_run:
+        shutil.rmtree(run_dir)
+    return 0
+
+
+def bash_completion(parser: argparse.ArgumentParser) -> str:
+    """A bash completion script for `demspec`, generated from the argument parser: commands, each command's
+    options, the choices of options that have them and the scenario keys after --set; files otherwise."""
+    from demspec.generator.scenario import SCHEMA
+
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    top = [o for a in parser._actions for o in a.option_strings]
+    lines = ["# bash completion for demspec, generated by `demspec completion bash`",
+             '# use: eval "$(demspec completion bash)"  (e.g. in ~/.bashrc)',
+             "_demspec() {",
+             '    local cur="${COMP_WORDS[COMP_CWORD]}" prev="${COMP_WORDS[COMP_CWORD-1]}" opts=""',
+             "    if [[ $COMP_CWORD -eq 1 ]]; then",
+             f'        COMPREPLY=($(compgen -W "{" ".join(list(sub.choices) + top)}" -- "$cur")); return',
+             "    fi",
+             '    case "$prev" in',
+             "        --set)",
+             f'            compopt -o nospace; COMPREPLY=($(compgen -W "{" ".join(_set_keys(SCHEMA))}" -- "$cur"));'
+             " return;;",
+             "    esac",
+             '    case "${COMP_WORDS[1]}" in']
+    for name, p in sub.choices.items():
+        opts = [o for a in p._actions for o in a.option_strings]
+        lines.append(f'        {name}) opts="{" ".join(opts)}"')
+        for a in p._actions:
+            if a.choices and a.option_strings:
+                lines.append(f'            [[ "$prev" == {a.option_strings[-1]} ]] && '
+                             f'{{ COMPREPLY=($(compgen -W "{" ".join(map(str, a.choices))}" -- "$cur")); return; }}')
+            elif a.choices and not a.option_strings:
+                lines.append(f'            [[ $COMP_CWORD -eq 2 ]] && '
+                             f'{{ COMPREPLY=($(compgen -W "{" ".join(map(str, a.choices))}" -- "$cur")); return; }}')
+        lines.append("            ;;")
+    lines += ["    esac",
+              '    if [[ "$cur" == -* ]]; then COMPREPLY=($(compgen -W "$opts" -- "$cur")); return; fi',
+              "    COMPREPLY=()   # files and folders (complete -o default)",
+              "}",
+              "complete -o default -F _demspec demspec", ""]
+    return "\n".join(lines)
+
+
+def _set_keys(schema: dict) -> list[str]:
+    """`section.key=` for every scalar key of the scenario schema (the values --set accepts)."""
+    keys = []
+    for section, entries in schema.items():
+        for key, spec in entries.items():
+            if getattr(spec, "kind", "") != "table":
+                keys.append(f"{section}.{key}=" if section else f"{key}=")
+    return keys
+
+
+def cmd_completion(args) -> int:
+    print(bash_completion(build_parser()), end="")
     return 0
 
 
@@ -218,7 +337,8 @@ def cmd_compare(args) -> int:
 
 
 COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit": cmd_submit, "status": cmd_status,
-            "cancel": cmd_cancel, "compare": cmd_compare, "post": cmd_post}
+            "cancel": cmd_cancel, "compare": cmd_compare, "post": cmd_post, "clean": cmd_clean,
+            "completion": cmd_completion}
 
 
 def main(argv=None) -> int:

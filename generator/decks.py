@@ -182,14 +182,13 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
     c = scenario["compression"]
     lo, hi = np.asarray(body_lo, float), np.asarray(body_hi, float)
     length = float(hi[2] - lo[2])
-    gap = 0.01 * float(np.min(radii))
+    gap = physics.compression_wall_gap(float(np.min(radii)))
     margin = 0.25 * (hi - lo)
     margin[2] = 0.0
     wall_lo = lo - margin - np.array([0, 0, gap])
     wall_hi = hi + margin + np.array([0, 0, gap])
     write_wall_meshes(Path(deck_path).parent / mesh_dir, wall_lo, wall_hi, walls=("zlo", "zhi"))
-    travel = gap + c["final_strain"] * length / 2.0
-    steps = physics.steps(travel / c["wall_velocity"], ctx["dt"])
+    steps = physics.steps(physics.compression_duration(scenario, length, gap), ctx["dt"])
     walls = []
     for name, position, speed in (("zlo", wall_lo[2], c["wall_velocity"]), ("zhi", wall_hi[2], -c["wall_velocity"])):
         walls.append({"name": name, "axis": 2, "mesh": f"{mesh_dir}/wall_{name}.stl", "velocity": [0.0, 0.0, speed],

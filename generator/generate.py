@@ -38,8 +38,8 @@ def box_bounds(scenario: dict, margin_fraction: float = 0.05):
     return (-margin * np.ones(3)).tolist(), (size + margin).tolist()
 
 
-def derived_physics(scenario: dict, radii) -> dict:
-    """The numbers `demspec info` prints and generate.json records."""
+def derived_physics(scenario: dict, radii, positions) -> dict:
+    """The numbers `demspec info` prints and generate.json records (radii [m], positions N x 3 [m] of the packing)."""
     radii = np.asarray(radii, float)
     m = scenario["material"]
     classes = physics.classes_for_radii(radii, scenario["timestep"]["size_class_tolerance"])
@@ -47,12 +47,13 @@ def derived_physics(scenario: dict, radii) -> dict:
     box = scenario["box"]
     solid = float(np.sum(physics.sphere_volume(radii)))
     compaction_time = physics.compaction_duration(scenario, solid)
-    # after compaction the walls have moved by v t; the specimen length is what the end walls then compress
-    length_after = box["z"] - 2 * scenario["compaction"]["wall_velocity"][2] * compaction_time
+    # the compression deck measures the body after stabilisation; before the run it is estimated from the packing
+    length_after = physics.estimated_specimen_length(scenario, positions, radii, compaction_time)
     stages = {
         "compaction": compaction_time,
         "stabilisation": scenario["fragmentation"]["stabilisation_time"],
-        "compression": physics.compression_duration(scenario, length_after),
+        "compression": physics.compression_duration(scenario, length_after,
+                                                    physics.compression_wall_gap(float(radii.min()))),
     }
     table = physics.stiffness_table(classes, m)
     return {
@@ -85,7 +86,7 @@ def generate(scenario: dict, run_dir: Path) -> dict:
     run_dir = Path(run_dir)
     packing: Packing = build_packing(scenario["packing"], (scenario["box"]["x"], scenario["box"]["y"],
                                                           scenario["box"]["z"]), scenario["seed"])
-    info = derived_physics(scenario, packing.radii)
+    info = derived_physics(scenario, packing.radii, packing.positions)
     classes = physics.classes_for_radii(packing.radii, scenario["timestep"]["size_class_tolerance"])
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".generate-", dir=run_dir.parent))

@@ -217,11 +217,32 @@ def stage_time_step(s: dict, radius_min: float | None = None) -> float:
                      radius_min if radius_min is not None else smallest_radius(s), s["timestep"]["beta"])
 
 
-def compression_duration(s: dict, specimen_length: float) -> float:
-    """Time [s] for two end walls, each at v [m/s], to shorten a specimen of length L by final_strain:
-    t = strain L / (2 v). (The walls start at the compacted box's ends.)"""
+def compression_wall_gap(radius_min: float) -> float:
+    """Start gap [m] between each end wall and the body's end in compression: 1 % of the smallest radius R_min [m],
+    so that no particle touches a wall at the first step."""
+    return 0.01 * radius_min
+
+
+def compression_duration(s: dict, specimen_length: float, wall_gap: float) -> float:
+    """Time [s] of the compression stage: each end wall, at v [m/s], first closes its start gap g [m], then both
+    together shorten the body of length L [m] by final_strain: t = (g + strain L / 2) / v."""
     c = s["compression"]
-    return c["final_strain"] * specimen_length / (2.0 * c["wall_velocity"])
+    return (wall_gap + c["final_strain"] * specimen_length / 2.0) / c["wall_velocity"]
+
+
+def estimated_specimen_length(s: dict, positions, radii, compaction_time: float) -> float:
+    """Length [m] along z of the body before compression, estimated from the packing before the run.
+
+    The packing's z-extent of particle surfaces, clipped by the end walls' positions at the end of the compaction
+    (each moved inwards by v_z t). Exact when the body does not move along z; the run measures the body after
+    stabilisation instead, which also holds the particle-wall overlaps of the compaction and particles pushed
+    ahead of a wall (decks/tiny.toml: 31.30 mm estimated, 31.20 mm run, 1611 vs 1606 compression steps)."""
+    z = np.asarray(positions, dtype=float)[:, 2]
+    r = np.asarray(radii, dtype=float)
+    travel = s["compaction"]["wall_velocity"][2] * compaction_time
+    lo = max(float(np.min(z - r)), travel)
+    hi = min(float(np.max(z + r)), s["box"]["z"] - travel)
+    return hi - lo
 
 
 def steps(duration: float, dt: float) -> int:

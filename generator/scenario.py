@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
+
 
 class ScenarioError(ValueError):
     """One-line validation error: '<key> = <value>: <what is allowed>'."""
@@ -111,6 +113,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wall_velocity": Key("float", 0.1, **POS),
         "final_strain": Key("float", 0.005, lambda v: 0 < v < 0.5, "must be in (0, 0.5)"),
     },
+    "speed": {
+        # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (physics.fast_speed)
+        "preset": Key("str", "paper", choices=("paper", "fast")),
+        "inertial_number_max": Key("float", FAST_CRITERIA["inertial_number_max"], lambda v: 0 < v < 0.1,
+                                   "must be in (0, 0.1) (quasi-static below ~1e-3)"),
+        "compression_inertial_number_max": Key("float", FAST_CRITERIA["compression_inertial_number_max"],
+                                               lambda v: 0 < v < 0.1, "must be in (0, 0.1) (quasi-static below ~1e-3)"),
+        "stiffness_level": Key("float", FAST_CRITERIA["stiffness_level"], lambda v: v >= 10,
+                               "must be >= 10 (kappa = k_n/(d p): overlaps ~ d/kappa must be small)"),
+        "dt_fraction": Key("float", FAST_CRITERIA["dt_fraction"], lambda v: 0 < v <= 0.5,
+                           "must be in (0, 0.5] (a fraction of the critical time step)"),
+    },
     "output": {
         "thermo_interval": Key("int", 1000, lambda v: v >= 1, "must be an integer >= 1"),
         "dump_interval": Key("int", 50000, lambda v: v >= 1, "must be an integer >= 1"),
@@ -119,7 +133,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key("str", "liggghts", choices=("liggghts", "lammps")),
         "executable": Key("str", "liggghts", lambda v: bool(v.strip()), "a non-empty command"),
         "mpi_launcher": Key("str", "mpirun", lambda v: bool(v.strip()), "a non-empty command"),
-        "ranks": Key("int", 1, lambda v: v >= 1, "must be an integer >= 1"),
+        # "auto": the cores this process may use, or the Slurm allocation (runner.engine.resolve_ranks)
+        "ranks": Key("ranks", "auto"),
     },
     "gravity": {
         "acceleration": Key("vec3", [0.0, 0.0, 0.0]),
@@ -146,6 +161,9 @@ def _coerce(section: str, key: str, spec: Key, value: Any) -> Any:
             raise ScenarioError(name, value, "must be a string")
         if spec.choices and value not in spec.choices:
             raise ScenarioError(name, value, "must be one of " + ", ".join(repr(c) for c in spec.choices))
+    elif spec.kind == "ranks":
+        if value != "auto" and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ScenarioError(name, value, 'must be an integer >= 1 or "auto" (the cores available)')
     elif spec.kind in ("vec3", "ivec3"):
         element = int if spec.kind == "ivec3" else (int, float)
         if (not isinstance(value, list) or len(value) != 3
@@ -216,6 +234,7 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
                     raise ScenarioError(_qualified(section, key), None, "is required")
                 out[key] = list(spec.default) if isinstance(spec.default, list) else spec.default
     _cross_checks(resolved, base_dir)
+    apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (physics.py)
     return resolved
 
 
@@ -337,13 +356,15 @@ def _toml_value(value: Any) -> str:
 
 def dumps_scenario(s: dict) -> str:
     """The resolved scenario as TOML text (deterministic key order: the SCHEMA's)."""
+    # a speed preset's resolved keys are written as the scenario gave them, so the file resolves the same again
+    given = s.get("speed_resolution", {}).get("given", {})
     lines = [f"{k} = {_toml_value(s[k])}" for k in SCHEMA[""]]
     for section in SCHEMA:
         if not section:
             continue
         lines += ["", f"[{section}]"]
         keys = s[section].keys() if section == "reading" else SCHEMA[section].keys()
-        lines += [f"{k} = {_toml_value(s[section][k])}" for k in keys]
+        lines += [f"{k} = {_toml_value(given.get(f'{section}.{k}', s[section][k]))}" for k in keys]
     return "\n".join(lines) + "\n"
 
 

@@ -24,7 +24,8 @@ PAPER_VALUES = {
              "f": PAPER_TABLE2["DEM poly"]["f"], **{f"eq15_{k}": v for k, v in PAPER_EQ15["poly"].items()}},
 }
 
-# (key in summary / paper dict, label, unit, scale for display, note)
+# (key in summary / paper dict, label, unit, scale for display, note). Labels and notes are format strings: the
+# scenario's own values fill them ({alpha}, {stabilisation_time}, see scenario_labels), never a paper value.
 ROWS = [
     ("D_initial", "initial packing density D_0", "1", 1, ""),
     ("D_transition", "transition packing density D_1", "1", 1, "Section 4.1: D_1M ~ 0.60, D_1P ~ 0.61"),
@@ -39,8 +40,9 @@ ROWS = [
     ("f", "Eq. (17)-(18) quality factor f", "depends on the unit of p", 1,
      "ours with p in Pa; delta^2 of Eq. 18 has the unit of p"),
     ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
-    ("Z_after_bonding", "Z after bonding (alpha = 1.4)", "1", 1, ""),
-    ("distortion_percent", "final shape distortion", "%", 1, "largest face deviation from the compacted body, % of its length"),
+    ("Z_after_bonding", "Z after bonding (alpha = {alpha})", "1", 1, "paper: alpha = 1.4"),
+    ("distortion_percent", "final shape distortion (after {stabilisation_time} s)", "%", 1,
+     "largest face deviation from the compacted body, % of its length; paper: after 0.06 s"),
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
@@ -94,14 +96,81 @@ def reading_section(scenario_text: str | None) -> str | None:
     return "\n".join(block)
 
 
-def comparison_rows(summary: dict) -> list[dict]:
+def scenario_labels(scenario: dict | None) -> dict:
+    """The scenario values that report labels show: {alpha}, {stabilisation_time} ("?" when unknown)."""
+    frag = (scenario or {}).get("fragmentation") or {}
+    return {"alpha": fmt(frag.get("overlap_factor_alpha", "?")),
+            "stabilisation_time": fmt(frag.get("stabilisation_time", "?"))}
+
+
+def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
+    """Rows of the ours-beside-the-paper table; labels filled from the run's scenario (RUN_DIR/scenario.toml)."""
     ours = ours_flat(summary)
     paper = PAPER_VALUES.get(summary.get("material") or "", {})
+    values = scenario_labels(scenario)
     rows = []
     for key, label, unit, scale, note in ROWS:
-        rows.append({"label": label, "unit": unit, "ours": fmt(ours.get(key), scale),
-                     "paper": fmt(paper.get(key), scale) if paper else "—", "note": note})
+        rows.append({"label": label.format(**values), "unit": unit, "ours": fmt(ours.get(key), scale),
+                     "paper": fmt(paper.get(key), scale) if paper else "—", "note": note.format(**values)})
     return rows
+
+
+def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dict:
+    """The headline numbers of a post-processed run, as `demspec run`/`post` print them (also their --json).
+
+    Read from summary.json (and the scenario for alpha and the stabilisation time); nu only when the summary has
+    a `nu_macro` key. Wall times are those of each stage's stage.json (a skipped stage keeps its first run's)."""
+    frag = (scenario or {}).get("fragmentation") or {}
+    out = {
+        "scenario": summary.get("scenario_name"),
+        "run_dir": str(run_dir),
+        "D_transition": summary.get("D_transition"),
+        "T_transition_s": summary.get("T_transition"),
+        "Z_before_bonding": summary.get("Z_before_bonding"),
+        "Z_after_bonding": summary.get("Z_after_bonding"),
+        "overlap_factor_alpha": frag.get("overlap_factor_alpha"),
+        "distortion_percent": summary.get("distortion_percent"),
+        "stabilisation_time_s": frag.get("stabilisation_time"),
+        "E_Pa": summary.get("E_macro_Pa"),
+        "E_r2": summary.get("E_r2"),
+        "E_window_strain": summary.get("E_window_strain"),
+    }
+    if "nu_macro" in summary:
+        out["nu"] = summary["nu_macro"]
+    out["wall_time_s"] = {st: info.get("wall_time_s") for st, info in (summary.get("stages") or {}).items()}
+    report = run_dir / "report.html"
+    out["report_html"] = str(report) if report.is_file() else None
+    out["summary_json"] = str(run_dir / "summary.json")
+    out["warnings"] = list(summary.get("warnings") or [])
+    return out
+
+
+def format_headline(h: dict) -> str:
+    """The closing block of `demspec run` and `demspec post` (a few lines, from :func:`headline_numbers`)."""
+    def num(v, spec=".4g"):
+        return "—" if v is None else format(v, spec)
+
+    lines = [f"{h['scenario'] or 'run'}: headline numbers ({h['summary_json']})"]
+    lines.append(f"  D_1 (transition)    {num(h['D_transition'])} at T_1 = {num(h['T_transition_s'])} s")
+    lines.append(f"  Z bonding           {num(h['Z_before_bonding'])} before -> {num(h['Z_after_bonding'])} after "
+                 f"(alpha = {num(h['overlap_factor_alpha'])})")
+    lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % after "
+                 f"{num(h['stabilisation_time_s'])} s of stabilisation")
+    if h["E_Pa"] is None:
+        lines.append("  E                   — (no linear segment or no compression stage)")
+    else:
+        lo, hi = h["E_window_strain"] or (None, None)
+        lines.append(f"  E                   {h['E_Pa'] / 1e9:.4g} GPa (R^2 = {num(h['E_r2'], '.5f')}, "
+                     f"axial strain {num(lo, '.3g')} to {num(hi, '.3g')})")
+    if "nu" in h:
+        lines.append(f"  nu                  {num(h['nu'])}")
+    if h["wall_time_s"]:
+        lines.append("  wall time           " + ", ".join(f"{st} {num(t, '.3g')} s"
+                                                       for st, t in h["wall_time_s"].items()))
+    if h["warnings"]:
+        lines.append(f"  warnings            {len(h['warnings'])} (listed in summary.json and the report)")
+    lines.append(f"  report              {h['report_html'] or '— (not written)'}")
+    return "\n".join(lines)
 
 
 def _img_b64(path: Path) -> str:
@@ -130,7 +199,8 @@ def write_report(run_dir: Path, summary: dict, artefacts: dict) -> tuple[Path, P
                for k, p in (summary.get("plots") or {}).items()]
     t2 = artefacts.get("table2")
     table2 = [] if t2 is None else t2.to_dict("records")
-    ctx = {"s": summary, "rows": comparison_rows(summary), "reading": reading_section(artefacts.get("scenario_text")),
+    ctx = {"s": summary, "rows": comparison_rows(summary, artefacts.get("scenario")),
+           "reading": reading_section(artefacts.get("scenario_text")),
            "figures": figures, "table2": table2, "stages": summary.get("stages") or {},
            "paper_material": summary.get("material")}
     md = env.get_template("report.md.j2").render(**ctx)

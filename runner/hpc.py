@@ -444,7 +444,8 @@ def _physics(scenario: dict, run_dir: Path, generated: bool) -> dict:
     from demspec.generator.packing import build_packing
 
     box = (scenario["box"]["x"], scenario["box"]["y"], scenario["box"]["z"])
-    return derived_physics(scenario, build_packing(scenario["packing"], box, scenario["seed"]).radii)
+    packing = build_packing(scenario["packing"], box, scenario["seed"])
+    return derived_physics(scenario, packing.radii, packing.positions)
 
 
 def submit(scenario: dict, run_dir: Path, profile: Path | None = None, dry_run: bool = False,
