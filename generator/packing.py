@@ -275,16 +275,29 @@ def lattice_packing(cells, n_particles, radius, box, fill_order: str = "bottom-u
 # ----------------------------------------------------------------------------------------------------------------
 # jiang: sizes
 
-def _draw_radii(rng, n, size_law, radius_min, radius_max, size_std):
+SIZE_BASES = ("number", "mass")
+
+
+def _draw_radii(rng, n, size_law, radius_min, radius_max, size_std, size_basis="number", stratified=False):
     """n radii from the size law, by inverse-transform sampling (one uniform deviate per radius):
     - normal: mean mu = (r_min + r_max) / 2, sd sigma = size_std or (r_max - r_min) / 6 (so that +-3 sigma spans the
       range), truncated to [r_min, r_max]: r = mu + sigma Phi^-1(Phi(a) + u (Phi(b) - Phi(a))),
       a = (r_min - mu)/sigma, b = (r_max - mu)/sigma (truncated normal, e.g. Johnson, Kotz & Balakrishnan,
       Continuous Univariate Distributions 1, 1994, Sec. 13.10.1; Maknickas et al. 2008, Section 3: "normal law");
-    - uniform: r = r_min + u (r_max - r_min)."""
-    u = rng.random(n)
+    - uniform: r = r_min + u (r_max - r_min).
+    size_basis = "number" reads the law as the distribution of the number of particles (the default); "mass" reads
+    it as the distribution of their mass, as sieve and grading curves are (``number_density_of_radius``).
+    stratified = True draws one deviate in each of n equal strata of [0, 1) (in random order), so the sample's
+    total volume is N times the law's mean volume to ~1e-4: used when N and the density are honoured together."""
+    if stratified:
+        u = (rng.permutation(n) + rng.random(n)) / n
+    else:
+        u = rng.random(n)
     if radius_max == radius_min:
         return np.full(n, float(radius_min))
+    if size_basis == "mass":
+        grid, cdf = _number_cdf(size_law, size_basis, radius_min, radius_max, size_std)
+        return np.clip(np.interp(u, cdf, grid), radius_min, radius_max)
     if size_law == "uniform":
         r = radius_min + u * (radius_max - radius_min)
     else:
@@ -293,6 +306,75 @@ def _draw_radii(rng, n, size_law, radius_min, radius_max, size_std):
         pa, pb = ndtr((radius_min - mu) / sigma), ndtr((radius_max - mu) / sigma)
         r = mu + sigma * ndtri(pa + u * (pb - pa))
     return np.clip(r, radius_min, radius_max)
+
+
+_SIZE_GRID = 4097  # points of the radius grid on which a mass-basis law is turned into a number density
+
+
+def number_density_of_radius(r, size_law, size_basis, radius_min, radius_max, size_std) -> np.ndarray:
+    """Un-normalised number density f(r) [1/m] of particle radii on [r_min, r_max].
+
+    The law g(r) (truncated normal with mean (r_min + r_max)/2 and sd size_std or (r_max - r_min)/6, or uniform) is
+    the number density itself for size_basis = "number". For "mass" g is the density of MASS over radius, as in a
+    grading (sieve) curve; a particle of radius r has mass rho 4/3 pi r^3, so the number density is
+    f(r) = g(r) / r^3 (up to a constant). Valid for 0 < r_min <= r <= r_max."""
+    r = np.asarray(r, dtype=float)
+    if size_law == "uniform":
+        g = np.ones_like(r)
+    else:
+        mu = 0.5 * (radius_min + radius_max)
+        sigma = size_std if size_std > 0 else (radius_max - radius_min) / 6.0
+        g = np.exp(-0.5 * ((r - mu) / sigma) ** 2)
+    return g / r ** 3 if size_basis == "mass" else g
+
+
+def _number_cdf(size_law, size_basis, radius_min, radius_max, size_std):
+    """Radius grid and the number CDF on it (trapezoidal, scipy), for inverse-transform sampling."""
+    from scipy.integrate import cumulative_trapezoid
+
+    grid = np.linspace(radius_min, radius_max, _SIZE_GRID)
+    cdf = cumulative_trapezoid(number_density_of_radius(grid, size_law, size_basis, radius_min, radius_max,
+                                                        size_std), grid, initial=0.0)
+    return grid, cdf / cdf[-1]
+
+
+def mean_sphere_volume(size_law, size_basis, radius_min, radius_max, size_std) -> float:
+    """Mean particle volume E[4/3 pi r^3] [m^3] under the number density ``number_density_of_radius``."""
+    from scipy.integrate import trapezoid
+
+    if radius_max == radius_min:
+        return float(sphere_volumes([radius_min])[0])
+    grid = np.linspace(radius_min, radius_max, _SIZE_GRID)
+    f = number_density_of_radius(grid, size_law, size_basis, radius_min, radius_max, size_std)
+    return float(trapezoid(f * 4.0 / 3.0 * math.pi * grid ** 3, grid) / trapezoid(f, grid))
+
+
+def size_std_for_count(n_particles, target_density, box_volume, size_law, size_basis, radius_min,
+                       radius_max) -> float:
+    """The spread sigma [m] of the truncated normal law for which N particles fill target_density of the box:
+    N E_sigma[4/3 pi r^3] = D_0 V_box, solved with scipy.optimize.brentq on sigma in [1e-3, 1e2] (r_max - r_min).
+    E_sigma[v] is monotonic in sigma for a law centred mid-range; the ends of that interval bound what any spread
+    can give, and a target outside raises PackingError naming the N range that the density allows."""
+    from scipy.optimize import brentq
+
+    if size_law != "normal":
+        raise PackingError(f"packing.size_law = {size_law!r}: N and target_density together need the normal law, "
+                           "whose spread is solved for")
+    v_goal = target_density * box_volume / n_particles
+    span = radius_max - radius_min
+    lo, hi = 1e-3 * span, 1e2 * span
+
+    def residual(sigma):
+        return mean_sphere_volume(size_law, size_basis, radius_min, radius_max, sigma) / v_goal - 1.0
+
+    r_lo, r_hi = residual(lo), residual(hi)
+    if r_lo * r_hi > 0:
+        n_a = target_density * box_volume / mean_sphere_volume(size_law, size_basis, radius_min, radius_max, lo)
+        n_b = target_density * box_volume / mean_sphere_volume(size_law, size_basis, radius_min, radius_max, hi)
+        raise PackingError(f"packing.n_particles = {n_particles}: with packing.target_density = {target_density:g} "
+                           f"and the {size_basis}-basis normal law on [{radius_min:g}, {radius_max:g}] m no spread "
+                           f"fits; N must lie between {min(n_a, n_b):.0f} and {max(n_a, n_b):.0f}")
+    return float(brentq(residual, lo, hi, xtol=1e-12 * span, rtol=1e-12))
 
 
 def layer_targets(n_layers, target_density, u_first, u_last, profile) -> tuple[list[float], list[float]]:
@@ -463,14 +545,18 @@ def _shrink_factor(p, r, gap):
 
 def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0, size_law="normal",
                   size_std=0.0, n_layers=8, undercompaction_first=0.02, undercompaction_last=0.0,
-                  undercompaction_profile="linear", gap=0.001, seed=DEFAULT_SEED, *, max_iter=6000) -> Packing:
+                  undercompaction_profile="linear", gap=0.001, seed=DEFAULT_SEED, *, size_basis="number",
+                  max_iter=6000) -> Packing:
     """Strictly contact-free polydisperse packing with layered density targets after Jiang, Konrad & Leroueil
     (2003), the method Maknickas et al. (2008, Section 3) name for their polydisperse specimen ("the algorithm runs
     iteratively and, after some trial and error cycles, a relatively dense contact less particle composition is
     obtained. The number of particles or the particle volume may be controlled").
 
-    Exactly one of ``n_particles`` (> 0: exactly N spheres, the density follows) and ``target_density``
-    (> 0: solid volume D_target Lx Ly Lz, N follows) is honoured; ``info["honoured"]`` says which.
+    ``n_particles`` (> 0: exactly N spheres, the density follows) or ``target_density`` (> 0: solid volume
+    D_target Lx Ly Lz, N follows) is honoured; ``info["honoured"]`` says which. Given both (normal law, size_std = 0),
+    both are honoured: the law's spread is solved for (``size_std_for_count``) and the N radii are drawn stratified,
+    so the density is met to ~1e-4. ``size_basis`` = "number" | "mass" says whether the law is by number or by mass
+    (``number_density_of_radius``).
 
     1. Sizes: one seeded stream (numpy default_rng(seed)) of radii from the size law (``_draw_radii``: truncated
        normal, mean (r_min + r_max)/2, sd size_std or (r_max - r_min)/6). For a target density the stream is cut
@@ -514,9 +600,14 @@ def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0
     for key, val in (("undercompaction_first", undercompaction_first), ("undercompaction_last", undercompaction_last)):
         if not 0.0 <= float(val) < 1.0:
             raise PackingError(f"packing.{key} = {val}: must be in [0, 1)")
-    if (n_req > 0) == (d_req > 0) or n_req < 0 or d_req < 0:
-        raise PackingError(f"packing.n_particles = {n_req}, packing.target_density = {d_req:g}: exactly one of them "
-                           f"must be > 0 (the other 0)")
+    if (n_req <= 0 and d_req <= 0) or n_req < 0 or d_req < 0:
+        raise PackingError(f"packing.n_particles = {n_req}, packing.target_density = {d_req:g}: one of them "
+                           f"must be > 0")
+    if size_basis not in SIZE_BASES:
+        raise PackingError(f"packing.size_basis = {size_basis!r}: allowed are {', '.join(SIZE_BASES)}")
+    if n_req > 0 and d_req > 0 and float(size_std) > 0:
+        raise PackingError(f"packing.size_std = {size_std:g}: with both n_particles and target_density given the "
+                           f"spread is solved for; set size_std = 0 or give only one of the two")
     if d_req >= 1.0:
         raise PackingError(f"packing.target_density = {d_req:g}: a solid fraction must be < 1")
     diameter = 2.0 * radius_max * (1.0 + gap)
@@ -528,18 +619,24 @@ def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0
 
     # 1. sizes
     rng = np.random.default_rng(seed)
-    if n_req > 0:
-        radii = _draw_radii(rng, n_req, size_law, radius_min, radius_max, float(size_std))
+    sigma = float(size_std)
+    if n_req > 0 and d_req > 0:
+        sigma = size_std_for_count(n_req, d_req, box_volume, size_law, size_basis, radius_min, radius_max)
+        radii = _draw_radii(rng, n_req, size_law, radius_min, radius_max, sigma, size_basis, stratified=True)
+        d_target = float(sphere_volumes(radii).sum() / box_volume)
+        honoured = "n_particles+target_density"
+    elif n_req > 0:
+        radii = _draw_radii(rng, n_req, size_law, radius_min, radius_max, sigma, size_basis)
         d_target = float(sphere_volumes(radii).sum() / box_volume)
         honoured = "n_particles"
     else:
         d_target = d_req
         v_mean = float(np.mean(sphere_volumes(_draw_radii(np.random.default_rng(seed), 4096, size_law, radius_min,
-                                                          radius_max, float(size_std)))))
+                                                          radius_max, sigma, size_basis))))
         chunk = max(1024, int(1.05 * d_req * box_volume / v_mean) + 64)
         parts, total = [], 0.0
         while total < d_req * box_volume:
-            x = _draw_radii(rng, chunk, size_law, radius_min, radius_max, float(size_std))
+            x = _draw_radii(rng, chunk, size_law, radius_min, radius_max, sigma, size_basis)
             parts.append(x)
             total += float(sphere_volumes(x).sum())
         radii = np.concatenate(parts)
@@ -609,11 +706,13 @@ def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0
         "n_particles": n,
         "packing_density": density,
         "target_density": float(d_target),
-        "honoured": [honoured],
+        "honoured": honoured.split("+"),
         "requested": {"n_particles": n_req, "target_density": d_req},
         **_size_report(radii),
         "size_law": size_law,
-        "size_std_law": float(size_std) if size_std > 0 else (radius_max - radius_min) / 6.0,
+        "size_basis": size_basis,
+        "size_std_law": sigma if sigma > 0 else (radius_max - radius_min) / 6.0,
+        "size_std_solved": bool(n_req > 0 and d_req > 0),
         "gap": gap,
         "min_gap_relative": float(rel_gap),
         "min_wall_gap_relative": float(wall),
@@ -737,7 +836,7 @@ def build_packing(packing: dict, box, seed: int, base_dir: Path | None = None) -
                                fill_order=packing.get("fill_order", "bottom-up"), seed=seed)
     if kind == "jiang":
         keys = ("radius_min", "radius_max", "n_particles", "target_density", "size_law", "size_std", "n_layers",
-                "undercompaction_first", "undercompaction_last", "undercompaction_profile", "gap")
+                "undercompaction_first", "undercompaction_last", "undercompaction_profile", "gap", "size_basis")
         kwargs = {k: packing[k] for k in keys if k in packing}
         return jiang_packing(box, seed=seed, **kwargs)
     if kind == "file":

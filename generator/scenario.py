@@ -66,6 +66,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "radius_max": Key("float", 0.003925, **POS),
         "size_law": Key("str", "normal", choices=("normal",)),
         "size_std": Key("float", 0.0, **NONNEG),
+        "size_basis": Key("str", "number", choices=("number", "mass")),
         "target_density": Key("float", 0.0, lambda v: 0 <= v < 0.74, "must be in [0, 0.74) (0 = use n_particles)"),
         "n_layers": Key("int", 8, lambda v: v >= 1, "must be an integer >= 1"),
         "undercompaction_first": Key("float", 0.02, lambda v: 0 <= v < 1, "must be in [0, 1)"),
@@ -264,10 +265,14 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
         if 2 * p["radius_max"] >= smallest_side:
             raise ScenarioError("packing.radius_max", p["radius_max"],
                                 f"must be < half the smallest box side ({smallest_side / 2:g} m): the particle cannot fit")
-        if (p["n_particles"] > 0) == (p["target_density"] > 0):
+        if p["n_particles"] <= 0 and p["target_density"] <= 0:
             raise ScenarioError("packing.n_particles", p["n_particles"],
-                                "give exactly one of packing.n_particles > 0 or packing.target_density > 0 "
-                                f"(target_density = {p['target_density']})")
+                                "give packing.n_particles > 0 or packing.target_density > 0 (or both, with "
+                                "size_std = 0: the spread is then solved for)")
+        if p["n_particles"] > 0 and p["target_density"] > 0 and p["size_std"] > 0:
+            raise ScenarioError("packing.size_std", p["size_std"],
+                                "must be 0 when both packing.n_particles and packing.target_density are given "
+                                "(the spread that honours both is solved for)")
         if p["n_particles"] > 0:
             smallest_volume = p["n_particles"] * 4.0 / 3.0 * math.pi * p["radius_min"] ** 3
             if smallest_volume > 0.74 * box["x"] * box["y"] * box["z"]:
