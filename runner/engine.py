@@ -52,6 +52,19 @@ def _lammps_binary() -> str:
     return str(VENV_BIN / "lmp") if (VENV_BIN / "lmp").is_file() else "lmp"
 
 
+def resolve_ranks(ranks, environ=None) -> int:
+    """engine.ranks as a number of MPI ranks: an integer is kept; "auto" is the Slurm allocation inside a job
+    (SLURM_NTASKS, else SLURM_CPUS_ON_NODE), else the cores this process may run on (os.sched_getaffinity)."""
+    if ranks != "auto":
+        return int(ranks)
+    environ = os.environ if environ is None else environ
+    for name in ("SLURM_NTASKS", "SLURM_CPUS_ON_NODE"):
+        value = environ.get(name, "").split("(")[0].strip()   # SLURM_CPUS_ON_NODE may read like "4(x2)"
+        if value.isdigit() and int(value) >= 1:
+            return int(value)
+    return max(1, len(os.sched_getaffinity(0)))
+
+
 def resolve(engine: dict) -> dict:
     """engine.executable / engine.mpi_launcher with per-engine defaults.
 
@@ -60,6 +73,7 @@ def resolve(engine: dict) -> dict:
     built against MPICH; OpenMPI's mpirun cannot start it). Anything else (a cluster profile's paths) is kept.
     """
     engine = dict(engine)
+    engine["ranks"] = resolve_ranks(engine.get("ranks", 1))
     if engine.get("name") == "lammps":
         if engine["executable"] in ("liggghts", "lmp"):
             engine["executable"] = _lammps_binary()

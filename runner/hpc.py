@@ -356,7 +356,8 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
     run_dir = Path(run_dir).resolve()
     jobs_dir = run_dir / "jobs"
     template = _environment().get_template(f"{profile['scheduler']}.sh.j2")
-    ranks = scenario["engine"]["ranks"]
+    # engine.ranks = "auto" without profile tasks asks for 1 task; inside the job "auto" reads SLURM_NTASKS
+    ranks = 1 if scenario["engine"]["ranks"] == "auto" else scenario["engine"]["ranks"]
     times = walltimes(profile, physics, ranks, run_dir)
     demspec = demspec_command(profile)
     scenario_toml = shlex.quote(str(run_dir / "scenario.toml"))

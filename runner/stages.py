@@ -26,6 +26,7 @@ import pandas as pd
 
 from demspec.runner.engine import EngineError, engine_version, run_engine
 from demspec.runner.thermo import write_thermo_csv
+from demspec.runner.engine import resolve_ranks
 
 STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
 
@@ -122,7 +123,7 @@ def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], in
     deck_ctx = render(partial)
     steps, n_particles, dt, columns = deck_ctx["steps"], deck_ctx["n_particles"], deck_ctx["dt"], deck_ctx["thermo_columns"]
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
-            f"{engine['ranks']} rank(s) in {partial}")
+            f"{resolve_ranks(engine['ranks'])} rank(s) in {partial}")
     result = run_engine(engine, f"in.{stage}", partial, stage, steps, progress=ctx.progress)
     thermo = write_thermo_csv(result.stdout, columns, partial / "thermo.csv")
     if thermo.empty:
@@ -134,7 +135,8 @@ def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], in
         "inputs_hash": inputs_hash,
         "engine": engine["name"],
         "engine_version": engine_version(engine, partial),
-        "ranks": engine["ranks"],
+        "ranks": resolve_ranks(engine["ranks"]),
+        "speed_preset": ctx.scenario["speed"]["preset"],
         "steps": steps_done,
         "steps_planned": steps,
         "dt_s": dt,
