@@ -257,9 +257,10 @@ def steps(duration: float, dt: float) -> int:
 
 FAST_CRITERIA = {
     # largest inertial number I of the compaction's wall motion at the reference pressure (GDR MiDi 2004 and
-    # da Cruz et al. 2005 put the quasi-static regime at I < ~1e-3)
-    "inertial_number_max": 1.0e-3,
-    # the same bound for the end walls of the compression stage (the modulus is read from it: kept lower)
+    # da Cruz et al. 2005 put the quasi-static regime at I < ~1e-3). Starting value, to be confirmed by the
+    # convergence study: 8e-4 gives walls x10.3 on decks/poly.toml (the first data: x10 moved E by 0.8 %)
+    "inertial_number_max": 8.0e-4,
+    # the same bound for the end walls of the compression stage (E is read from it: kept lower; x1.5 on poly)
     "compression_inertial_number_max": 3.0e-4,
     # stiffness level kappa = k_n / (d p_ref) of the reference pressure: typical overlaps ~ d / kappa
     "stiffness_level": 1.0e3,
