@@ -30,6 +30,15 @@ def _pair_table(n_types: int, particle_value: float, wall_value: float) -> list[
     return table.tolist()
 
 
+def dt_source(scenario: dict) -> str:
+    """Where the stage's dt comes from, in words (deck headers, demspec info)."""
+    if scenario["speed"]["preset"] == "fast":
+        return f"speed.preset = fast: {scenario['speed']['dt_fraction']:g} x the critical step"
+    if scenario["timestep"]["dt"] > 0:
+        return "timestep.dt"
+    return f"Eq. (14), beta = {scenario['timestep']['beta']:g}"
+
+
 def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: int, radii, stage: str) -> dict:
     """What every stage deck shares: system, contact tables, time step, output intervals."""
     material = scenario["material"]
@@ -49,7 +58,8 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "wall_type": n_types,
         "size_class_bound": classes.bound,
         "dt": dt,
-        "dt_source": "timestep.dt" if scenario["timestep"]["dt"] > 0 else f"Eq. (14), beta = {scenario['timestep']['beta']:g}",
+        "dt_source": dt_source(scenario),
+        "speed": scenario.get("speed_resolution", {"preset": scenario["speed"]["preset"]}),
         "kn": table["kn"],
         "kt": table["kt"],
         "gamman": _pair_table(n_types, material["damping_normal"], material["damping_normal"]),
