@@ -129,6 +129,8 @@ def cmd_info(args) -> int:
     print(f"time step           dt = {d['dt_s']:.5g} s ({source}; critical {d['dt_critical_s']:.5g} s)")
     for stage, steps in d["stage_steps"].items():
         print(f"  {stage:<17} {d['stage_time_s'][stage]:.6g} s = {steps} steps")
+    for line in speed_lines(d["speed"]):
+        print(line)
     if args.rate:
         rate = measure_rate(args.scenario, args.overrides, d["dt_s"])
         print(f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {s['engine']['ranks']} rank(s), "
@@ -136,6 +138,25 @@ def cmd_info(args) -> int:
         for stage, steps in d["stage_steps"].items():
             print(f"  {stage:<17} ~{steps * d['n_particles'] / rate / 60:.1f} min at that rate")
     return 0
+
+
+def speed_lines(speed: dict) -> list[str]:
+    """What speed.preset resolved to (generator/physics.py fast_speed), for `demspec info`."""
+    if speed["preset"] != "fast":
+        return ["speed preset        paper: the scenario's own wall speeds and time step"]
+    f, g, c = speed["fast"], speed["given"], speed["criteria"]
+    return [
+        f"speed preset        fast: p_ref = {f['reference_pressure_Pa']:.4g} Pa (k_n/(kappa d), kappa = "
+        f"{c['stiffness_level']:g}, d = {f['mean_diameter_m']:.4g} m)",
+        f"  compaction walls  x{f['compaction_speed_factor']:.4g}: {g['compaction.wall_velocity']} -> "
+        f"[{', '.join(f'{v:.4g}' for v in f['compaction_wall_velocity'])}] m/s, inertial number "
+        f"{f['compaction_inertial_number']['scenario']:.3g} -> {f['compaction_inertial_number']['fast']:.3g}",
+        f"  compression walls {g['compression.wall_velocity']:g} -> {f['compression_wall_velocity']:.4g} m/s, "
+        f"inertial number {f['compression_inertial_number']['scenario']:.3g} -> "
+        f"{f['compression_inertial_number']['fast']:.3g}",
+        f"  time step         {c['dt_fraction']:g} x critical = {f['dt_s']:.5g} s; thermo every "
+        f"{f['thermo_interval']} steps (was {g['output.thermo_interval']})",
+    ]
 
 
 def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: int = 2000) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 
 from demspec.generator import physics
 from demspec.generator.datafile import write_granular_data
-from demspec.generator.decks import compaction_deck
+from demspec.generator.decks import compaction_deck, dt_source
 from demspec.generator.packing import Packing, build_packing, write_packing_csv
 from demspec.generator.scenario import dumps_scenario, scenario_hash
 from demspec.generator.walls import write_wall_meshes
@@ -71,7 +71,9 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
             "kn_wall_N_per_m": [table["kn"][i][classes.count] for i in range(classes.count)],
         },
         "dt_s": dt,
-        "dt_source": "timestep.dt" if scenario["timestep"]["dt"] > 0 else "Eq. (14)",
+        "dt_source": ("Eq. (14)" if scenario["timestep"]["dt"] == 0 else
+                      "timestep.dt" if scenario["speed"]["preset"] == "paper" else dt_source(scenario)),
+        "speed": scenario.get("speed_resolution", {"preset": scenario["speed"]["preset"]}),
         "dt_eq14_s": physics.time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], float(radii.min()),
                                        scenario["timestep"]["beta"]),
         "dt_critical_s": physics.critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"],
