@@ -19,7 +19,7 @@ from .vtk import write_vtk_points
 
 ENGINE_STAGES = ("compaction", "stabilisation", "compression")
 ALL_STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
-STAGE_KEYS = ("engine", "engine_version", "ranks", "wall_time_s", "steps", "n_particles", "particle_steps_per_s")
+STAGE_KEYS = ("engine", "engine_version", "ranks", "speed_preset", "wall_time_s", "steps", "n_particles", "particle_steps_per_s")
 
 
 def stage_dir(run_dir: Path, stage: str) -> tuple[Path | None, str | None]:
@@ -185,6 +185,8 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     s["engine_version"] = versions[0] if versions else None
     ranks = [v for v in (stages.get(st, {}).get("ranks") for st in ENGINE_STAGES) if v is not None]
     s["ranks"] = ranks[0] if ranks else None
+    presets = [v for v in (stages.get(st, {}).get("speed_preset") for st in ENGINE_STAGES) if v]
+    s["speed_preset"] = presets[0] if presets else None   # speed.preset (docs/speed.md holds its verification)
 
     # ---------------------------------------------------------------- compaction
     comp = frames = comp_thermo = None
