@@ -54,6 +54,8 @@ def _add_scenario_args(p: argparse.ArgumentParser, writes: bool) -> None:
                        help="run directory (default runs/<scenario name>/)")
         p.add_argument("--force", action="store_true",
                        help="overwrite a run directory made from a different scenario")
+        p.add_argument("--wait-lock", action="store_true",
+                       help="wait while another demspec writes to RUN_DIR (default: refuse, naming that writer)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated stages: compaction,fragmentation,stabilisation,compression (default all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--no-post", action="store_true", help="do not run `demspec post` after the last stage")
+    p.add_argument("--stage-store", type=Path, default=None, metavar="STORE",
+                   help="keep finished stages in STORE/<stage>/<identity>/ and link them from RUN_DIR; a stage "
+                        "whose identity is already there is reused (sweeps share stages this way)")
     p.add_argument("--json", action="store_true",
                    help="print the headline numbers as JSON on stdout (stage messages go to stderr)")
     p = sub.add_parser("submit", help="submit the stages as chained Slurm jobs (one job per stage)")
@@ -174,6 +179,21 @@ def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: in
         return run_stages(ctx, ("compaction",))["compaction"]["particle_steps_per_s"]
 
 
+def _hold_run_lock(args, run_dir: Path) -> None:
+    """Take RUN_DIR's lock (runner.rundir.run_lock) until the command returns (released by main)."""
+    from demspec.runner.rundir import run_lock
+
+    lock = run_lock(run_dir, wait=args.wait_lock)
+    stack = getattr(args, "exit_stack", None)
+    if stack is None:
+        import atexit
+
+        lock.acquire()
+        atexit.register(lock.release)
+    else:
+        stack.enter_context(lock)
+
+
 def _prepare_run_dir(args, s: dict) -> Path:
     """Refuse to overwrite a run directory made from a different scenario (unless --force)."""
     run_dir = args.output or default_run_dir(s)
@@ -188,8 +208,11 @@ def cmd_generate(args) -> int:
     from demspec.generator.generate import generate
 
     s = load_scenario(args.scenario, args.overrides)
+    from demspec.runner.rundir import run_lock
+
     run_dir = _prepare_run_dir(args, s)
-    report = generate(s, run_dir)
+    with run_lock(run_dir, wait=args.wait_lock):
+        report = generate(s, run_dir)
     p, d = report["packing"], report["physics"]
     print(f"generated {run_dir}: {d['n_particles']} particles, D0 = {d['initial_packing_density']:.4f}, "
           f"{d['size_classes']['count']} size class(es), dt = {d['dt_s']:.4g} s")
@@ -211,13 +234,15 @@ def cmd_run(args) -> int:
         if stage not in STAGES:
             raise ScenarioError("--stages", stage, "must be among " + ", ".join(STAGES))
     run_dir = _prepare_run_dir(args, s)
+    _hold_run_lock(args, run_dir)             # one writer of RUN_DIR: generate, stages and post
     existing = run_dir / "scenario.toml"
     if not (existing.is_file() and existing.read_text() == dumps_scenario(s)
             and (run_dir / "inputs" / "in.compaction").is_file()):
         generate(s, run_dir)
     # with --json, stdout carries only the JSON: the stage messages go to stderr
     log = (lambda message: print(message, file=sys.stderr)) if args.json else print
-    ctx = RunContext(run_dir=run_dir, scenario=s, progress=not args.no_progress, log=log)
+    ctx = RunContext(run_dir=run_dir, scenario=s, progress=not args.no_progress, log=log,
+                     stage_store=args.stage_store, wait_lock=args.wait_lock)
     run_stages(ctx, stages)
     if args.no_post:
         log(f"post-processing skipped (--no-post): demspec post {run_dir}")
@@ -367,9 +392,12 @@ def main(argv=None) -> int:
     from demspec.runner.engine import EngineError
     from demspec.runner.stages import StageError
 
+    import contextlib
+
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        with contextlib.ExitStack() as args.exit_stack:     # locks a command takes are released on return
+            return COMMANDS[args.command](args)
     except (ScenarioError, PackingError) as exc:
         return _fail(str(exc), EXIT_BAD_INPUT)
     except (EngineError, StageError) as exc:

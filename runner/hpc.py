@@ -36,18 +36,12 @@ from pathlib import Path
 from typing import Any
 
 from demspec.generator.scenario import ScenarioError, dumps_scenario, read_toml, validate
-from demspec.runner.stages import StageError
+from demspec.runner import rundir
+from demspec.runner.rundir import ENGINE_STAGES, StageError
 
-JOB_STAGES = ("compaction", "fragmentation", "stabilisation", "compression", "post")
-ENGINE_STAGES = ("compaction", "stabilisation", "compression")
-PYTHON_STAGES = ("fragmentation", "post")
-DESCRIPTIONS = {
-    "compaction": "triaxial compaction: six walls move inwards (Section 4.1)",
-    "fragmentation": "bonds between pairs closer than alpha (R_i + R_j), bonded data file (Section 4.2)",
-    "stabilisation": "load-free stabilisation of the bonded body (Section 4.2)",
-    "compression": "uniaxial compression between the two end walls (Section 4.3)",
-    "post": "metrics, fits, plots, summary.json and report (demspec post)",
-}
+JOB_STAGES = rundir.STAGES + ("post",)
+PYTHON_STAGES = rundir.PYTHON_STAGES + ("post",)
+DESCRIPTIONS = dict(rundir.DESCRIPTIONS, post="metrics, fits, plots, summary.json and report (demspec post)")
 DEFAULT_RATE_PER_TASK = 4.0e6   # particle-steps/s of one LIGGGHTS rank (measured 4.8e6, dense, 1 rank: engine-facts)
 ACTIVE_STATES = ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUEUED", "REQUEUE_HOLD",
                  "REQUEUE_FED", "RESIZING", "SIGNALING", "STAGE_OUT", "STOPPED")
@@ -236,34 +230,21 @@ def launcher_command(launcher: str, args: str = "") -> str:
     return f"{launcher}{extra}"
 
 
-# ---- which stages are done (the same markers and input hashes as runner.stages) ------------------------------------
-
-def stage_inputs_hash(run_dir: Path, scenario: dict, stage: str) -> str | None:
-    """The inputs hash that runner.stages checks for `stage` (None when its inputs do not exist yet)."""
-    from demspec.runner import stages
-
-    ctx = stages.RunContext(run_dir=Path(run_dir), scenario=scenario, progress=False, log=lambda _: None)
-    return stages.inputs_hash(ctx, stage)
-
+# ---- which stages are done (the same identities as runner.stages) -------------------------------------------------
 
 def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:
-    """{stage: done} for compaction .. compression and post, from the run directory's own markers.
+    """{stage: done} for compaction .. compression and post, from the run directory's own records.
 
-    An engine/Python stage is done when RUN_DIR/<stage>/stage.json holds the hash of its current inputs (what
-    `demspec run` checks before skipping it); post is done when summary.json is newer than the compression marker.
+    A stage is done when RUN_DIR/<stage>/stage.json holds the identity of its current inputs and its upstream
+    stages are done (runner.stages.stage_states: what `demspec run` checks before skipping it); post is done when
+    summary.json is newer than the compression record.
     """
-    from demspec.generator.scenario import load_scenario
-    from demspec.runner.stages import read_stage_json
+    from demspec.runner.stages import stage_states
 
     run_dir = Path(run_dir)
-    if scenario is None:
-        scenario = load_scenario(run_dir / "scenario.toml")
-    done: dict[str, bool] = {}
-    for stage in JOB_STAGES[:-1]:
-        info = read_stage_json(run_dir / stage)
-        h = stage_inputs_hash(run_dir, scenario, stage) if info is not None else None
-        done[stage] = info is not None and h is not None and info.get("inputs_hash") == h
-    summary, marker = run_dir / "summary.json", run_dir / "compression" / "stage.json"
+    states = stage_states(run_dir, scenario)
+    done = {stage: states[stage]["state"] == "done" for stage in rundir.STAGES}
+    summary, marker = run_dir / rundir.SUMMARY_JSON, rundir.stage_json(run_dir, "compression")
     done["post"] = (done["compression"] and summary.is_file()
                     and summary.stat().st_mtime >= marker.stat().st_mtime)
     return done
@@ -273,12 +254,10 @@ def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:
 
 def _measured_rates(run_dirs: list[Path]) -> dict[str, float]:
     """Measured particle-steps/s per rank, by stage, from stage.json files (the slowest seen for each stage)."""
-    from demspec.runner.stages import read_stage_json
-
     rates: dict[str, float] = {}
     for run_dir in run_dirs:
         for stage in ENGINE_STAGES:
-            info = read_stage_json(Path(run_dir) / stage)
+            info = rundir.read_stage_record(Path(run_dir), stage)
             if info and info.get("particle_steps_per_s") and info.get("ranks"):
                 per_rank = float(info["particle_steps_per_s"]) / int(info["ranks"])
                 rates[stage] = min(rates.get(stage, per_rank), per_rank)
@@ -425,9 +404,7 @@ def job_states(job_ids: list[str]) -> dict[str, dict[str, str]] | None:
 
 
 def read_jobs(run_dir: Path) -> dict | None:
-    from demspec.runner.stages import read_json
-
-    return read_json(Path(run_dir) / "jobs" / "jobs.json")
+    return rundir.read_json(Path(run_dir) / rundir.JOBS / "jobs.json")
 
 
 def _active_jobs(record: dict | None) -> list[dict]:
@@ -564,7 +541,6 @@ def stage_states(run_dir: Path) -> list[dict]:
     """[{stage, state, job_id, detail}] with state in done / failed / running / pending / cancelled /
     not submitted / unknown."""
     from demspec.generator.scenario import load_scenario
-    from demspec.runner.stages import read_stage_json
 
     run_dir = Path(run_dir)
     if not (run_dir / "scenario.toml").is_file():
@@ -579,7 +555,7 @@ def stage_states(run_dir: Path) -> list[dict]:
         job = by_stage.get(stage)
         row = {"stage": stage, "job_id": job["job_id"] if job else "", "state": "", "detail": ""}
         if done[stage]:
-            info = read_stage_json(run_dir / stage) or {}
+            info = rundir.read_stage_record(run_dir, stage) or {}
             row["state"] = "done"
             row["detail"] = (f"finished {info['finished_at']}, {info.get('wall_time_s', 0):.1f} s"
                              if "finished_at" in info else "summary.json written")

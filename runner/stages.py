@@ -1,20 +1,41 @@
-"""The stages of a run, in order, each one function, and the bookkeeping that makes a run resumable.
+"""The stages of a run, in order, and the bookkeeping that makes a run resumable and its stages shareable.
 
     compaction     (engine)  six walls move inwards                         Section 4.1
     fragmentation  (Python)  bonds between pairs closer than alpha(Ri+Rj)   Section 4.2, Eqs. (5), (19), (20)
     stabilisation  (engine)  the bonded body relaxes with no walls          Section 4.2
     compression    (engine)  two end walls move towards each other          Section 4.3
 
-A stage works in RUN_DIR/<stage>.partial/ and is renamed to RUN_DIR/<stage>/ only when all its outputs are written
-and checked, with RUN_DIR/<stage>/stage.json (its inputs' hash, steps, timing) last. A stage counts as done when
-that folder exists with the hash of its current inputs; killing a run at any moment loses no completed stage, and
-a rerun redoes only the unfinished or changed stages.
+A stage is what it really consumes. Each stage first PREPARES: it renders its deck (and the files the deck reads
+that the stage makes itself, e.g. compression's specimen.data and end-wall meshes) into RUN_DIR/<stage>.partial/,
+or, for the Python stage, writes the parameters it computes from (parameters.json). Its identity is then the hash
+of (runner.rundir.identity): the deck without comments, every existing file the deck names, the code version of a
+Python stage, and the identities of its upstream stages. A stage whose RUN_DIR/<stage>/stage.json holds that
+identity is skipped; otherwise it runs in the partial folder, which is renamed to RUN_DIR/<stage>/ only when its
+outputs are complete, with stage.json (identity, the parts hashed, steps, timing) last. Killing a run at any moment
+loses no completed stage.
+
+API (used by `demspec run`, `demspec status/submit` and the sweeps):
+
+    ctx = RunContext(run_dir, scenario, stage_store=None, wait_lock=False)
+    run_stages(ctx, stages=STAGES) -> {stage: info}
+        Runs the chosen stages in order under the run directory's lock (runner.rundir.run_lock; LockError names
+        the holder unless ctx.wait_lock). Stages not chosen but upstream of a chosen one must be done with their
+        current inputs, else StageError. info has "skipped": True when the stage was already done (or taken from
+        the store: then also "reused": STORE/<stage>/<identity>), else the new stage.json record.
+        With ctx.stage_store = STORE (e.g. SWEEP_DIR/.stages), a finished stage is kept in
+        STORE/<stage>/<identity>/ and RUN_DIR/<stage> is a relative symbolic link to it; a stage whose identity is
+        already in the store is linked, not rerun. One writer per store entry (STORE/<stage>/<identity>.lock;
+        others wait for it, then reuse the entry).
+    stage_states(run_dir, scenario=None, stage_store=None) -> {stage: {...}}
+        Read-only (renders into a temporary folder): for each stage "state" (done / changed / ready / waiting),
+        "identity" (of its current inputs; None while an upstream stage is not done), "recorded" (identity in its
+        stage.json), "source" (local / store / None), "in_store" (the store holds the current identity), "detail".
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
+import tempfile
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -24,15 +45,11 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from demspec.runner.engine import EngineError, engine_version, run_engine
+from demspec.runner import rundir
+from demspec.runner.engine import engine_version, run_engine
+from demspec.runner.rundir import STAGES, UPSTREAM, StageError  # noqa: F401  (StageError: part of this API)
 from demspec.runner.thermo import write_thermo_csv
 from demspec.runner.engine import resolve_ranks
-
-STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
-
-
-class StageError(RuntimeError):
-    """A stage could not run or its outputs are incomplete (one line, names the stage and the file)."""
 
 
 @dataclass
@@ -42,70 +59,28 @@ class RunContext:
     progress: bool = True
     log: Callable[[str], None] = print
     timings: dict = field(default_factory=dict)
+    stage_store: Path | None = None       # STORE: finished stages kept in STORE/<stage>/<identity>/ (sweeps)
+    wait_lock: bool = False               # wait for another writer of the run directory instead of refusing
+
+    def __post_init__(self):
+        self.run_dir = Path(self.run_dir)
+        self.stage_store = Path(self.stage_store) if self.stage_store is not None else None
 
     def stage_dir(self, stage: str) -> Path:
-        return self.run_dir / stage
+        return rundir.stage_dir(self.run_dir, stage)
 
 
-def file_hash(*paths: Path, extra: str = "") -> str:
-    h = hashlib.sha256(extra.encode())
-    for path in paths:
-        path = Path(path)
-        h.update(path.name.encode())
-        if path.suffix in (".in", ".j2") or path.name.startswith("in."):
-            # decks: comments (the header with the scenario hash and dates) do not change the physics
-            text = "\n".join(line for line in path.read_text().splitlines() if not line.lstrip().startswith("#"))
-            h.update(text.encode())
-        else:
-            h.update(path.read_bytes())
-    return h.hexdigest()
+@dataclass
+class Prepared:
+    """A stage rendered into `workdir`: what it consumes ({what: digest}) and what its run needs (`meta`)."""
+    stage: str
+    workdir: Path
+    parts: dict[str, str]
+    meta: dict = field(default_factory=dict)
 
-
-def read_json(path: Path) -> dict | None:
-    """A JSON file as a dict, or None when it is missing or unreadable (a marker being written)."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return None
-
-
-def read_stage_json(stage_dir: Path) -> dict | None:
-    return read_json(Path(stage_dir) / "stage.json")
-
-
-def is_done(ctx: RunContext, stage: str, inputs_hash: str) -> bool:
-    info = read_stage_json(ctx.stage_dir(stage))
-    return info is not None and info.get("inputs_hash") == inputs_hash
-
-
-def begin(ctx: RunContext, stage: str) -> Path:
-    partial = ctx.run_dir / f"{stage}.partial"
-    if partial.exists():
-        shutil.rmtree(partial)
-    partial.mkdir(parents=True)
-    return partial
-
-
-def commit(ctx: RunContext, stage: str, partial: Path, info: dict) -> Path:
-    """Write stage.json into the partial folder, then swap it in place of the stage folder."""
-    info = dict(info, stage=stage, finished_at=datetime.now(timezone.utc).isoformat(timespec="seconds"))
-    tmp = partial / "stage.json.tmp"
-    tmp.write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
-    tmp.rename(partial / "stage.json")
-    final = ctx.stage_dir(stage)
-    if final.exists():
-        stale = ctx.run_dir / f".{stage}.stale"
-        if stale.exists():
-            shutil.rmtree(stale)
-        final.rename(stale)
-        partial.rename(final)
-        shutil.rmtree(stale)
-    else:
-        partial.rename(final)
-    return final
+    @property
+    def identity(self) -> str:
+        return rundir.identity(self.parts)
 
 
 def require(path: Path, what: str) -> Path:
@@ -114,25 +89,174 @@ def require(path: Path, what: str) -> Path:
     return path
 
 
-def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], inputs_hash: str,
-                 outputs=("final.dump", "final.restart", "particles.dump")) -> dict:
-    """Render the deck into <stage>.partial/ (render(partial) -> deck context), run it, parse thermo.csv, check
-    the outputs, commit."""
-    engine = ctx.scenario["engine"]
-    partial = begin(ctx, stage)
-    deck_ctx = render(partial)
-    steps, n_particles, dt, columns = deck_ctx["steps"], deck_ctx["n_particles"], deck_ctx["dt"], deck_ctx["thermo_columns"]
+def final_state(stage_dir: Path):
+    """The end state of an engine stage (its final.dump frame, sorted by id)."""
+    frame = rundir.read_last_frame(require(stage_dir / "final.dump", "final state (final.dump)"),
+                                   required=("id", "type", "x", "y", "z", "radius", "vx", "vy", "vz",
+                                             "omegax", "omegay", "omegaz"))
+    if frame is None:
+        raise StageError(f"{stage_dir.name}: final.dump has no complete frame")
+    return frame
+
+
+def _classes(tolerance: float, radii):
+    from demspec.generator import physics
+
+    return physics.classes_for_radii(radii, tolerance)
+
+
+def _upstream_parts(ctx: RunContext, stage: str) -> dict[str, str]:
+    parts = {}
+    for up in UPSTREAM[stage]:
+        record = rundir.read_stage_record(ctx.run_dir, up)
+        if record is None or "identity" not in record:
+            raise StageError(f"{stage}: needs the completed {up} stage ({rundir.stage_json(ctx.run_dir, up)} "
+                             f"missing); run it first (--stages {up},{stage})")
+        parts[f"upstream:{up}"] = record["identity"]
+    return parts
+
+
+def _engine_parts(ctx: RunContext, stage: str, workdir: Path) -> dict[str, str]:
+    """The rendered deck (comments aside), every existing file it names, the engine, the upstream identities."""
+    deck = workdir / rundir.deck_name(stage)
+    text = deck.read_text()
+    parts = {f"deck:{deck.name}": rundir.deck_digest(text), "engine": ctx.scenario["engine"]["name"]}
+    for name, path in rundir.deck_files(text, ctx.run_dir, stage, workdir).items():
+        parts[f"file:{name}"] = rundir.file_digest(path)
+    parts.update(_upstream_parts(ctx, stage))
+    return parts
+
+
+# ---- prepare: render what a stage consumes into workdir ------------------------------------------------------------
+
+def prepare_compaction(ctx: RunContext, workdir: Path) -> Prepared:
+    """The deck rendered by `demspec generate` (RUN_DIR/inputs/in.compaction), copied into workdir."""
+    deck = require(ctx.run_dir / rundir.COMPACTION_DECK, "compaction deck (run `demspec generate` first)")
+    generated = rundir.read_generate(ctx.run_dir)
+    if not generated or "physics" not in generated:
+        raise StageError(f"compaction: missing or unreadable {ctx.run_dir / rundir.GENERATE_JSON} "
+                         "(run `demspec generate` first)")
+    (workdir / deck.name).write_text(deck.read_text())
+    physics = generated["physics"]
+    from demspec.generator.decks import BASE_COLUMNS, wall_columns
+
+    meta = {"steps": physics["stage_steps"]["compaction"], "n_particles": physics["n_particles"],
+            "dt": physics["dt_s"], "thermo_columns": BASE_COLUMNS + wall_columns(rundir.STAGE_WALLS["compaction"])}
+    return Prepared("compaction", workdir, _engine_parts(ctx, "compaction", workdir), meta)
+
+
+def fragmentation_parameters(scenario: dict) -> dict:
+    """Every scenario value the fragmentation reads (run_fragmentation gets only these)."""
+    f, m = scenario["fragmentation"], scenario["material"]
+    return {"overlap_factor_alpha": f["overlap_factor_alpha"], "rest_length": f["rest_length"],
+            "youngs_modulus": m["youngs_modulus"], "poisson_ratio": m["poisson_ratio"], "density": m["density"],
+            "size_class_tolerance": scenario["timestep"]["size_class_tolerance"],
+            "box": {k: scenario["box"][k] for k in ("x", "y", "z")}, "engine": scenario["engine"]["name"]}
+
+
+def fragmentation_code() -> str:
+    """Code version of the fragmentation: the source of the modules and functions that compute it."""
+    from demspec.generator import bonds, datafile, physics
+
+    return rundir.code_digest(bonds, datafile, physics, fragmentation_parameters, run_fragmentation, final_state)
+
+
+def prepare_fragmentation(ctx: RunContext, workdir: Path) -> Prepared:
+    """parameters.json (the values it computes from) and the compacted state it bonds."""
+    params = fragmentation_parameters(ctx.scenario)
+    code = fragmentation_code()
+    rundir.write_json(workdir / "parameters.json", {"parameters": params, "code": code})
+    compaction = ctx.stage_dir("compaction")
+    parts = {"parameters": rundir.identity({k: json.dumps(v, sort_keys=True) for k, v in params.items()}),
+             "code": code}
+    parts.update(_upstream_parts(ctx, "fragmentation"))
+    for name in ("final.dump", "thermo.csv"):
+        parts[f"file:../compaction/{name}"] = rundir.file_digest(require(compaction / name, f"compaction {name}"))
+    return Prepared("fragmentation", workdir, parts, {"parameters": params})
+
+
+def _bonded_inputs(ctx: RunContext) -> tuple:
+    report = rundir.read_json(ctx.stage_dir("fragmentation") / "fragmentation.json")
+    if report is None:
+        raise StageError(f"fragmentation: missing or unreadable {ctx.stage_dir('fragmentation') / 'fragmentation.json'}")
+    return report["n_bonds"], report["longest_bond_m"]
+
+
+def prepare_stabilisation(ctx: RunContext, workdir: Path) -> Prepared:
+    """in.stabilisation: the bonded body of ../fragmentation/bonded.data, no walls."""
+    from demspec.generator.decks import stabilisation_deck
+
+    _upstream_parts(ctx, "stabilisation")
+    radii = rundir.packing_radii(ctx.run_dir)
+    n_bonds, longest = _bonded_inputs(ctx)
+    deck_ctx = stabilisation_deck(ctx.scenario, _classes(ctx.scenario["timestep"]["size_class_tolerance"], radii),
+                                  radii, workdir / "in.stabilisation", "../fragmentation/bonded.data", n_bonds, longest)
+    return Prepared("stabilisation", workdir, _engine_parts(ctx, "stabilisation", workdir), _meta(deck_ctx))
+
+
+def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
+    """specimen.data (the stabilised state with the bonds), the two end-wall meshes and in.compression."""
+    from demspec.generator.datafile import write_specimen_data
+    from demspec.generator.decks import compression_deck
+    from demspec.generator.generate import box_bounds
+
+    _upstream_parts(ctx, "compression")
+    frame = final_state(ctx.stage_dir("stabilisation"))
+    positions, radii = frame.positions(), frame["radius"]
+    bonds = pd.read_csv(require(ctx.stage_dir("fragmentation") / "bonds.csv", "bonds"))
+    m = ctx.scenario["material"]
+    classes = _classes(ctx.scenario["timestep"]["size_class_tolerance"], radii)
+    velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
+    lo, hi = box_bounds(ctx.scenario)
+    pairs = bonds[["i_id", "j_id"]].to_numpy() - 1
+    write_specimen_data(ctx.scenario["engine"]["name"], workdir / "specimen.data", positions, radii,
+                        classes.assign(radii), m["density"], lo, hi, classes.count + 1, pairs,
+                        bonds["stiffness_N_per_m"].to_numpy(), bonds["rest_length_m"].to_numpy(),
+                        velocities=velocities, title="demspec stabilised specimen")
+    rest_state = None
+    if ctx.scenario["engine"]["name"] == "lammps":
+        # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
+        rest_state = {"dump": "../compaction/final.dump",
+                      "step": int(final_state(ctx.stage_dir("compaction")).timestep)}
+    body_lo = (positions - radii[:, None]).min(axis=0)
+    body_hi = (positions + radii[:, None]).max(axis=0)
+    n_bonds, longest = _bonded_inputs(ctx)
+    deck_ctx = compression_deck(ctx.scenario, classes, radii, workdir / "in.compression", "specimen.data",
+                                n_bonds, longest, body_lo, body_hi, "meshes", rest_state=rest_state)
+    return Prepared("compression", workdir, _engine_parts(ctx, "compression", workdir), _meta(deck_ctx))
+
+
+def _meta(deck_ctx: dict) -> dict:
+    return {k: deck_ctx[k] for k in ("steps", "n_particles", "dt", "thermo_columns")}
+
+
+PREPARE: dict[str, Callable[[RunContext, Path], Prepared]] = {
+    "compaction": prepare_compaction, "fragmentation": prepare_fragmentation,
+    "stabilisation": prepare_stabilisation, "compression": prepare_compression,
+}
+ENGINE_OUTPUTS = {
+    "compaction": ("final.dump", "final.restart", "particles.dump"),
+    "stabilisation": ("final.dump", "final.restart", "particles.dump", "trajectories.dump"),
+    "compression": ("final.dump", "final.restart", "particles.dump"),
+}
+
+
+# ---- execute: run a prepared stage in its partial folder ---------------------------------------------------------
+
+def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
+    """Run the deck of `prep` in its folder, parse thermo.csv, check the outputs; the stage.json record."""
+    engine, stage, partial = ctx.scenario["engine"], prep.stage, prep.workdir
+    steps, n_particles, dt, columns = (prep.meta[k] for k in ("steps", "n_particles", "dt", "thermo_columns"))
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
             f"{resolve_ranks(engine['ranks'])} rank(s) in {partial}")
-    result = run_engine(engine, f"in.{stage}", partial, stage, steps, progress=ctx.progress)
+    result = run_engine(engine, rundir.deck_name(stage), partial, stage, steps, progress=ctx.progress)
     thermo = write_thermo_csv(result.stdout, columns, partial / "thermo.csv")
     if thermo.empty:
         raise StageError(f"{stage}: no thermo rows in {result.stdout}")
-    for name in outputs:
+    for name in ENGINE_OUTPUTS[stage]:
         require(partial / name, name)
     steps_done = int(thermo["step"].iloc[-1])
     info = {
-        "inputs_hash": inputs_hash,
         "engine": engine["name"],
         "engine_version": engine_version(engine, partial),
         "ranks": resolve_ranks(engine["ranks"]),
@@ -145,236 +269,166 @@ def engine_stage(ctx: RunContext, stage: str, render: Callable[[Path], dict], in
         "particle_steps_per_s": n_particles * steps_done / max(result.wall_time_s, 1e-9),
         "thermo_columns": columns,
     }
-    commit(ctx, stage, partial, info)
     ctx.log(f"{stage}: done in {result.wall_time_s:.1f} s ({info['particle_steps_per_s']:.3g} particle-steps/s)")
     return info
 
 
-def template_hash(engine: str, stage: str) -> str:
-    """Hash of every template of the engine (a stage deck includes shared layers)."""
-    from demspec.generator.render import TEMPLATES
-
-    return file_hash(*sorted((TEMPLATES / engine).glob("*.j2")), extra=stage)
-
-
-def scenario_part(ctx: RunContext, *sections: str) -> str:
-    from demspec.generator.scenario import section_hash
-
-    return section_hash(ctx.scenario, *sections) + ctx.scenario["engine"]["name"]
-
-
-def final_state(stage_dir: Path):
-    """The end state of an engine stage (its final.dump frame, sorted by id)."""
-    from demspec.runner.readers import read_last_frame
-
-    frame = read_last_frame(require(stage_dir / "final.dump", "final state (final.dump)"),
-                            required=("id", "type", "x", "y", "z", "radius", "vx", "vy", "vz",
-                                      "omegax", "omegay", "omegaz"))
-    if frame is None:
-        raise StageError(f"{stage_dir.name}: final.dump has no complete frame")
-    return frame
-
-
-def _classes(ctx: RunContext, radii):
-    from demspec.generator import physics
-
-    return physics.classes_for_radii(radii, ctx.scenario["timestep"]["size_class_tolerance"])
-
-
-# ---- what each stage depends on: the hash that decides whether a completed stage can be reused ------------------
-
-def compaction_inputs(ctx: RunContext) -> str:
-    """The rendered deck (comments aside), the data file and the wall meshes."""
-    inputs = ctx.run_dir / "inputs"
-    deck = require(inputs / "in.compaction", "compaction deck (run `demspec generate` first)")
-    meshes = sorted((inputs / "meshes").glob("*.stl"))
-    return file_hash(deck, require(inputs / "packing.data", "data file"), *meshes, extra=ctx.scenario["engine"]["name"])
-
-
-def fragmentation_inputs(ctx: RunContext) -> str:
-    """The compacted state and the scenario sections that shape the bonds."""
-    return file_hash(require(ctx.stage_dir("compaction") / "final.dump", "compacted state"),
-                     extra=scenario_part(ctx, "fragmentation", "material", "timestep"))
-
-
-def stabilisation_inputs(ctx: RunContext) -> str:
-    """The bonded data file, the engine's templates and the sections the deck reads (seed: the sampled ids)."""
-    return file_hash(require(ctx.stage_dir("fragmentation") / "bonded.data", "bonded data file"),
-                     extra=template_hash(ctx.scenario["engine"]["name"], "stabilisation")
-                     + scenario_part(ctx, "fragmentation", "material", "timestep", "output", "gravity", ""))
-
-
-def compression_inputs(ctx: RunContext) -> str:
-    """The stabilised state, the bonds, the engine's templates and the sections the deck reads."""
-    return file_hash(require(ctx.stage_dir("stabilisation") / "final.dump", "stabilised state"),
-                     require(ctx.stage_dir("fragmentation") / "bonds.csv", "bonds"),
-                     extra=template_hash(ctx.scenario["engine"]["name"], "compression")
-                     + scenario_part(ctx, "compression", "fragmentation", "material", "timestep", "output",
-                                     "gravity"))
-
-
-def inputs_hash(ctx: RunContext, stage: str) -> str | None:
-    """The current inputs hash of `stage`, or None when its inputs do not exist yet."""
-    try:
-        return INPUT_HASHES[stage](ctx)
-    except StageError:
-        return None
-
-
-INPUT_HASHES: dict[str, Callable[[RunContext], str]] = {
-    "compaction": compaction_inputs, "fragmentation": fragmentation_inputs,
-    "stabilisation": stabilisation_inputs, "compression": compression_inputs,
-}
-
-
-# ---- the stages ---------------------------------------------------------------------------------------------------
-
-def compaction(ctx: RunContext) -> dict:
-    """Triaxial compaction: the deck rendered by `demspec generate` (RUN_DIR/inputs/in.compaction)."""
-    from demspec.generator.decks import BASE_COLUMNS, wall_columns
-    from demspec.generator.walls import WALLS
-
-    deck = ctx.run_dir / "inputs" / "in.compaction"
-    inputs_hash = compaction_inputs(ctx)
-    if is_done(ctx, "compaction", inputs_hash):
-        return {"skipped": True}
-
-    def render(partial: Path) -> dict:
-        physics = json.loads((ctx.run_dir / "generate.json").read_text())["physics"]
-        (partial / "in.compaction").write_text(deck.read_text())
-        return {"steps": physics["stage_steps"]["compaction"], "n_particles": physics["n_particles"],
-                "dt": physics["dt_s"], "thermo_columns": BASE_COLUMNS + wall_columns(WALLS)}
-
-    return engine_stage(ctx, "compaction", render, inputs_hash)
-
-
-def fragmentation(ctx: RunContext) -> dict:
-    """Bond every pair closer than alpha (R_i + R_j) in the compacted state; write the bonded data file.
-
-    Writes bonded.data (hybrid granular molecular, one harmonic bond type per bond), bonds.csv and
-    fragmentation.json (coordination number before and after bonding, bonds per particle, longest bond).
-    """
+def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
+    """Bond every pair closer than alpha (R_i + R_j) in the compacted state (Eqs. 5, 19, 20); write bonded.data
+    (one harmonic bond type per bond), bonds.csv and fragmentation.json (Z before and after, bonds per particle,
+    longest bond). Reads only the parameters `p` (fragmentation_parameters) and the compaction's outputs."""
     from demspec.generator.bonds import bond_report, build_bonds, write_bonds_csv
     from demspec.generator.datafile import write_specimen_data
     from demspec.generator.generate import box_bounds
 
-    compaction_dir = ctx.stage_dir("compaction")
-    inputs_hash = fragmentation_inputs(ctx)
-    if is_done(ctx, "fragmentation", inputs_hash):
-        return {"skipped": True}
-    start = time.monotonic()
-    partial = begin(ctx, "fragmentation")
     frame = final_state(compaction_dir)
     positions, radii = frame.positions(), frame["radius"]
-    f, m = ctx.scenario["fragmentation"], ctx.scenario["material"]
-    bonds = build_bonds(positions, radii, f["overlap_factor_alpha"], m["youngs_modulus"], m["poisson_ratio"],
-                        rest_length=f["rest_length"])
-    thermo = pd.read_csv(compaction_dir / "thermo.csv")
+    bonds = build_bonds(positions, radii, p["overlap_factor_alpha"], p["youngs_modulus"], p["poisson_ratio"],
+                        rest_length=p["rest_length"])
+    thermo = rundir.read_thermo(compaction_dir / "thermo.csv", required=("step", "n_contacts"))
     n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
     report = bond_report(bonds, positions, radii, n_contacts_before)
-    report.update({"overlap_factor_alpha": f["overlap_factor_alpha"], "rest_length": f["rest_length"],
-                   "contacts": f["contacts"]})
-    classes = _classes(ctx, radii)
+    report.update({"overlap_factor_alpha": p["overlap_factor_alpha"], "rest_length": p["rest_length"]})
+    classes = _classes(p["size_class_tolerance"], radii)
     velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
-    lo, hi = box_bounds(ctx.scenario)
-    write_specimen_data(ctx.scenario["engine"]["name"], partial / "bonded.data", positions, radii,
-                        classes.assign(radii), m["density"], lo, hi, classes.count + 1, bonds.pairs, bonds.stiffness,
-                        bonds.rest_length, velocities=velocities,
-                        title=f"demspec {ctx.scenario['name']} bonded specimen (alpha {f['overlap_factor_alpha']})")
-    write_bonds_csv(bonds, partial / "bonds.csv")
-    (partial / "fragmentation.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    lo, hi = box_bounds({"box": p["box"]})
+    write_specimen_data(p["engine"], out / "bonded.data", positions, radii, classes.assign(radii), p["density"],
+                        lo, hi, classes.count + 1, bonds.pairs, bonds.stiffness, bonds.rest_length,
+                        velocities=velocities, title=f"demspec bonded specimen (alpha {p['overlap_factor_alpha']})")
+    write_bonds_csv(bonds, out / "bonds.csv")
+    (out / "fragmentation.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    return report
+
+
+def run_python_stage(ctx: RunContext, prep: Prepared) -> dict:
+    start = time.monotonic()
+    report = run_fragmentation(prep.meta["parameters"], ctx.stage_dir("compaction"), prep.workdir)
     ctx.log(f"fragmentation: {report['n_bonds']} bonds, Z {report['z_before']:.3f} -> {report['z_after']:.3f}, "
             f"bonds per particle {report['bonds_per_particle']['min']}..{report['bonds_per_particle']['max']}, "
             f"longest bond {report['longest_bond_m']:.4g} m")
-    info = {"inputs_hash": inputs_hash, "wall_time_s": round(time.monotonic() - start, 3),
-            "n_particles": int(len(radii)), "n_bonds": report["n_bonds"], "engine": "python"}
-    commit(ctx, "fragmentation", partial, info)
+    return {"wall_time_s": round(time.monotonic() - start, 3), "n_particles": int(report["n_particles"]),
+            "n_bonds": report["n_bonds"], "engine": "python"}
+
+
+def execute(ctx: RunContext, prep: Prepared) -> dict:
+    """Run a prepared stage and write its stage.json into its folder (last); the record."""
+    info = run_engine_stage(ctx, prep) if rundir.STAGE_KINDS[prep.stage] == "engine" else run_python_stage(ctx, prep)
+    info = dict(info, stage=prep.stage, identity=prep.identity, inputs=prep.parts,
+                made_in=str(ctx.run_dir.resolve()),
+                finished_at=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    rundir.write_json(prep.workdir / rundir.STAGE_JSON, info)
     return info
 
 
-def _bonded_inputs(ctx: RunContext) -> tuple:
-    report = json.loads((ctx.stage_dir("fragmentation") / "fragmentation.json").read_text())
-    return report["n_bonds"], report["longest_bond_m"]
+# ---- one stage, the whole run, the states ---------------------------------------------------------------------------
+
+def begin(ctx: RunContext, stage: str) -> Path:
+    partial = rundir.partial_dir(ctx.run_dir, stage)
+    rundir.remove_path(partial)
+    partial.mkdir(parents=True)
+    return partial
 
 
-def stabilisation(ctx: RunContext) -> dict:
-    """Load-free stabilisation of the bonded body (no walls) for fragmentation.stabilisation_time."""
-    from demspec.generator.decks import stabilisation_deck
-
-    inputs_hash = stabilisation_inputs(ctx)
-    if is_done(ctx, "stabilisation", inputs_hash):
-        return {"skipped": True}
-    radii = packing_radii(ctx)
-
-    def render(partial: Path) -> dict:
-        n_bonds, longest = _bonded_inputs(ctx)
-        return stabilisation_deck(ctx.scenario, _classes(ctx, radii), radii, partial / "in.stabilisation",
-                                  "../fragmentation/bonded.data", n_bonds, longest)
-
-    return engine_stage(ctx, "stabilisation", render, inputs_hash,
-                        outputs=("final.dump", "final.restart", "particles.dump", "trajectories.dump"))
-
-
-def compression(ctx: RunContext) -> dict:
-    """Uniaxial compression of the stabilised body between two end walls (Section 4.3)."""
-    from demspec.generator.datafile import write_specimen_data
-    from demspec.generator.decks import compression_deck
-    from demspec.generator.generate import box_bounds
-
-    stab, frag = ctx.stage_dir("stabilisation"), ctx.stage_dir("fragmentation")
-    inputs_hash = compression_inputs(ctx)
-    if is_done(ctx, "compression", inputs_hash):
-        return {"skipped": True}
-
-    def render(partial: Path) -> dict:
-        frame = final_state(stab)
-        positions, radii = frame.positions(), frame["radius"]
-        bonds = pd.read_csv(frag / "bonds.csv")
-        m = ctx.scenario["material"]
-        classes = _classes(ctx, radii)
-        velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
-        lo, hi = box_bounds(ctx.scenario)
-        pairs = bonds[["i_id", "j_id"]].to_numpy() - 1
-        write_specimen_data(ctx.scenario["engine"]["name"], partial / "specimen.data", positions, radii,
-                            classes.assign(radii), m["density"], lo, hi, classes.count + 1, pairs,
-                            bonds["stiffness_N_per_m"].to_numpy(), bonds["rest_length_m"].to_numpy(),
-                            velocities=velocities, title=f"demspec {ctx.scenario['name']} stabilised specimen")
-        rest_state = None
-        if ctx.scenario["engine"]["name"] == "lammps":
-            # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
-            rest_state = {"dump": "../compaction/final.dump",
-                          "step": int(final_state(ctx.stage_dir("compaction")).timestep)}
-        body_lo = (positions - radii[:, None]).min(axis=0)
-        body_hi = (positions + radii[:, None]).max(axis=0)
-        n_bonds, longest = _bonded_inputs(ctx)
-        return compression_deck(ctx.scenario, classes, radii, partial / "in.compression", "specimen.data",
-                                n_bonds, longest, body_lo, body_hi, "meshes", rest_state=rest_state)
-
-    return engine_stage(ctx, "compression", render, inputs_hash)
-
-
-def packing_radii(ctx: RunContext) -> np.ndarray:
-    """Radii of the generated packing (RUN_DIR/packing.csv), by atom id."""
-    return pd.read_csv(ctx.run_dir / "packing.csv")["radius"].to_numpy()
-
-
-STAGE_FUNCTIONS: dict[str, Callable[[RunContext], dict]] = {
-    "compaction": compaction, "fragmentation": fragmentation,
-    "stabilisation": stabilisation, "compression": compression,
-}
+def run_stage(ctx: RunContext, stage: str) -> dict:
+    """Prepare `stage` in RUN_DIR/<stage>.partial/, then skip it (same identity done), link it from the store
+    (ctx.stage_store holds that identity) or run it and put it in place."""
+    partial = begin(ctx, stage)
+    prep = PREPARE[stage](ctx, partial)
+    ident = prep.identity
+    record = rundir.read_stage_record(ctx.run_dir, stage)
+    if record is not None and record.get("identity") == ident:
+        rundir.remove_path(partial)
+        ctx.log(f"{stage}: already complete with the same inputs, skipped")
+        return {"skipped": True, "identity": ident}
+    if record is not None:
+        ctx.log(f"{stage}: inputs changed ({', '.join(rundir.changed_parts(record.get('inputs'), prep.parts))}), "
+                "running it again")
+    if ctx.stage_store is None:
+        info = execute(ctx, prep)
+        rundir.place(ctx.run_dir, stage, partial, link=False)
+        return info
+    store = ctx.stage_store
+    entry = rundir.store_entry(store, stage, ident)
+    with rundir.Lock(rundir.store_lock(store, stage, ident), f"stage {stage} {ident[:12]} of the store {store}",
+                     wait=True, log=ctx.log):
+        if rundir.entry_complete(entry, ident):
+            rundir.remove_path(partial)
+            rundir.place(ctx.run_dir, stage, entry, link=True)
+            ctx.log(f"{stage}: reused from the stage store ({entry}), skipped")
+            return {"skipped": True, "identity": ident, "reused": str(entry)}
+        info = execute(ctx, prep)
+        rundir.remove_path(entry)                 # an incomplete entry of a killed writer
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(partial), str(entry))
+        rundir.place(ctx.run_dir, stage, entry, link=True)
+        return info
 
 
 def run_stages(ctx: RunContext, stages=STAGES) -> dict:
-    """Run the chosen stages in order; completed stages with unchanged inputs are skipped."""
+    """Run the chosen stages in order (see the module docstring); completed stages with unchanged inputs are
+    skipped. Holds the run directory's lock throughout."""
+    unknown = [s for s in stages if s not in STAGES]
+    if unknown:
+        raise StageError(f"{unknown[0]}: not a stage (stages: {', '.join(STAGES)})")
     results = {}
-    for stage in STAGES:
-        if stage not in stages:
-            continue
-        if stage not in STAGE_FUNCTIONS:
-            raise StageError(f"{stage}: not implemented yet")
-        start = time.monotonic()
-        results[stage] = STAGE_FUNCTIONS[stage](ctx)
-        if results[stage].get("skipped"):
-            ctx.log(f"{stage}: already complete with the same inputs, skipped")
-        ctx.timings[stage] = time.monotonic() - start
+    with rundir.run_lock(ctx.run_dir, wait=ctx.wait_lock, log=ctx.log):
+        last = max(STAGES.index(s) for s in stages)
+        states = None
+        for stage in STAGES[:last + 1]:
+            if stage not in stages:
+                states = states or stage_states(ctx.run_dir, ctx.scenario)
+                if states[stage]["state"] != "done":
+                    raise StageError(f"{stage}: not done with its current inputs ({states[stage]['detail']}); "
+                                     f"run it first (--stages {stage},...)")
+                continue
+            states = None
+            start = time.monotonic()
+            results[stage] = run_stage(ctx, stage)
+            ctx.timings[stage] = time.monotonic() - start
     return results
+
+
+def stage_states(run_dir: Path, scenario: dict | None = None, stage_store: Path | None = None) -> dict[str, dict]:
+    """{stage: {stage, kind, state, identity, recorded, source, in_store, partial, detail}} (module docstring).
+    Read-only: each stage is rendered into a temporary folder to compute the identity of its current inputs."""
+    run_dir = Path(run_dir)
+    if scenario is None:
+        from demspec.generator.scenario import load_scenario
+
+        scenario = load_scenario(run_dir / rundir.SCENARIO)
+    ctx = RunContext(run_dir=run_dir, scenario=scenario, progress=False, log=lambda _: None, stage_store=stage_store)
+    states: dict[str, dict] = {}
+    for stage in STAGES:
+        record = rundir.read_stage_record(run_dir, stage)
+        row = {"stage": stage, "kind": rundir.STAGE_KINDS[stage], "identity": None,
+               "recorded": record.get("identity") if record else None, "source": rundir.stage_source(run_dir, stage),
+               "in_store": False, "partial": rundir.partial_dir(run_dir, stage).is_dir(), "detail": ""}
+        blocked = [up for up in UPSTREAM[stage] if states[up]["state"] != "done"]
+        if blocked:
+            row["state"] = "changed" if record else "waiting"
+            row["detail"] = f"waits for {', '.join(blocked)}"
+        else:
+            with tempfile.TemporaryDirectory(prefix=f"demspec-{stage}-") as scratch:
+                try:
+                    prep = PREPARE[stage](ctx, Path(scratch))
+                except StageError as exc:
+                    prep, row["detail"] = None, str(exc)
+            if prep is None:
+                row["state"] = "changed" if record else "waiting"
+            else:
+                row["identity"] = prep.identity
+                if stage_store is not None:
+                    row["in_store"] = rundir.entry_complete(rundir.store_entry(stage_store, stage, prep.identity),
+                                                            prep.identity)
+                if record is None:
+                    row["state"] = "ready"
+                    row["detail"] = "in the store" if row["in_store"] else "not run"
+                elif record.get("identity") == prep.identity:
+                    row["state"] = "done"
+                    row["detail"] = f"finished {record.get('finished_at', '?')}"
+                else:
+                    row["state"] = "changed"
+                    row["detail"] = "inputs changed: " + ", ".join(rundir.changed_parts(record.get("inputs"),
+                                                                                        prep.parts))
+        states[stage] = row
+    return states
