@@ -388,6 +388,25 @@ def run_stages(ctx: RunContext, stages=STAGES) -> dict:
     return results
 
 
+def current_identity(ctx: RunContext, stage: str) -> str | None:
+    """The identity of `stage`'s current inputs (rendered into a temporary folder), or None while they do not exist
+    (an upstream stage not complete, nothing generated)."""
+    with tempfile.TemporaryDirectory(prefix=f"demspec-{stage}-") as scratch:
+        try:
+            return PREPARE[stage](ctx, Path(scratch)).identity
+        except StageError:
+            return None
+
+
+def is_done(ctx: RunContext, stage: str, identity: str) -> bool:
+    """RUN_DIR/<stage>/stage.json records `identity`."""
+    record = rundir.read_stage_record(ctx.run_dir, stage)
+    return record is not None and record.get("identity") == identity
+
+
+inputs_hash = current_identity          # the former name (runner/study.py)
+
+
 def stage_states(run_dir: Path, scenario: dict | None = None, stage_store: Path | None = None) -> dict[str, dict]:
     """{stage: {stage, kind, state, identity, recorded, source, in_store, partial, detail}} (module docstring).
     Read-only: each stage is rendered into a temporary folder to compute the identity of its current inputs."""
