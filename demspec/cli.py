@@ -91,9 +91,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path)
     p = sub.add_parser("compare", help="table and overlaid plots of two runs' metrics (e.g. LIGGGHTS vs LAMMPS)")
     p.add_argument("run_a", type=Path)
-    p.add_argument("run_b", type=Path)
+    p.add_argument("run_b", type=Path, nargs="?", default=None,
+                   help="the second run (omit it for a sweep directory: its variants side by side)")
     p.add_argument("-o", "--output", type=Path, default=None, metavar="DIR",
                    help="where to write the comparison (default RUN_A/compare-<name of RUN_B>/)")
+    p = sub.add_parser("sweep", help="run a scenario for every combination of --vary values (stages shared)",
+                       description="Variants of one scenario, each a complete run directory SWEEP_DIR/<key=value>/; "
+                                   "stages whose inputs are identical run once and are shared. SCENARIO may be a "
+                                   "sweep file (decks/*.sweep.toml) holding scenario, [set], [vary], zip and jobs, or a "
+                                   "sweep directory (resumed as recorded). -o default: runs/<scenario name>-sweep/.")
+    _add_scenario_args(p, writes=True)
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...|KEY=LO:HI:N",
+                   help="a key and its values: a list, or N evenly spaced values from LO to HI (repeatable)")
+    p.add_argument("--zip", action="store_true", help="pair the --vary lists element by element (no product)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="variant stages run at a time (default: cores // engine.ranks)")
+    p.add_argument("--stages", default="all", help="comma-separated stages to run in every variant (default all)")
+    p.add_argument("--no-post", action="store_true", help="do not post-process the variants")
+    p.add_argument("--submit", action="store_true", help="submit the sweep to Slurm instead of running it here")
+    p.add_argument("--profile", type=Path, default=None, metavar="CLUSTER.toml", help="cluster profile (--submit)")
+    p.add_argument("--dry-run", action="store_true", help="with --submit: print the job scripts only")
+    p = sub.add_parser("calibrate", help="find the value of a key that gives a target metric (scipy brentq)",
+                       description="Solve METRIC(KEY) = VALUE on [LO, HI]; every evaluation is a variant run "
+                                   "(DIR/<key=value>/, stages shared). Writes DIR/calibration.csv and "
+                                   "DIR/calibration.json; the last line printed is the answer. -o default: "
+                                   "runs/<scenario name>-calibrate/.")
+    _add_scenario_args(p, writes=True)
+    p.add_argument("--vary", required=True, metavar="KEY=LO:HI", help="the key and the interval to search")
+    p.add_argument("--target", required=True, metavar="METRIC=VALUE",
+                   help="a scalar of summary.json and its target, e.g. Z_after_bonding=10.3")
+    p.add_argument("--tol", type=float, default=0.02, metavar="REL",
+                   help="stop when |METRIC - VALUE| <= REL |VALUE| (default 0.02)")
+    p.add_argument("--max-evaluations", type=int, default=12, metavar="N", help="at most N runs (default 12)")
     p = sub.add_parser("post", help="metrics, fits, plots and report of a run directory")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--e-window", nargs=2, type=float, default=None, metavar=("STRAIN_LO", "STRAIN_HI"),
@@ -313,8 +342,8 @@ def bash_completion(parser: argparse.ArgumentParser) -> str:
              "    fi",
              '    case "$prev" in',
              "        --set)",
-             f'            compopt -o nospace; COMPREPLY=($(compgen -W "{" ".join(_set_keys(SCHEMA))}" -- "$cur"));'
-             " return;;",
+             "            compopt -o nospace 2>/dev/null",
+             f'            COMPREPLY=($(compgen -W "{" ".join(_set_keys(SCHEMA))}" -- "$cur")); return;;',
              "    esac",
              '    case "${COMP_WORDS[1]}" in']
     for name, p in sub.choices.items():
@@ -361,20 +390,29 @@ def cmd_submit(args) -> int:
 
 
 def cmd_status(args) -> int:
-    from demspec.runner import hpc
+    from demspec.runner import hpc, study
 
+    if study.is_study_dir(args.run_dir):
+        return study.status(args.run_dir)
     return hpc.status(args.run_dir)
 
 
 def cmd_cancel(args) -> int:
-    from demspec.runner import hpc
+    from demspec.runner import hpc, study
 
+    if study.is_study_dir(args.run_dir):
+        return study.cancel(args.run_dir)
     return hpc.cancel(args.run_dir)
 
 
 def cmd_compare(args) -> int:
     from demspec.postprocess import compare
+    from demspec.runner import study
 
+    if study.is_study_dir(args.run_a) or study.is_study_dir(args.run_b):
+        return study.compare(args.run_a, args.run_b, args.output)
+    if args.run_b is None:
+        raise ScenarioError("RUN_B", None, "compare needs two run directories (or one sweep directory)")
     for run_dir in (args.run_a, args.run_b):
         if not (run_dir / "scenario.toml").is_file():
             raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
@@ -387,10 +425,58 @@ COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit"
             "completion": cmd_completion}
 
 
+def cmd_sweep(args) -> int:
+    from demspec.runner import study
+
+    jobs = args.jobs
+    if jobs is not None and jobs < 1:
+        raise ScenarioError("--jobs", jobs, "must be an integer >= 1")
+    stages = study.STAGES if args.stages == "all" else tuple(x.strip() for x in args.stages.split(","))
+    for stage in stages:
+        if stage not in study.STAGES:
+            raise ScenarioError("--stages", stage, "must be among " + ", ".join(study.STAGES))
+    if args.scenario.is_dir():
+        if args.vary or args.overrides:
+            raise ScenarioError("--vary", " ".join(args.vary + args.overrides),
+                                "a sweep directory is resumed as recorded (no --vary or --set)")
+        st = study.study_from_dir(args.scenario)
+        args.force = True            # its variants are checked against their own scenario.toml
+    elif study.is_sweep_file(args.scenario):
+        spec = study.load_sweep_file(args.scenario)
+        varies = spec["varies"] + [study.parse_vary(v) for v in args.vary]
+        st = study.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
+                              zipped=spec["zip"] or args.zip, out=args.output or spec["output"])
+        jobs = jobs or spec["jobs"]
+    else:
+        st = study.make_study(args.scenario, [study.parse_vary(v) for v in args.vary], args.overrides,
+                              zipped=args.zip, out=args.output)
+    if args.submit:
+        return study.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
+    study.run_sweep(st, jobs=jobs, force=args.force, stages=stages, post=not args.no_post)
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from demspec.runner import study
+
+    key, lo, hi = study.parse_range(args.vary)
+    metric, target = study.parse_target(args.target)
+    if args.max_evaluations < 2:
+        raise ScenarioError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
+    record = study.calibrate(args.scenario, key, lo, hi, metric, target, tol=args.tol, out=args.output,
+                             base_overrides=args.overrides, max_evaluations=args.max_evaluations)
+    print(study.calibration_answer(record))
+    return 0 if record["converged"] else 1
+
+
+COMMANDS.update({"sweep": cmd_sweep, "calibrate": cmd_calibrate})
+
+
 def main(argv=None) -> int:
     from demspec.generator.packing import PackingError
     from demspec.runner.engine import EngineError
     from demspec.runner.stages import StageError
+    from demspec.runner.study import StudyError
 
     import contextlib
 
@@ -400,7 +486,7 @@ def main(argv=None) -> int:
             return COMMANDS[args.command](args)
     except (ScenarioError, PackingError) as exc:
         return _fail(str(exc), EXIT_BAD_INPUT)
-    except (EngineError, StageError) as exc:
+    except (EngineError, StageError, StudyError) as exc:
         return _fail(str(exc), EXIT_FAILURE)
     except KeyboardInterrupt:
         return _fail("interrupted; completed stages are kept, rerun to finish", 130)

@@ -1,19 +1,34 @@
-"""Legacy-VTK POLYDATA point files of dump frames, for ParaView.
+"""VTK files of the dump frames, for ParaView.
 
-One vertex per particle; point data: radius, velocity (vector), omega (vector), type, contacts, id —
-whichever the dump has. In ParaView: open the .vtk file, apply the *Glyph* filter with Glyph Type =
-Sphere, Orientation Array = No orientation array, Scale Array = radius, Scale Factor = 2 (ParaView's sphere
-glyph has radius 0.5, so a factor of 2 draws each particle at its true radius), Glyph Mode = All Points.
+Per engine stage, in RUN_DIR/vtk/:
+
+- ``<stage>.pvd``: a ParaView time series (PVD collection) over every frame of ``<stage>/particles.dump`` and the
+  stage's end state (``final.dump``), time in seconds of the stage. Part 0 = the particles
+  (``<stage>/particles_<step>.vtp``), part 1 = the walls at that time (``<stage>/walls_<step>.vtp``: the stage's
+  wall meshes moved to the positions thermo.csv records; compaction six, compression two, stabilisation none).
+- ``<stage>_last.vtk``: the end state alone as a legacy-VTK POLYDATA file.
+
+Particles are vertices with point data radius, velocity (vector), omega (vector), type, contacts, id — whichever
+the dump has. In ParaView: File > Open ``<stage>.pvd``, then the *Glyph* filter with Glyph Type = Sphere,
+Orientation Array = No orientation array, Scale Array = radius, Scale Factor = 2 (ParaView's sphere glyph has
+radius 0.5, so a factor of 2 draws each particle at its true radius), Glyph Mode = All Points; the play button
+steps through the frames. The walls are block 1 of the same data set.
 
 The engine's .dump files open directly in OVITO (File > Load File), which reads LAMMPS text dumps with
 any column order; map ``radius`` to the Radius property if OVITO does not do it automatically.
 """
 from __future__ import annotations
 
+import re
+import shutil
 from pathlib import Path
+from typing import Iterable
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
+import pandas as pd
 
+from demspec.generator.walls import read_stl_vertices, wall_axis
 from demspec.runner.readers import Frame
 
 
@@ -51,3 +66,148 @@ def write_vtk_points(frame: Frame, path: str | Path, title: str | None = None) -
             scalars("contacts", np.rint(frame["c_contacts"]).astype(np.int64), "int")
         scalars("id", frame["id"], "int")
     return path
+
+
+# ---- VTK XML (ParaView time series) ---------------------------------------------------------------------------------
+
+def _data_array(name: str, values, components: int = 1) -> str:
+    """An ASCII <DataArray> (Float64 or Int64 by the values' kind)."""
+    values = np.asarray(values)
+    kind = "Int64" if np.issubdtype(values.dtype, np.integer) else "Float64"
+    fmt = "%d" if kind == "Int64" else "%.10g"
+    body = " ".join(fmt % v for v in values.ravel()) if values.size else ""
+    comps = f' NumberOfComponents="{components}"' if components > 1 else ""
+    return f'<DataArray type="{kind}" Name={quoteattr(name)}{comps} format="ascii">{body}</DataArray>'
+
+
+def _particle_arrays(frame: Frame) -> list[str]:
+    arrays = []
+    if "radius" in frame:
+        arrays.append(_data_array("radius", frame["radius"]))
+    for name, cols in (("velocity", ("vx", "vy", "vz")), ("omega", ("omegax", "omegay", "omegaz"))):
+        if all(c in frame for c in cols):
+            arrays.append(_data_array(name, np.column_stack([frame[c] for c in cols]), 3))
+    if "type" in frame:
+        arrays.append(_data_array("type", frame["type"].astype(np.int64)))
+    if "c_contacts" in frame:
+        arrays.append(_data_array("contacts", np.rint(frame["c_contacts"]).astype(np.int64)))
+    arrays.append(_data_array("id", frame["id"].astype(np.int64)))
+    return arrays
+
+
+def _write_polydata(path: Path, points, verts=None, polys=None, point_arrays=(), cell_arrays=()) -> Path:
+    """A VTK XML PolyData file (.vtp, ASCII). verts: point index per vertex cell; polys: (n, k) point indices."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    n_verts = 0 if verts is None else len(verts)
+    polys = None if polys is None else np.asarray(polys, dtype=np.int64)
+    n_polys = 0 if polys is None else len(polys)
+    parts = ['<?xml version="1.0"?>',
+             '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">',
+             "<PolyData>",
+             f'<Piece NumberOfPoints="{len(points)}" NumberOfVerts="{n_verts}" NumberOfLines="0" '
+             f'NumberOfStrips="0" NumberOfPolys="{n_polys}">',
+             "<PointData>", *point_arrays, "</PointData>",
+             "<CellData>", *cell_arrays, "</CellData>",
+             "<Points>", _data_array("Points", points, 3), "</Points>"]
+    if n_verts:
+        parts += ["<Verts>", _data_array("connectivity", np.asarray(verts, dtype=np.int64)),
+                  _data_array("offsets", np.arange(1, n_verts + 1, dtype=np.int64)), "</Verts>"]
+    if n_polys:
+        k = polys.shape[1]
+        parts += ["<Polys>", _data_array("connectivity", polys.ravel()),
+                  _data_array("offsets", np.arange(k, k * n_polys + 1, k, dtype=np.int64)), "</Polys>"]
+    parts += ["</Piece>", "</PolyData>", "</VTKFile>", ""]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(parts))
+    return path
+
+
+def write_vtp_points(frame: Frame, path: str | Path) -> Path:
+    """One dump frame as VTK XML PolyData: a vertex per particle with the dump's point data."""
+    x = frame.positions()
+    return _write_polydata(Path(path), x, verts=np.arange(len(x)), point_arrays=_particle_arrays(frame))
+
+
+def stage_wall_meshes(run_dir: Path, stage_dir: Path, thermo: pd.DataFrame | None) -> dict[str, np.ndarray]:
+    """{wall: vertices (n, 3) of its initial mesh} for each wall whose position thermo.csv records.
+
+    The mesh is the stage's own (``<stage>/meshes/wall_<w>.stl``: compression) or the generated box walls
+    (``inputs/meshes/wall_<w>.stl``: compaction)."""
+    if thermo is None:
+        return {}
+    meshes = {}
+    for col in thermo.columns:
+        m = re.fullmatch(r"wall_(\w+)_position_m", col)
+        if not m:
+            continue
+        wall = m.group(1)
+        for path in (stage_dir / "meshes" / f"wall_{wall}.stl", run_dir / "inputs" / "meshes" / f"wall_{wall}.stl"):
+            if path.is_file():
+                meshes[wall] = read_stl_vertices(path)
+                break
+    return meshes
+
+
+def walls_at(meshes: dict[str, np.ndarray], thermo: pd.DataFrame, timestep: int) -> dict[str, np.ndarray]:
+    """Each wall mesh moved rigidly along its axis to its position at `timestep` (thermo.csv, interpolated
+    linearly between rows). The mesh file holds the wall where it starts; the engine moves it as a whole."""
+    out = {}
+    steps = thermo["step"].to_numpy(dtype=float)
+    for wall, vertices in meshes.items():
+        axis = wall_axis(wall)
+        position = float(np.interp(timestep, steps, thermo[f"wall_{wall}_position_m"].to_numpy(dtype=float)))
+        moved = vertices.copy()
+        moved[:, axis] += position - float(np.mean(vertices[:, axis]))
+        out[wall] = moved
+    return out
+
+
+def write_walls_vtp(walls: dict[str, np.ndarray], path: str | Path) -> Path:
+    """Wall meshes (triangles: every 3 vertices) as VTK XML PolyData with a cell array ``wall`` (index in order)."""
+    names = list(walls)
+    points = np.concatenate([walls[w] for w in names]) if names else np.zeros((0, 3))
+    n_tri = [len(walls[w]) // 3 for w in names]
+    polys = np.arange(3 * sum(n_tri), dtype=np.int64).reshape(-1, 3)
+    index = np.repeat(np.arange(len(names), dtype=np.int64), n_tri)
+    return _write_polydata(Path(path), points, polys=polys, cell_arrays=[_data_array("wall", index)])
+
+
+def write_pvd(entries: list[tuple[float, int, str]], path: str | Path) -> Path:
+    """A ParaView collection: (time [s], part, file relative to the .pvd) per data set."""
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0" byte_order="LittleEndian">',
+             "<Collection>"]
+    lines += [f'<DataSet timestep="{t:.10g}" group="" part="{part}" file={quoteattr(f)}/>' for t, part, f in entries]
+    lines += ["</Collection>", "</VTKFile>", ""]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines))
+    return path
+
+
+def write_stage_series(frames: Iterable[Frame], thermo: pd.DataFrame | None, meshes: dict[str, np.ndarray],
+                       out_dir: str | Path, stage: str) -> list[Path]:
+    """``out_dir/<stage>.pvd`` over the frames (particles part 0, walls part 1), one .vtp per frame and part in
+    ``out_dir/<stage>/``. Time of a frame: thermo.csv's time_s at its step (else the step number). Returns the
+    paths written, the .pvd first; [] when there is no frame."""
+    out_dir = Path(out_dir)
+    folder = out_dir / stage
+    if folder.is_dir():
+        shutil.rmtree(folder)   # no frame of an earlier post-processing stays behind
+    entries, written = [], []
+    for frame in frames:
+        step = int(frame.timestep)
+        if thermo is not None and len(thermo):
+            time = float(np.interp(step, thermo["step"].to_numpy(float), thermo["time_s"].to_numpy(float)))
+        else:
+            time = float(step)
+        p = write_vtp_points(frame, folder / f"particles_{step:010d}.vtp")
+        written.append(p)
+        entries.append((time, 0, f"{stage}/{p.name}"))
+        if meshes:
+            w = write_walls_vtp(walls_at(meshes, thermo, step), folder / f"walls_{step:010d}.vtp")
+            written.append(w)
+            entries.append((time, 1, f"{stage}/{w.name}"))
+    if not entries:
+        return []
+    return [write_pvd(entries, out_dir / f"{stage}.pvd")] + written
