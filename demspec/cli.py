@@ -301,28 +301,39 @@ def cmd_post(args) -> int:
 
 
 def _tree_size(path: Path) -> int:
-    """Bytes under path (a file or a folder)."""
-    if path.is_file() or path.is_symlink():
+    """Bytes under path (a file, a link or a folder; links are not followed)."""
+    if path.is_symlink() or path.is_file():
         return path.lstat().st_size
-    return sum(p.lstat().st_size for p in path.rglob("*") if p.is_file() or p.is_symlink())
+    return sum(p.lstat().st_size for p in path.rglob("*") if p.is_symlink() or p.is_file())
 
 
 def cmd_clean(args) -> int:
-    """Delete a run directory; only one that demspec generated (scenario.toml and generate.json in it)."""
+    """Delete a run directory, only one that demspec generated (scenario.toml and generate.json in it) and that no
+    other demspec holds (its lock). A stage linked from a stage store loses its link, the store keeps the stage."""
+    from demspec.runner import rundir
+
     run_dir = args.run_dir
-    if not ((run_dir / "scenario.toml").is_file() and (run_dir / "generate.json").is_file()):
-        raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml and "
-                                                     "generate.json in it); nothing removed")
-    entries = sorted(run_dir.iterdir())
-    sizes = {p: _tree_size(p) for p in entries}
-    verb = "would remove" if args.dry_run else "removing"
-    print(f"{verb} {run_dir}/ ({sum(sizes.values()) / 1e6:.3g} MB):")
-    for p in entries:
-        print(f"  {p.name}{'/' if p.is_dir() else ''}  {sizes[p] / 1e6:.3g} MB")
-    if (run_dir / "jobs").is_dir():
-        print(f"  note: jobs/ holds a submitted job chain; `demspec cancel {run_dir}` stops jobs still queued")
+    if not ((run_dir / rundir.SCENARIO).is_file() and (run_dir / rundir.GENERATE_JSON).is_file()):
+        raise ScenarioError("RUN_DIR", str(run_dir), f"is not a demspec run directory (no {rundir.SCENARIO} and "
+                                                     f"{rundir.GENERATE_JSON} in it); nothing removed")
+    with rundir.run_lock(run_dir):           # LockError (exit 1) while a run, generate or submit writes there
+        entries = sorted(p for p in run_dir.iterdir() if p.name != rundir.LOCK)
+        sizes = {p: _tree_size(p) for p in entries}
+        verb = "would remove" if args.dry_run else "removing"
+        print(f"{verb} {run_dir}/ ({sum(sizes.values()) / 1e6:.3g} MB):")
+        for p in entries:
+            if p.is_symlink():
+                print(f"  {p.name} -> {p.readlink()}  (a link: the link goes, its target stays)")
+            else:
+                print(f"  {p.name}{'/' if p.is_dir() else ''}  {sizes[p] / 1e6:.3g} MB")
+        if (run_dir / rundir.JOBS).is_dir():
+            print(f"  note: {rundir.JOBS}/ records a submitted job chain; `demspec cancel {run_dir}` stops jobs "
+                  "still queued")
+        if not args.dry_run:
+            for p in entries:
+                rundir.remove_path(p)
     if not args.dry_run:
-        shutil.rmtree(run_dir)
+        run_dir.rmdir()
     return 0
 
 
