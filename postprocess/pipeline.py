@@ -14,24 +14,14 @@ import numpy as np
 import pandas as pd
 
 from . import fits, metrics, plots
-from demspec.runner.readers import (MissingColumnsError, read_last_frame, read_packing, read_stage_json, read_thermo)
+from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
+from demspec.runner.rundir import (MissingColumnsError, generate_summary, read_json, read_last_frame, read_packing,
+                                   read_thermo, stage_folder)
 from .vtk import write_vtk_points
-
-ENGINE_STAGES = ("compaction", "stabilisation", "compression")
-ALL_STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
 STAGE_KEYS = ("engine", "engine_version", "ranks", "speed_preset", "wall_time_s", "steps", "n_particles", "particle_steps_per_s")
 
 
-def stage_dir(run_dir: Path, stage: str) -> tuple[Path | None, str | None]:
-    """(folder, status): ``<stage>/`` is "complete", ``<stage>.partial/`` is "partial" (still running or
-    aborted; used with a warning), (None, None) if the stage has not started."""
-    d = run_dir / stage
-    if d.is_dir():
-        return d, "complete"
-    d = run_dir / f"{stage}.partial"
-    if d.is_dir():
-        return d, "partial"
-    return None, None
+stage_dir = stage_folder     # (folder, "complete" | "partial") or (None, None): runner.rundir.stage_folder
 
 
 def material_kind(scenario: dict) -> str | None:
@@ -141,7 +131,7 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     packing = None
     radii = None
     if (run_dir / "packing.csv").exists():
-        packing = read_packing(run_dir / "packing.csv")
+        packing = read_packing(run_dir)
         radii = packing["radius"].to_numpy()
         s["n_particles"] = int(len(packing))
         s["solid_volume_m3"] = metrics.solid_volume(radii)
@@ -150,10 +140,8 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
         warnings.warn(f"{run_dir / 'packing.csv'} missing: no packing density")
     gen = run_dir / "generate.json"
     if gen.exists():
-        try:
-            g = json.loads(gen.read_text())
-            s["generate"] = {k: g[k] for k in ("achieved_density", "n_particles", "honoured") if k in g}
-        except json.JSONDecodeError:
+        s["generate"] = generate_summary(run_dir)     # achieved density, N, kind, honoured keys (under "packing")
+        if not s["generate"]:
             warnings.warn(f"{gen}: unreadable")
 
     # ---------------------------------------------------------------- stage.json
@@ -167,7 +155,9 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
             continue
         if status == "partial":
             warnings.warn(f"{d}: stage not complete; using what it holds")
-        js = read_stage_json(d / "stage.json")
+        js = read_json(d / "stage.json") or {}
+        if not js and (d / "stage.json").exists():
+            warnings.warn(f"{d / 'stage.json'}: unreadable stage record")
         info = {k: js.get(k) for k in STAGE_KEYS}
         if info["engine_version"] is None:
             info["engine_version"] = js.get("version")
