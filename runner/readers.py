@@ -1,4 +1,5 @@
-"""Readers for what the engine writes: LAMMPS/LIGGGHTS text dumps, thermo CSVs, packing.csv, stage.json.
+"""Readers for what the engine writes: LAMMPS/LIGGGHTS text dumps and thermo CSVs (imported through runner.rundir,
+the owner of the run directory, which also reads packing.csv and the JSON records).
 
 Dump reader
 -----------
@@ -19,7 +20,6 @@ which an exploding simulation writes) are kept and reported with a :class:`NonFi
 from __future__ import annotations
 
 import io
-import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -31,8 +31,7 @@ import pandas as pd
 
 __all__ = [
     "DumpFormatError", "TruncatedFrameWarning", "NonFiniteWarning", "ThermoError", "MissingColumnsError",
-    "Frame", "iter_dump", "read_last_frame", "read_thermo", "require_columns", "read_packing",
-    "read_stage_json", "THERMO_REQUIREMENTS",
+    "Frame", "iter_dump", "read_last_frame", "read_thermo", "require_columns", "THERMO_REQUIREMENTS",
 ]
 
 _CHUNK = 1 << 24  # 16 MiB read size
@@ -476,28 +475,3 @@ def read_thermo(path: str | Path, required: Iterable[str] = ("step", "time_s")) 
         warnings.warn(f"{path}: non-finite values", NonFiniteWarning, stacklevel=2)
     require_columns(df, required, metric="thermo", source=path)
     return df.reset_index(drop=True)
-
-
-def read_packing(path: str | Path) -> pd.DataFrame:
-    """RUN_DIR/packing.csv: id,x,y,z,radius (SI), sorted by id."""
-    path = Path(path)
-    df = pd.read_csv(path, skipinitialspace=True)
-    df.columns = [str(c).strip() for c in df.columns]
-    require_columns(df, ("id", "x", "y", "z", "radius"), metric="packing", source=path)
-    if df[["id", "x", "y", "z", "radius"]].isna().any().any():
-        raise ThermoError(f"{path}: missing values")
-    if (df["radius"] <= 0).any():
-        raise ThermoError(f"{path}: non-positive radius")
-    return df.sort_values("id").reset_index(drop=True)
-
-
-def read_stage_json(path: str | Path) -> dict:
-    """A stage's stage.json as a dict ({} if absent or unreadable, with a warning for the latter)."""
-    path = Path(path)
-    if not path.exists():
-        return {}
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, OSError) as exc:
-        warnings.warn(f"{path}: unreadable stage.json: {exc}", stacklevel=2)
-        return {}
