@@ -13,7 +13,8 @@ import numpy as np
 from demspec.generator import physics
 from demspec.generator.render import render_to
 from demspec.generator.scenario import scenario_hash
-from demspec.generator.walls import WALLS, inward_direction, wall_axis
+from demspec.generator.walls import inward_direction, wall_axis
+from demspec.runner.rundir import END_WALLS, STAGE_WALLS, WALLS, mesh_name
 
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
@@ -94,7 +95,7 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
         velocity[axis] = speed
         position = 0.0 if name.endswith("lo") else box["xyz"[axis]]
         u, v = [("xyz"[i]) for i in range(3) if i != axis]
-        walls.append({"name": name, "axis": axis, "mesh": f"{mesh_dir}/wall_{name}.stl", "velocity": velocity,
+        walls.append({"name": name, "axis": axis, "mesh": f"{mesh_dir}/{mesh_name(name)}", "velocity": velocity,
                       "speed": speed, "position": position,
                       "area_expression": f"(v_wall_{u}hi_position_m-v_wall_{u}lo_position_m)*"
                                          f"(v_wall_{v}hi_position_m-v_wall_{v}lo_position_m)"})
@@ -115,7 +116,7 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
         "stop": c["stop"],
         "target_pressure": c["target_pressure"],
         "stop_description": stop_description,
-        "thermo_columns": BASE_COLUMNS + wall_columns(WALLS),
+        "thermo_columns": BASE_COLUMNS + wall_columns(STAGE_WALLS["compaction"]),
     })
     render_to(deck_path, scenario["engine"]["name"], "compaction.in.j2", ctx)
     return ctx
@@ -197,11 +198,11 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
     margin[2] = 0.0
     wall_lo = lo - margin - np.array([0, 0, gap])
     wall_hi = hi + margin + np.array([0, 0, gap])
-    write_wall_meshes(Path(deck_path).parent / mesh_dir, wall_lo, wall_hi, walls=("zlo", "zhi"))
+    write_wall_meshes(Path(deck_path).parent / mesh_dir, wall_lo, wall_hi, walls=END_WALLS)
     steps = physics.steps(physics.compression_duration(scenario, length, gap), ctx["dt"])
     walls = []
     for name, position, speed in (("zlo", wall_lo[2], c["wall_velocity"]), ("zhi", wall_hi[2], -c["wall_velocity"])):
-        walls.append({"name": name, "axis": 2, "mesh": f"{mesh_dir}/wall_{name}.stl", "velocity": [0.0, 0.0, speed],
+        walls.append({"name": name, "axis": 2, "mesh": f"{mesh_dir}/{mesh_name(name)}", "velocity": [0.0, 0.0, speed],
                       "speed": speed, "position": float(position)})
     ctx.update({
         "walls": walls,
@@ -209,7 +210,7 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         "wall_gap": gap,
         "specimen_length": length,
         "rest_state": rest_state,
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(("zlo", "zhi")) + BBOX_COLUMNS,
+        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS,
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
     return ctx

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-WALLS = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
+from demspec.runner.rundir import WALLS, mesh_name  # noqa: F401  (the wall names belong to the run directory)
+
 AXIS = {"x": 0, "y": 1, "z": 2}
 
 
@@ -62,7 +63,7 @@ def write_wall_meshes(directory: Path, lo, hi, walls=WALLS) -> dict[str, Path]:
     directory.mkdir(parents=True, exist_ok=True)
     paths = {}
     for wall in walls:
-        path = directory / f"wall_{wall}.stl"
+        path = directory / mesh_name(wall)
         path.write_text(stl_text(f"wall_{wall}", wall_rectangle(wall, lo, hi)))
         paths[wall] = path
     return paths

@@ -40,10 +40,8 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from demspec.runner.readers import iter_dump, require_columns
+from demspec.runner.rundir import END_WALLS, SIDE_WALLS, iter_dump, require_columns
 
-SIDE_WALLS = ("xlo", "xhi", "ylo", "yhi")
-END_WALLS = ("zlo", "zhi")
 ALL_WALLS = SIDE_WALLS + END_WALLS
 FACES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
 _FACE_WALL = {"xmin": "xlo", "xmax": "xhi", "ymin": "ylo", "ymax": "yhi", "zmin": "zlo", "zmax": "zhi"}

@@ -25,6 +25,7 @@ import os
 import re
 import shutil
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -35,7 +36,7 @@ import numpy as np
 
 from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario, parse_override, read_toml, \
     scenario_hash
-from demspec.runner.stages import STAGES, RunContext, StageError, inputs_hash, is_done, run_stages
+from demspec.runner.stages import STAGES, RunContext, StageError, current_identity, is_done, run_stages
 
 SWEEP_RECORD = "sweep.json"
 STORE = ".stages"
@@ -282,7 +283,7 @@ def record_of(study: Study) -> dict:
 
 
 def read_record(out: Path) -> dict | None:
-    from demspec.runner.stages import read_json
+    from demspec.runner.rundir import read_json
 
     return read_json(Path(out) / SWEEP_RECORD)
 
@@ -336,7 +337,7 @@ def _context(run_dir: Path, scenario: dict, log: Callable[[str], None] = lambda 
 
 def stage_identity(run_dir: Path, scenario: dict, stage: str) -> str | None:
     """The identity of `stage` in this run directory (None while its inputs do not exist)."""
-    return inputs_hash(_context(run_dir, scenario), stage)
+    return current_identity(_context(run_dir, scenario), stage)
 
 
 def stage_done(run_dir: Path, scenario: dict, stage: str) -> bool:
@@ -346,61 +347,34 @@ def stage_done(run_dir: Path, scenario: dict, stage: str) -> bool:
 
 def run_variant_stages(run_dir: Path, scenario: dict, stages: tuple, store: Path,
                        log: Callable[[str], None] = print) -> dict:
-    """Run `stages` of one variant; a stage whose identity is in `store` is taken from there, one that runs is put
-    there. THE seam between studies and the stage runner."""
-    ctx = _context(run_dir, scenario, log)
-    results = {}
-    for stage in stages:
-        if _adopt_from_store(ctx, stage, Path(store)):
-            results[stage] = {"skipped": True, "from_store": True}
-            continue
-        results.update(run_stages(ctx, (stage,)))
-        _keep_in_store(ctx, stage, Path(store))
-    return results
-
-
-def _store_entry(ctx: RunContext, stage: str, store: Path) -> Path | None:
-    identity = inputs_hash(ctx, stage)
-    return None if identity is None else store / stage / identity
-
-
-def _adopt_from_store(ctx: RunContext, stage: str, store: Path) -> bool:
-    """Interim store until runner.stages has one: hard-linked copy of a kept stage folder."""
-    entry = _store_entry(ctx, stage, store)
-    if entry is None or is_done(ctx, stage, entry.name):
-        return False
-    if not (entry / "stage.json").is_file():
-        return False
-    partial = ctx.run_dir / f"{stage}.partial"
-    if partial.exists():
-        shutil.rmtree(partial)
-    shutil.copytree(entry, partial, copy_function=os.link)
-    final = ctx.stage_dir(stage)
-    if final.exists():
-        shutil.rmtree(final)
-    partial.rename(final)
-    ctx.log(f"{stage}: taken from the shared store ({entry})")
-    return True
-
-
-def _keep_in_store(ctx: RunContext, stage: str, store: Path) -> None:
-    entry = _store_entry(ctx, stage, store)
-    if entry is None or entry.exists() or not is_done(ctx, stage, entry.name):
-        return
-    entry.parent.mkdir(parents=True, exist_ok=True)
-    tmp = entry.parent / f".{entry.name}.tmp-{os.getpid()}"
-    shutil.copytree(ctx.stage_dir(stage), tmp, copy_function=os.link)
-    try:
-        tmp.rename(entry)
-    except OSError:
-        shutil.rmtree(tmp, ignore_errors=True)          # another process kept it first
+    """Run `stages` of one variant with the shared stage store (runner.stages: a stage whose identity is in `store`
+    is linked from there, one that runs is kept there). THE seam between studies and the stage runner."""
+    ctx = RunContext(run_dir=Path(run_dir), scenario=scenario, progress=False, log=log, stage_store=Path(store),
+                     wait_lock=True)
+    return run_stages(ctx, stages)
 
 
 # ---- running variants: waves of stages, --jobs processes ----------------------------------------------------------
 
-def default_jobs(ranks: int) -> int:
-    """As many variant stages at a time as the machine has cores for (jobs x ranks <= cores)."""
-    return max(1, (os.cpu_count() or 1) // max(1, ranks))
+def cores() -> int:
+    return max(1, len(os.sched_getaffinity(0)))
+
+
+def default_jobs(ranks) -> int:
+    """As many variant stages at a time as the machine has cores for (jobs x ranks <= cores); engine.ranks = "auto"
+    counts as 1 rank per variant stage (the cores are shared out, see run_scenario)."""
+    return max(1, cores() // (1 if ranks == "auto" else max(1, int(ranks))))
+
+
+def run_scenario(scenario: dict, jobs: int) -> dict:
+    """The scenario a variant stage runs with: engine.ranks = "auto" becomes (the cores, or the Slurm allocation) //
+    jobs; not written to the run directory's scenario.toml, so another --jobs is not another scenario."""
+    from demspec.runner.engine import resolve_ranks
+
+    if scenario["engine"]["ranks"] != "auto":
+        return scenario
+    engine = dict(scenario["engine"], ranks=max(1, resolve_ranks("auto") // max(1, jobs)))
+    return dict(scenario, engine=engine)
 
 
 def _stage_task(run_dir: str, scenario: dict, stage: str, store: str, prefix: str) -> tuple[str, str]:
@@ -419,7 +393,9 @@ def _post_task(run_dir: str, report: bool) -> tuple[str, str]:
     from demspec import postprocess
 
     try:
-        postprocess.post(Path(run_dir), vtk=report, report=report)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")      # post lists its warnings in summary.json["warnings"]
+            postprocess.post(Path(run_dir), vtk=report, report=report)
         return "ok", ""
     except Exception as exc:    # noqa: BLE001 -- one line per variant, the sweep goes on
         return "failed", f"post: {type(exc).__name__}: {exc}"
@@ -446,16 +422,22 @@ def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, j
     for stage in STAGES:
         if stage not in stages:
             continue
-        alive = [v for v in variants if not errors[v.name] and not stage_done(v.run_dir, v.scenario, stage)]
         groups: dict[str, list[Variant]] = {}
-        for v in alive:
-            groups.setdefault(stage_identity(v.run_dir, v.scenario, stage) or v.name, []).append(v)
+        for v in variants:
+            if errors[v.name]:
+                continue
+            identity = stage_identity(v.run_dir, v.scenario, stage)
+            if identity is not None and is_done(_context(v.run_dir, v.scenario), stage, identity):
+                continue
+            groups.setdefault(identity or v.name, []).append(v)
+        alive = [v for g in groups.values() for v in g]
         if not groups:
             continue
         log(f"{stage}: {len(alive)} variant(s) need it, {len(groups)} distinct (run once each, {min(jobs, len(groups))} "
             f"at a time)")
         leaders = [g[0] for g in groups.values()]
-        results = _map([(str(v.run_dir), v.scenario, stage, str(store), v.name) for v in leaders], _stage_task, jobs)
+        results = _map([(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name) for v in leaders],
+                       _stage_task, jobs)
         followers = []
         for (state, message), group in zip(results, groups.values()):
             if state != "ok":
@@ -465,7 +447,7 @@ def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, j
             else:
                 followers += group[1:]
         for v in followers:                      # from the store: quick, in this process
-            state, message = _stage_task(str(v.run_dir), v.scenario, stage, str(store), v.name)
+            state, message = _stage_task(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name)
             if state != "ok":
                 errors[v.name] = message
     last = [s for s in STAGES if s in stages][-1]
@@ -494,18 +476,18 @@ def variant_status(run_dir: Path, scenario: dict | None = None, error: str = "")
 
 
 def run_sweep(study: Study, jobs: int | None = None, force: bool = False, log: Callable[[str], None] = print,
-              report: bool = True) -> dict:
-    """Run (or resume) a sweep, then write sweep.csv, the plots and the sweep report. Returns the sweep's record."""
+              report: bool = True, stages: tuple = STAGES, post: bool = True) -> dict:
+    """Run (or resume) a sweep, then write sweep.csv, the plots and the sweep report. Returns the sweep's record.
+    `stages`/`post` limit what runs (a Slurm wave job runs one stage of every variant)."""
     from demspec.postprocess.study import write_sweep_outputs
 
     check_out_dir(study, force)
-    ranks = max(v.scenario["engine"]["ranks"] for v in study.variants)
-    jobs = jobs or default_jobs(ranks)
+    jobs = jobs or min(default_jobs(study.base["engine"]["ranks"]), len(study.variants))
     write_record(study)
     log(f"sweep {study.out}: {len(study.variants)} variant(s) of {study.scenario_path} "
         f"({', '.join(study.keys)}), {jobs} at a time")
     start = time.monotonic()
-    errors = run_variants(study.variants, study.store, jobs=jobs, report=report, log=log)
+    errors = run_variants(study.variants, study.store, stages=stages, jobs=jobs, post=post, report=report, log=log)
     wall = time.monotonic() - start
     statuses = {v.name: variant_status(v.run_dir, v.scenario, errors[v.name]) for v in study.variants}
     write_record(study, {"last_run": {"wall_time_s": round(wall, 3), "jobs": jobs, "errors": errors,
@@ -627,3 +609,224 @@ def calibrate(scenario_path: Path, key: str, lo: float, hi: float, metric: str, 
     record = write_outputs({"value": value, "achieved": best[metric], "relative_error": best["relative_error"],
                             "converged": converged, "run_dir": str(out / best["run_dir"])})
     return record
+
+
+def calibration_answer(record: dict) -> str:
+    """The last line `demspec calibrate` prints."""
+    if record.get("value") is None:
+        return f"calibrate: no answer for {record['metric']} = {record['target']:g}"
+    head = (f"{record['key']} = {record['value']:.8g}  ({record['metric']} = {record['achieved']:.6g}, target "
+            f"{record['target']:g}, {100 * record['relative_error']:+.2f} %, {record['evaluations']} evaluations")
+    if record["converged"]:
+        return head + f", within {100 * record['tol']:g} %)"
+    return head + f"; NOT within {100 * record['tol']:g} %: the best evaluation)"
+
+
+# ---- a sweep directory: resume, status, cancel, compare, Slurm ---------------------------------------------------
+
+def study_from_dir(out: Path) -> Study:
+    """The study recorded in SWEEP_DIR/sweep.json, each variant with its run directory's own scenario.toml."""
+    out = Path(out)
+    record = read_record(out)
+    if record is None:
+        raise ScenarioError("SWEEP_DIR", str(out), "is not a sweep directory (no sweep.json)")
+    varies = [Vary(v["key"], tuple(v["values"])) for v in record["vary"]]
+    variants = []
+    for v in record["variants"]:
+        run_dir = out / v["name"]
+        toml = run_dir / "scenario.toml"
+        s = load_scenario(toml) if toml.is_file() else load_scenario(record["scenario_path"], v["overrides"])
+        variants.append(Variant(v["name"], v["values"], v["overrides"], s, run_dir))
+    try:
+        base = load_scenario(record["scenario_path"], record["set"])
+    except ScenarioError:
+        base = variants[0].scenario
+    return Study(Path(record["scenario_path"]), record["set"], varies, record["zip"], out, variants, base)
+
+
+def status(sweep_dir: Path) -> int:
+    """Each variant's state and stages; the sweep's Slurm jobs when it was submitted. Exit 1 when one failed."""
+    from demspec.runner import hpc
+
+    sweep_dir = Path(sweep_dir)
+    study = study_from_dir(sweep_dir)
+    record = read_record(sweep_dir)
+    errors = record.get("last_run", {}).get("errors", {})
+    jobs = hpc.read_jobs(sweep_dir)
+    print(f"{sweep_dir}: sweep of {record['scenario_name']} over {', '.join(study.keys)}, "
+          f"{len(study.variants)} variant(s)" + (f"; submitted {jobs['submitted_at']}" if jobs else ""))
+    width = max(len(v.name) for v in study.variants)
+    print(f"  {'variant':<{width}} {'state':<8} stages done")
+    failed = []
+    for v in study.variants:
+        state = variant_status(v.run_dir, v.scenario, errors.get(v.name, ""))
+        done = [s for s in STAGES if (v.run_dir / "scenario.toml").is_file() and stage_done(v.run_dir, v.scenario, s)]
+        print(f"  {v.name:<{width}} {state:<8} {', '.join(done) or '-'}"
+              + (f"  ({errors[v.name]})" if errors.get(v.name) else ""))
+        if state == "failed":
+            failed.append(v.name)
+    if jobs:
+        states = hpc.job_states([j["job_id"] for j in jobs["jobs"]]) or {}
+        print(f"  {'job':<8} {'wave':<14} state")
+        for j in jobs["jobs"]:
+            fields = states.get(j["job_id"])
+            state = fields.get("JobState", "?").lower() if fields else "finished (not in the queue)"
+            line = hpc.last_error_line(Path(j["error"]), Path(j["output"]))
+            if fields and fields.get("JobState") in hpc.FAILED_STATES or (not fields and line):
+                failed.append(j["stage"])
+            print(f"  {j['job_id']:<8} {j['stage']:<14} {state}" + (f": {line}" if line else ""))
+    for name in failed:
+        print(f"failed: {name}")
+    return 1 if failed else 0
+
+
+def cancel(sweep_dir: Path) -> int:
+    """scancel the submitted sweep's jobs (SWEEP_DIR/jobs/jobs.json has the form of a run's chain)."""
+    from demspec.runner import hpc
+
+    return hpc.cancel(Path(sweep_dir))
+
+
+def compare(a: Path, b: Path | None, out: Path | None) -> int:
+    """One sweep directory: its variants side by side (sweep.csv, plots, report; the table printed). Two sweep
+    directories: every variant they share compared as two runs (postprocess.compare) into OUT/<variant>/."""
+    from demspec.postprocess import compare as run_compare
+    from demspec.postprocess.study import HEADLINE, write_sweep_outputs
+
+    a = Path(a)
+    if b is None:
+        if not is_study_dir(a):
+            raise ScenarioError("RUN_A", str(a), "is not a sweep directory (no sweep.json)")
+        table = write_sweep_outputs(a)
+        keys = read_record(a)["keys"]
+        columns = ["variant", *keys, "status", *[m for m in HEADLINE if m in table]]
+        print(table[columns].to_string(index=False))
+        print(f"compare: {len(table)} variants of {a} in {a / 'sweep.csv'}, {a / 'report.html'}")
+        return 0
+    b = Path(b)
+    if not (is_study_dir(a) and is_study_dir(b)):
+        raise ScenarioError("RUN_B", str(b), "a sweep directory is compared alone (its variants) or with another "
+                                             "sweep directory (variant by variant), not with a run directory")
+    names_b = {v["name"] for v in read_record(b)["variants"]}
+    common = [v["name"] for v in read_record(a)["variants"] if v["name"] in names_b]
+    if not common:
+        raise ScenarioError("RUN_B", str(b), f"has no variant in common with {a}")
+    out = Path(out) if out is not None else a / f"compare-{b.name}"
+    for name in common:
+        run_compare.compare(a / name, b / name, out / name)
+    print(f"compare: {len(common)} common variant(s) of {a} and {b} in {out}/<variant>/")
+    return 0
+
+
+WAVES = STAGES + ("post",)
+
+
+def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = None, dry_run: bool = False,
+                 force: bool = False) -> int:
+    """Submit a sweep to Slurm as one job per stage wave, chained afterok: the wave job of a stage runs
+    `demspec sweep SWEEP_DIR --stages <stage>` (every variant's stage, shared stages once, `jobs` at a time inside
+    the job's allocation of jobs x ranks tasks); the last job post-processes every variant and writes sweep.csv and
+    the report. SWEEP_DIR/jobs/jobs.json has the form of a run's chain (so `demspec cancel` reads it)."""
+    from datetime import datetime, timezone
+
+    from demspec.runner import hpc
+
+    prof = hpc.load_profile(profile)
+    if prof["scheduler"] != "slurm":
+        raise ScenarioError("scheduler", prof["scheduler"], "only 'slurm' has a template")
+    for v in study.variants:
+        v.scenario = hpc.apply_profile(v.scenario, prof)
+    study.base = hpc.apply_profile(study.base, prof)
+    study.out = Path(study.out).resolve()
+    for v in study.variants:
+        v.run_dir = study.out / v.name
+    check_out_dir(study, force)
+    if not dry_run and shutil.which("sbatch") is None:
+        raise hpc.SchedulerError("submit: sbatch not found (is the Slurm client installed and on PATH?)")
+    active = hpc._active_jobs(hpc.read_jobs(study.out)) if not dry_run else []
+    if active:
+        raise hpc.SchedulerError(f"submit: {study.out} has jobs still in the queue ("
+                                 + ", ".join(j["job_id"] for j in active) + f"); `demspec cancel {study.out}` first")
+    jobs = jobs or 1
+    first = study.variants[0]
+    if not dry_run:
+        write_record(study, {"profile": prof.get("path")})
+        for v in study.variants:
+            ensure_generated(v.scenario, v.run_dir)
+        physics = json.loads((first.run_dir / "generate.json").read_text())["physics"]
+    else:
+        physics = hpc._physics(first.scenario, first.run_dir, generated=False)
+    from demspec.runner.engine import resolve_ranks
+
+    ranks = resolve_ranks(first.scenario["engine"]["ranks"])
+    times = hpc.walltimes(prof, physics, ranks, first.run_dir)
+    rounds = math.ceil(len(study.variants) / jobs)
+    template = hpc._environment().get_template(f"{prof['scheduler']}.sh.j2")
+    demspec = hpc.demspec_command(prof)
+    jobs_dir = study.out / "jobs"
+    generated_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    rendered = []
+    for i, wave in enumerate(WAVES):
+        name = f"{i + 1:02d}-{wave}.sh"
+        if wave == "post":
+            command = f"{demspec} sweep {study.out} --jobs {jobs}"
+        else:
+            command = f"{demspec} sweep {study.out} --stages {wave} --no-post --jobs {jobs}"
+        engine = wave in ("compaction", "stabilisation", "compression")
+        seconds = hpc.parse_walltime(times[wave][0]) * rounds
+        output, error = str(jobs_dir / f"{name[:-3]}.%j.out"), str(jobs_dir / f"{name[:-3]}.%j.err")
+        context = {
+            "scenario_name": f"{study.base['name']} sweep ({len(study.variants)} variants)", "stage": wave,
+            "index": i + 1, "count": len(WAVES),
+            "kind": (f"{jobs} variant stage(s) at a time x {ranks} MPI rank(s)" if engine else
+                     f"Python, {jobs} process(es)"),
+            "description": ("every variant's " + wave + " (stages with the same identity run once, "
+                            "shared through SWEEP_DIR/.stages)") if wave != "post" else
+                           "post-process every variant; sweep.csv, plots, sweep report",
+            "generated_at": generated_at, "profile_name": prof.get("path") or "(defaults)",
+            "walltime": hpc.format_walltime(seconds),
+            "walltime_reason": f"{rounds} round(s) of: {times[wave][1]}",
+            "script": str(jobs_dir / name), "run_dir": str(study.out),
+            "job_name": f"demspec-{study.base['name']}-sweep-{wave}", "output": output, "error": error,
+            "nodes": prof["nodes"] if engine else 1, "ntasks": jobs * ranks if engine else jobs,
+            "cpus_per_task": prof["cpus_per_task"] if engine else 1,
+            "partition": prof["partition"], "account": prof["account"], "qos": prof["qos"],
+            "sbatch_extra": prof["sbatch"], "modules": prof["modules"], "preamble": prof["preamble"],
+            "command": command,
+        }
+        rendered.append(hpc.Job(i + 1, wave, jobs_dir / name, template.render(**context), output, error))
+    if dry_run:
+        for job in rendered:
+            print(f"# ---- {job.script} " + "-" * max(0, 90 - len(str(job.script))))
+            print(job.text)
+        print("# ---- sbatch commands (dry run: nothing written, nothing submitted)")
+        previous = None
+        for job in rendered:
+            print(" ".join(hpc._sbatch_command(job, previous)))
+            previous = f"<job id of {job.script.name}>"
+        return 0
+    jobs_dir.mkdir(parents=True, exist_ok=True)
+    record = {"scheduler": "slurm", "kind": "sweep", "scenario": study.base["name"], "run_dir": str(study.out),
+              "profile": prof.get("path"), "submitted_at": generated_at, "jobs": []}
+    previous = None
+    for job in rendered:
+        job.script.write_text(job.text)
+        job.script.chmod(0o755)
+        command = hpc._sbatch_command(job, previous)
+        proc = hpc._run(command, "submit")
+        if proc.returncode != 0:
+            submitted = [j["job_id"] for j in record["jobs"]]
+            if submitted:
+                hpc._run(["scancel", *submitted], "submit")
+            hpc._write_record(study.out, record)
+            raise hpc.SchedulerError(f"submit: sbatch {job.script.name} failed (exit {proc.returncode}): "
+                                     + ((proc.stderr or proc.stdout).strip().splitlines() or [""])[-1])
+        job_id = proc.stdout.strip().split(";")[0]
+        record["jobs"].append({"stage": job.stage, "script": str(job.script), "job_id": job_id,
+                               "dependency": previous, "command": command,
+                               "output": job.output.replace("%j", job_id), "error": job.error.replace("%j", job_id)})
+        print(f"submitted {job.script.name}: job {job_id}" + (f" (afterok:{previous})" if previous else ""))
+        previous = job_id
+    hpc._write_record(study.out, record)
+    print(f"job ids in {jobs_dir / 'jobs.json'}; follow with `demspec status {study.out}`")
+    return 0
