@@ -4,7 +4,7 @@ Between compaction and stabilisation the compacted state (positions, radii) is r
 with ``|x_ij| < alpha (R_i + R_j)`` (Eq. 5 with h_ij > 0, ``alpha = overlap_factor_alpha >= 1``) is bonded
 by a bilateral spring whose stiffness is the contact stiffness k_n of Eq. (9) for that pair.
 
-Rest length conventions (the paper is ambiguous, see /work/shared/paper/READING-NOTES.md):
+Rest length conventions (the paper is ambiguous, see docs/readings.md):
 
 - ``"current"``: r0 = |x_ij| at bonding, the bond is stress-free when created (YADE CPM, PFC parallel
   bonds, LAMMPS BPM). Only the residual contact overlaps (if contacts are kept) load the body.

@@ -1,4 +1,4 @@
-"""A one-node Slurm with its own munged on localhost, for tests (see ../shared/notes/engine-facts.md, Slurm).
+"""A one-node Slurm with its own munged on localhost, for tests (setup notes: docs/cluster.md).
 
 Everything lives in one temporary folder: slurm.conf, state, spool, logs, pid files, and a private munged socket
 (AuthInfo=socket=...), so the cluster touches no system configuration and does not collide with another test

@@ -52,7 +52,7 @@ def test_lattice_mono_bottom_up_exact_n_cell_centres_and_density():
     linear = idx[:, 0] + 10 * (idx[:, 1] + 10 * idx[:, 2])
     assert np.array_equal(linear, np.arange(3500))  # x fastest, then y, then z; the first 3500 cells
     assert idx[:, 2].max() == 34  # 35 full layers of 100, the top 5 layers empty
-    # D0 = 3500 * 4/3 pi (1.9 mm)^3 / (40 x 40 x 160 mm) = 0.393 (READING-NOTES.md)
+    # D0 = 3500 * 4/3 pi (1.9 mm)^3 / (40 x 40 x 160 mm) = 0.393 (docs/readings.md)
     assert pk.info["packing_density"] == pytest.approx(0.3929, abs=5e-4)
     assert pk.info["kind"] == "lattice" and pk.info["n_particles"] == 3500
     assert pk.info["min_gap"] == pytest.approx(0.004 - 0.0038)

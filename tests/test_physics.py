@@ -29,7 +29,7 @@ def test_reduced_radius_and_wall_limit():
 
 
 def test_eq14_time_step_reading_notes_value():
-    # READING-NOTES.md: R = 1.9 mm, R_ij = R/2, m = particle mass, beta = 20 -> 0.218 us
+    # docs/readings.md: R = 1.9 mm, R_ij = R/2, m = particle mass, beta = 20 -> 0.218 us
     dt = physics.time_step(2300, 13e9, 0.2, 1.9e-3, 20)
     assert dt == pytest.approx(0.218e-6, rel=2e-3)
     # dt scales linearly with the radius (m ~ R^3, k ~ R): the paper's ratio 0.295/0.143 = 1.9/0.918
