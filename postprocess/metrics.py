@@ -92,6 +92,182 @@ def coordination_geometric(positions, radii, rel_tol: float = 1e-9) -> float:
     return 2.0 * len(pairs) / n if n else math.nan
 
 
+# ------------------------------------------------------------------------ outer layers (robust face positions)
+
+_FACE_AXIS = {"xmin": 0, "xmax": 0, "ymin": 1, "ymax": 1, "zmin": 2, "zmax": 2}
+
+
+def outer_layers(positions, radii, thickness: float | None = None) -> dict[str, np.ndarray]:
+    """The outer layer of particles of each face of a box-shaped body: {face: indices into positions}.
+
+    For face ``xmin`` the surface coordinate of particle i is s_i = x_i - R_i (``xmax``: x_i + R_i). The face
+    plane is found robustly: the face is cut into square columns of one mean diameter 2 R_mean (in the two
+    other axes), the outermost s_i of each column is taken, and the face plane s_f is their MEDIAN, so that
+    neither a particle standing out of the body nor an empty column moves it. The outer layer is every
+    particle with s_i within ``thickness`` (default one mean radius) of s_f on the inside, plus any standing
+    out beyond it. On a <100> face of an FCC block this is exactly the face's atomic layer (the next one lies
+    sqrt(2) R deeper).
+    """
+    x = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    if len(x) == 0:
+        return {f: np.empty(0, dtype=np.int64) for f in FACES}
+    r_mean = float(r.mean())
+    t = r_mean if thickness is None else float(thickness)
+    out = {}
+    for f in FACES:
+        ax = _FACE_AXIS[f]
+        sign = 1.0 if f.endswith("max") else -1.0
+        s = sign * (x[:, ax] + sign * r)          # outward coordinate of each particle's surface
+        others = [a for a in range(3) if a != ax]
+        col = np.floor((x[:, others] - x[:, others].min(axis=0)) / (2.0 * r_mean)).astype(np.int64)
+        key = col[:, 0] * (int(col[:, 1].max()) + 1) + col[:, 1]
+        order = np.lexsort((-s, key))             # per column, outermost first
+        first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+        s_face = float(np.median(s[first]))
+        out[f] = np.flatnonzero(s >= s_face - t)
+    return out
+
+
+def layer_mean_positions(frame_ids, positions, layer_ids: dict[str, np.ndarray]) -> dict[str, float]:
+    """Mean centre coordinate (m) along each face's normal axis of the particles ``layer_ids[face]`` (atom ids)
+    in a frame (ids sorted ascending, as :func:`runner.readers.iter_dump` yields them); particles that left the
+    frame (lost atoms) are skipped. nan for an empty layer."""
+    ids = np.asarray(frame_ids)
+    x = np.asarray(positions, dtype=float)
+    out = {}
+    for f, want in layer_ids.items():
+        k = np.searchsorted(ids, want)
+        inside = k < len(ids)
+        k = k[inside][ids[k[inside]] == want[inside]]
+        out[f] = float(x[k, _FACE_AXIS[f]].mean()) if len(k) else math.nan
+    return out
+
+
+def layer_table(frames: Iterable, thermo: pd.DataFrame | None = None, thickness: float | None = None
+                ) -> tuple[pd.DataFrame, dict]:
+    """Mean position of the outer layer of each face per dump frame (the robust counterpart of the bounding
+    box). The layers are chosen once, in the FIRST frame (:func:`outer_layers`), and followed by atom id.
+
+    frames : dump frames (:class:`runner.readers.Frame`, with a ``radius`` column), in time order.
+    Returns (table, info): table columns step, time_s (if thermo), layer_<face>_m (6 faces);
+    info = {n_<face>: particles in each layer, reference_step, thickness_m, body_length_<ax>_m (between the
+    opposite layers' mean surfaces in the first frame)}.
+    """
+    rows, info, layers = [], {}, None
+    for fr in frames:
+        x = fr.positions()
+        if layers is None:
+            r = fr["radius"]
+            idx = outer_layers(x, r, thickness)
+            layers = {f: fr.ids[i] for f, i in idx.items()}
+            info = {f"n_{f}": int(len(i)) for f, i in idx.items()}
+            info["reference_step"] = int(fr.timestep)
+            info["thickness_m"] = float(r.mean()) if thickness is None else float(thickness)
+            for ax, a in (("x", 0), ("y", 1), ("z", 2)):
+                hi = float(np.mean(x[idx[f"{ax}max"], a] + r[idx[f"{ax}max"]]))
+                lo = float(np.mean(x[idx[f"{ax}min"], a] - r[idx[f"{ax}min"]]))
+                info[f"body_length_{ax}_m"] = hi - lo
+        row = {"step": int(fr.timestep)}
+        row.update({f"layer_{f}_m": v for f, v in layer_mean_positions(fr.ids, x, layers).items()})
+        rows.append(row)
+    df = pd.DataFrame(rows, columns=["step"] + [f"layer_{f}_m" for f in FACES])
+    df = df.drop_duplicates("step", keep="last").reset_index(drop=True)
+    if thermo is not None and len(df):
+        df.insert(1, "time_s", frame_times(df["step"], thermo))
+    return df, info
+
+
+def robust_distortion_table(layers: pd.DataFrame, info: dict) -> pd.DataFrame:
+    """Robust shape distortion per dump frame, from :func:`layer_table`: for each face, the displacement of the
+    mean position of its outer layer from the first frame (expansion_robust_<face>_m, > 0 outwards) and that in %
+    of the body's length along the axis (distortion_robust_<face>_percent); distortion_robust_percent = the
+    largest of the six. One particle leaving a face of n_face moves it by 1/n_face of its excursion only."""
+    out = layers[[c for c in ("step", "time_s") if c in layers]].copy()
+    cols = []
+    for f in FACES:
+        sign = 1.0 if f.endswith("max") else -1.0
+        d = sign * (layers[f"layer_{f}_m"] - layers[f"layer_{f}_m"].iloc[0])
+        out[f"expansion_robust_{f}_m"] = d
+        out[f"distortion_robust_{f}_percent"] = 100.0 * d.abs() / info[f"body_length_{f[0]}_m"]
+        cols.append(f"distortion_robust_{f}_percent")
+    out["distortion_robust_percent"] = out[cols].max(axis=1)
+    return out
+
+
+def lateral_strain_table(layers: pd.DataFrame) -> pd.DataFrame:
+    """Strains of the body per dump frame of the compression from its outer layers (:func:`layer_table`):
+    widths between the mean centres of opposite layers, relative to the first frame.
+    lateral_strain_<ax> = W_ax / W_ax(0) - 1 (x, y; > 0 = expansion), lateral_strain = their mean,
+    axial_strain_layers = 1 - H / H(0) with H between the zmin and zmax layers (> 0 = shortening)."""
+    out = layers[[c for c in ("step", "time_s") if c in layers]].copy()
+    for ax in "xy":
+        w = layers[f"layer_{ax}max_m"] - layers[f"layer_{ax}min_m"]
+        out[f"lateral_strain_{ax}"] = w / w.iloc[0] - 1.0
+    out["lateral_strain"] = (out["lateral_strain_x"] + out["lateral_strain_y"]) / 2.0
+    h = layers["layer_zmax_m"] - layers["layer_zmin_m"]
+    out["axial_strain_layers"] = 1.0 - h / h.iloc[0]
+    return out
+
+
+#: how nu_macro is measured (summary.json["nu_method"], the report)
+NU_METHOD = ("nu = -d(lateral strain)/d(axial strain) by least squares over the dump frames inside the E window; "
+             "strains of the outer particle layers of the faces (layers chosen at the first compression frame, "
+             "the mean centre of each followed by atom id; lateral = mean of x and y), not of the bounding box")
+
+
+def poisson_ratio(lateral: pd.DataFrame, compression: pd.DataFrame, step_window: tuple[int, int] | None,
+                  min_frames: int = 2) -> dict:
+    """Macroscopic Poisson ratio nu = d(lateral_strain) / d(axial_strain_layers) (strains of
+    :func:`lateral_strain_table`; lateral expansion and axial shortening both > 0) over the frames whose step
+    lies in ``step_window`` (the first and last step of the E fit), at least ``min_frames`` of them.
+
+    compression : :func:`compression_table` output (its axial_strain is interpolated to each frame as
+    ``axial_strain_walls``, for the table). Returns {nu, r2, n_frames, window_step, method, reason, table};
+    nu None with a reason when it cannot be measured.
+    """
+    table = lateral.copy()
+    table["axial_strain_walls"] = np.interp(table["step"], compression["step"], compression["axial_strain"])
+    table["in_fit"] = False
+    result = {"nu": None, "r2": None, "n_frames": 0, "window_step": None, "method": NU_METHOD, "reason": None}
+    if step_window is None:
+        return result | {"reason": "no E window (no E)", "table": table}
+    lo, hi = step_window
+    sel = np.flatnonzero((table["step"] >= lo) & (table["step"] <= hi)
+                         & np.isfinite(table["lateral_strain"]) & np.isfinite(table["axial_strain_layers"]))
+    result["n_frames"], result["window_step"] = int(len(sel)), [int(lo), int(hi)]
+    if len(sel) < min_frames:
+        return result | {"reason": f"{len(sel)} dump frame(s) inside the E window (steps {lo}-{hi}), at least "
+                                   f"{min_frames} needed: lower output.dump_interval", "table": table}
+    ea = table["axial_strain_layers"].to_numpy()[sel]
+    el = table["lateral_strain"].to_numpy()[sel]
+    if np.ptp(ea) <= 0:
+        return result | {"reason": "the axial strain of the layers does not change inside the E window",
+                         "table": table}
+    fit = _line_fit(ea, el)
+    table.loc[table.index[sel], "in_fit"] = True
+    return result | {"nu": fit["slope"], "r2": fit["r2"], "table": table}
+
+
+def poisson_ratio_bounding_box(compression: pd.DataFrame, thermo: pd.DataFrame) -> float | None:
+    """The bounding-box counterpart of :func:`poisson_ratio` (for comparison only: single particles move it):
+    slope of the mean lateral strain of the bounding box (thermo xmin_m..ymax_m) against its axial strain
+    (axial_strain_body) over the thermo rows of the E fit (``in_fit``). None without those columns."""
+    if "in_fit" not in compression or "axial_strain_body" not in compression or \
+            not all(f"{f}_m" in thermo for f in FACES[:4]):
+        return None
+    sel = compression["in_fit"].to_numpy(bool)
+    if sel.sum() < 2:
+        return None
+    wx = (thermo["xmax_m"] - thermo["xmin_m"]).to_numpy()
+    wy = (thermo["ymax_m"] - thermo["ymin_m"]).to_numpy()
+    lat = (wx / wx[0] + wy / wy[0]) / 2.0 - 1.0
+    ax = compression["axial_strain_body"].to_numpy()
+    if np.ptp(ax[sel]) <= 0:
+        return None
+    return _line_fit(ax[sel], lat[sel])["slope"]
+
+
 # ----------------------------------------------------------------------------------------------- compaction
 
 def wall_lengths(thermo: pd.DataFrame) -> pd.DataFrame:
@@ -409,9 +585,21 @@ def _line_fit(x, y) -> dict:
             "x_hi": float(x.max()), "n_points": int(len(x))}
 
 
+def loaded_rows(thermo: pd.DataFrame, table: pd.DataFrame, p_min_Pa: float = 0.0) -> np.ndarray:
+    """Boolean per compression row: the specimen is loaded, i.e. the walls have reached it (axial strain > 0),
+    BOTH end walls carry a force and the end-wall pressure exceeds ``p_min_Pa`` (Pa; the pipeline passes
+    1e-6 x material.youngs_modulus, far below any real loading and far above round-off forces)."""
+    eps = table["axial_strain"].to_numpy(dtype=float)
+    p = table["end_wall_pressure_Pa"].to_numpy(dtype=float)
+    f_lo = thermo["wall_zlo_force_N"].abs().to_numpy(dtype=float)
+    f_hi = thermo["wall_zhi_force_N"].abs().to_numpy(dtype=float)
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(eps) & np.isfinite(p) & (eps > 0) & (f_lo > 0) & (f_hi > 0) & (p > p_min_Pa))
+
+
 def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float | None = None,
                         e_window: tuple[float, float] | None = None, r2_min: float = 0.995,
-                        slope_tol: float = 0.05, min_points: int = 6,
+                        slope_tol: float = 0.05, min_points: int = 6, p_min_Pa: float = 0.0,
                         source: str = "compression/thermo.csv") -> dict:
     """Macroscopic Young's modulus E (Pa) = slope of end-wall pressure vs axial strain.
 
@@ -419,23 +607,36 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
     L0, A0 : specimen length (m) and cross-section (m^2); default from the first row's bounding box.
     e_window : (strain_lo, strain_hi) -> fit the points in that strain range (inclusive) instead of the
         automatic rule (:func:`linear_segment`).
+    min_points, p_min_Pa : a compression that never loads the specimen gives NO E: the fit needs at least
+        ``min_points`` loaded rows (:func:`loaded_rows`) and a positive slope; otherwise E_Pa is None, ``reason``
+        says why and a warning is issued.
     Returns {E_Pa, window_strain [lo, hi], r2, n_points, rule, rule_satisfied, L0_m, A0_m2, intercept_Pa,
-    i0, i1, table} (table: :func:`compression_table` output with a boolean column ``in_fit``).
+    i0, i1, reason, table} (table: :func:`compression_table` output with boolean columns ``loaded``, ``in_fit``).
     """
     table, L0, A0 = compression_table(thermo, L0, A0, source)
     eps = table["axial_strain"].to_numpy()
     p = table["end_wall_pressure_Pa"].to_numpy()
-    loaded = np.flatnonzero((eps > 0) & (p > 0) & np.isfinite(eps) & np.isfinite(p))
+    is_loaded = loaded_rows(thermo, table, p_min_Pa)
+    table["loaded"] = is_loaded
+    loaded = np.flatnonzero(is_loaded)
     result = {"E_Pa": None, "window_strain": None, "r2": None, "n_points": 0, "L0_m": L0, "A0_m2": A0,
-              "rule": None, "rule_satisfied": None, "intercept_Pa": None}
+              "rule": None, "rule_satisfied": None, "intercept_Pa": None, "reason": None}
     table["in_fit"] = False
+
+    def no_e(reason):
+        warnings.warn(f"{source}: no E: {reason}", stacklevel=3)
+        return result | {"reason": reason, "table": table}
+
+    if not (eps > 0).any():
+        return no_e("the end walls never reached the specimen (axial strain stays 0)")
     if e_window is not None:
         lo, hi = sorted(map(float, e_window))
         sel = np.flatnonzero((eps >= lo) & (eps <= hi) & np.isfinite(p))
         result["rule"] = f"e_window override: {lo:g} <= strain <= {hi:g}"
-        if len(sel) < 2:
-            warnings.warn(f"{source}: e_window {e_window} holds {len(sel)} points; no E", stacklevel=2)
-            return result | {"table": table}
+        n_loaded = int(is_loaded[sel].sum())
+        if n_loaded < min_points:
+            return no_e(f"e_window {lo:g}-{hi:g} holds {n_loaded} loaded rows (of {len(sel)}), at least "
+                        f"{min_points} needed")
         fit = _line_fit(eps[sel], p[sel])
         idx = sel
         result["rule_satisfied"] = True
@@ -443,16 +644,23 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
         result["rule"] = (f"longest consecutive run after the walls touch with R^2 >= {r2_min} and "
                           f"thirds' slopes within {slope_tol:.0%}; ties -> larger slope")
         if len(loaded) < max(3, min_points):
-            warnings.warn(f"{source}: only {len(loaded)} loaded points (strain > 0, p > 0); no E", stacklevel=2)
-            return result | {"table": table}
+            return no_e(f"only {len(loaded)} loaded rows (both end walls in contact, end-wall pressure > "
+                        f"{p_min_Pa:.3g} Pa), at least {max(3, min_points)} needed: the compression never "
+                        f"loaded the specimen")
         # loaded points are consecutive once the walls touch; use the span from the first to the last
         seg_idx = np.arange(loaded[0], loaded[-1] + 1)
         seg_idx = seg_idx[np.isfinite(eps[seg_idx]) & np.isfinite(p[seg_idx])]
         fit = linear_segment(eps[seg_idx], p[seg_idx], r2_min, slope_tol, min_points)
         idx = seg_idx[fit["i0"]:fit["i1"] + 1]
         result["rule_satisfied"] = fit["rule_satisfied"]
+        n_loaded = int(is_loaded[idx].sum())
+        if n_loaded < min_points:
+            return no_e(f"the fit window holds {n_loaded} loaded rows, at least {min_points} needed")
         if not fit["rule_satisfied"]:
             warnings.warn(f"{source}: no run satisfies the E window rule; best-R^2 fallback used", stacklevel=2)
+    if not fit["slope"] > 0:
+        return no_e(f"the fitted slope is {fit['slope']:.3g} Pa (not positive): the specimen does not resist "
+                    f"the compression")
     table.loc[table.index[idx], "in_fit"] = True
     result.update({"E_Pa": fit["slope"], "window_strain": [fit["x_lo"], fit["x_hi"]], "r2": fit["r2"],
                    "n_points": fit["n_points"], "intercept_Pa": fit["intercept"], "i0": int(idx[0]),

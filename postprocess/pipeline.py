@@ -2,6 +2,7 @@
 report.md and report.html. Works on whatever stages exist."""
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import json
@@ -15,9 +16,22 @@ import pandas as pd
 
 from . import fits, metrics, plots
 from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
-from demspec.runner.rundir import (MissingColumnsError, generate_summary, read_json, read_last_frame, read_packing,
-                                   read_thermo, stage_folder)
+from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
+                                   read_packing, read_thermo, stage_folder)
 from .vtk import write_vtk_points
+#: what a damaged run directory raises while it is read: DumpFormatError, ThermoError (ValueError subclasses),
+#: MissingColumnsError (a KeyError), pandas' parser errors (ValueError), UnicodeDecodeError (ValueError),
+#: unreadable files (OSError), non-numeric columns (TypeError). Caught per section: the section is skipped, the
+#: message (file and line) goes to summary["errors"] and post() carries on with what can still be computed.
+READ_ERRORS = (ValueError, KeyError, OSError, TypeError)
+
+#: the headline results and the stage each comes from: missing from a COMPLETE stage -> summary["missing_headlines"]
+HEADLINES = {"D_transition": "compaction", "Z_after_bonding": "fragmentation", "distortion_percent": "stabilisation",
+             "E_macro_Pa": "compression", "nu_macro": "compression"}
+
+#: end-wall pressure below LOAD_THRESHOLD x material.youngs_modulus does not count as loading the specimen
+LOAD_THRESHOLD = 1e-6
+
 STAGE_KEYS = ("engine", "engine_version", "ranks", "speed_preset", "wall_time_s", "steps", "n_particles", "particle_steps_per_s")
 
 
@@ -65,6 +79,19 @@ def _write_csv(df: pd.DataFrame, path: Path) -> Path:
     return path
 
 
+class _Errors(list):
+    """The reader errors of one post() call; ``guard(what)`` skips a section on a damaged file."""
+
+    @contextlib.contextmanager
+    def guard(self, what: str):
+        try:
+            yield
+        except READ_ERRORS as exc:
+            msg = str(exc).strip("'\"") if isinstance(exc, KeyError) else str(exc)
+            self.append(f"{what}: {msg}")
+            warnings.warn(f"{what}: {msg}")
+
+
 def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vtk: bool = True,
          report: bool = True, transition_fraction: float = 0.01, transition_rows: int = 10,
          contact_rel_tol: float = 1e-9, e_r2_min: float = 0.995, e_slope_tol: float = 0.05) -> dict:
@@ -82,16 +109,19 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
 
     Stages: only those present are processed; ``<stage>.partial/`` folders are used with a warning.
     Columns a metric needs but a thermo.csv lacks -> that metric is skipped with a warning (listed in
-    summary["warnings"]). Corrupt files (:class:`~runner.readers.DumpFormatError`,
-    :class:`~runner.readers.ThermoError`) raise.
+    summary["warnings"]). A damaged file (:data:`READ_ERRORS`: corrupt dump, thermo.csv or packing.csv) skips
+    the part that reads it; its message (file and line) is listed in summary["errors"] and everything else is
+    still computed and written. summary["missing_headlines"] = {key: why} for each headline result
+    (:data:`HEADLINES`) that a complete stage did not give; `demspec post` exits 1 when either is non-empty.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"run directory {run_dir} does not exist")
+    errors = _Errors()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         summary, artefacts = _post(run_dir, e_window, vtk, transition_fraction, transition_rows,
-                                   contact_rel_tol, e_r2_min, e_slope_tol)
+                                   contact_rel_tol, e_r2_min, e_slope_tol, errors)
     msgs = []
     for w in caught:
         msg = str(w.message)
@@ -100,6 +130,7 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
         if not issubclass(w.category, DeprecationWarning):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     summary["warnings"] = msgs
+    summary["errors"] = list(errors)
     summary = _clean(summary)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if report:
@@ -108,19 +139,45 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     return summary
 
 
-def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope_tol):
+def missing_headlines(s: dict, why: dict[str, str], errors: list[str]) -> dict[str, str]:
+    """{headline key: why it is missing} for each :data:`HEADLINES` result a complete stage did not give."""
+    out = {}
+    for key, stage in HEADLINES.items():
+        if s["stage_status"].get(stage) != "complete" or s.get(key) is not None:
+            continue
+        errs = [e for e in errors if f"/{stage}/" in e or e.startswith(stage)]
+        out[key] = why.get(key) or (errs[0] if errs else f"not computed from {stage}/ (see the warnings)")
+    return out
+
+
+def _stage_frames(d: Path, required=("id", "x", "y", "z", "radius")):
+    """The frames of d/particles.dump, then d/final.dump (the stage's end state) when it is later."""
+    last = None
+    if (d / "particles.dump").exists():
+        for fr in iter_dump(d / "particles.dump", required=required):
+            last = fr.timestep
+            yield fr
+    if (d / "final.dump").exists():
+        fr = read_last_frame(d / "final.dump", required=required)
+        if fr is not None and (last is None or fr.timestep > last):
+            yield fr
+
+
+def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope_tol, errors: _Errors):
     mdir, pdir, vdir = run_dir / "metrics", run_dir / "plots", run_dir / "vtk"
-    art: dict = {"metrics": [], "plots": {}, "vtk": []}
+    art: dict = {"metrics": [], "plots": {}, "vtk": [], "mdir": mdir}
     s: dict = {"run_dir": str(run_dir.resolve()), "post_date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+    why: dict[str, str] = {}   # headline key -> why it is missing
 
     scen_path = run_dir / "scenario.toml"
     scenario = {}
     if scen_path.exists():
         s["scenario_sha256"] = hashlib.sha256(scen_path.read_bytes()).hexdigest()
-        try:
-            scenario = tomllib.loads(scen_path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            warnings.warn(f"{scen_path}: not valid TOML ({exc}); scenario details skipped")
+        with errors.guard(f"{scen_path}: scenario details skipped"):
+            try:
+                scenario = tomllib.loads(scen_path.read_text())
+            except tomllib.TOMLDecodeError as exc:
+                warnings.warn(f"{scen_path}: not valid TOML ({exc}); scenario details skipped")
     else:
         s["scenario_sha256"] = None
         warnings.warn(f"{scen_path} missing: no scenario name, provenance hash or [reading]")
@@ -131,13 +188,15 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     packing = None
     radii = None
     if (run_dir / "packing.csv").exists():
-        packing = read_packing(run_dir)
-        radii = packing["radius"].to_numpy()
-        s["n_particles"] = int(len(packing))
-        s["solid_volume_m3"] = metrics.solid_volume(radii)
-    else:
+        with errors.guard("packing metrics skipped"):
+            packing = read_packing(run_dir)
+            radii = packing["radius"].to_numpy(dtype=float)
+            s["n_particles"] = int(len(packing))
+            s["solid_volume_m3"] = metrics.solid_volume(radii)
+    if radii is None:
         s["n_particles"] = None
-        warnings.warn(f"{run_dir / 'packing.csv'} missing: no packing density")
+        if not (run_dir / "packing.csv").exists():
+            warnings.warn(f"{run_dir / 'packing.csv'} missing: no packing density")
     gen = run_dir / "generate.json"
     if gen.exists():
         s["generate"] = generate_summary(run_dir)     # achieved density, N, kind, honoured keys (under "packing")
@@ -178,30 +237,94 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     presets = [v for v in (stages.get(st, {}).get("speed_preset") for st in ENGINE_STAGES) if v]
     s["speed_preset"] = presets[0] if presets else None   # speed.preset (docs/speed.md holds its verification)
 
-    # ---------------------------------------------------------------- compaction
+    comp, frames, fit15, fit16, fit16_mask, comp_thermo = _post_compaction(
+        s, art, dirs["compaction"], packing, radii, tr_frac, tr_rows, rel_tol, errors, why)
+    _post_fragmentation(s, dirs["fragmentation"], why)
+    stab, robust, traj = _post_stabilisation(s, art, dirs["stabilisation"], comp_thermo, errors, why)
+    youngs = ((scenario.get("material") or {}).get("youngs_modulus"))
+    p_min = LOAD_THRESHOLD * float(youngs) if isinstance(youngs, (int, float)) and youngs > 0 else 0.0
+    mod, nu = _post_compression(s, art, dirs["compression"], e_window, r2_min, slope_tol, p_min, errors, why)
+
+    # ---------------------------------------------------------------- VTK: final.dump, else the last frame of particles.dump
+    if vtk:
+        for st in ENGINE_STAGES:
+            d = dirs[st]
+            if d is None:
+                continue
+            fr = None
+            with errors.guard(f"{st} VTK skipped"):
+                for name in ("final.dump", "particles.dump"):  # the stage's end state, else its last dump frame
+                    if (d / name).exists():
+                        fr = read_last_frame(d / name, required=("id", "x", "y", "z"))
+                        if fr is not None:
+                            break
+                if fr is not None:
+                    art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
+                                                       f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))
+
+    # ---------------------------------------------------------------- plots
+    P = art["plots"]
+    figures = {
+        "fig4": lambda: plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png") if comp is not None else None,
+        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, s, pdir / "fig5_coordination.png")
+        if comp is not None else None,
+        "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png")
+        if comp is not None else None,
+        "fig7": lambda: plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png"),
+        "fig8": lambda: plots.fig8_distortion(stab, pdir / "fig8_distortion.png", robust),
+        "fig9": lambda: plots.fig9_trajectories(traj, pdir / "fig9_trajectories.png"),
+        "fig9b": lambda: plots.fig9_displacements(traj, pdir / "fig9b_displacements.png"),
+        "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png") if mod else None,
+        "fig11": lambda: plots.fig11_poisson(nu["table"], nu, pdir / "fig11_poisson.png") if nu else None,
+    }
+    for key, draw in figures.items():
+        with errors.guard(f"plot {key} skipped"):
+            P[key] = draw()
+    s["plots"] = {k: str(v.relative_to(run_dir)) for k, v in P.items() if v is not None}
+    s["metrics_files"] = [str(p.relative_to(run_dir)) for p in art["metrics"]]
+    s["vtk_files"] = [str(p.relative_to(run_dir)) for p in art["vtk"]]
+    s["missing_headlines"] = missing_headlines(s, why, errors)
+    art["scenario"] = scenario
+    art["scenario_text"] = None
+    with errors.guard(f"{scen_path}: [reading] skipped"):
+        art["scenario_text"] = scen_path.read_text() if scen_path.exists() else None
+    return s, art
+
+
+def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, errors, why):
+    """Compaction: metrics/compaction.csv, compaction_frames.csv, table2.csv, the transition and the fits."""
+    mdir = art["mdir"]
     comp = frames = comp_thermo = None
     fit15 = fit16 = None
     fit16_mask = None
     s["compaction"] = None
-    d = dirs["compaction"]
     if d is not None and (d / "thermo.csv").exists():
-        comp_thermo = read_thermo(d / "thermo.csv")
-        if radii is not None:
-            try:
-                comp = metrics.compaction_table(comp_thermo, radii, len(radii), source=str(d / "thermo.csv"))
-            except MissingColumnsError as exc:
-                warnings.warn(f"compaction metrics skipped: {exc}")
-        if comp is not None:
-            art["metrics"].append(_write_csv(comp, mdir / "compaction.csv"))
+        with errors.guard("compaction metrics skipped"):
+            comp_thermo = read_thermo(d / "thermo.csv")
+            if radii is not None:
+                try:
+                    comp = metrics.compaction_table(comp_thermo, radii, len(radii), source=str(d / "thermo.csv"))
+                except MissingColumnsError as exc:
+                    warnings.warn(f"compaction metrics skipped: {exc}")
+                    why["D_transition"] = f"compaction metrics skipped: {exc}"
+            else:
+                why["D_transition"] = "no packing radii (packing.csv missing or unreadable): no packing density"
+            if comp is not None:
+                art["metrics"].append(_write_csv(comp, mdir / "compaction.csv"))
     if d is not None and (d / "particles.dump").exists():
-        radii_by_id = packing.set_index("id")["radius"] if packing is not None else None
-        frames = metrics.frames_table(d / "particles.dump", comp_thermo, radii_by_id, comp, rel_tol)
-        art["metrics"].append(_write_csv(frames, mdir / "compaction_frames.csv"))
+        with errors.guard("compaction frames skipped"):
+            radii_by_id = packing.set_index("id")["radius"] if packing is not None else None
+            frames = metrics.frames_table(d / "particles.dump", comp_thermo, radii_by_id, comp, rel_tol)
+            art["metrics"].append(_write_csv(frames, mdir / "compaction_frames.csv"))
     if comp is not None:
         cs = metrics.compaction_summary(comp, frames, threshold_fraction=tr_frac, k=tr_rows)
         s["compaction"] = cs
         s.update({k: cs[k] for k in ("D_initial", "D_transition", "T_transition", "Z_min", "Z_max")})
         s["D_final"] = cs["D_final"]
+        if cs["D_transition"] is None:
+            why["D_transition"] = ("no sustained rise of the side-wall pressure: the compaction did not reach the "
+                                   "solid phase" if "side_wall_pressure_Pa" in comp else
+                                   "no side-wall forces in compaction/thermo.csv")
         # fits on the solid phase (t >= T_1); without a transition, Eq. 16 uses rows with p > 0
         T1 = cs["T_transition"]
         if "side_wall_pressure_Pa" in comp:
@@ -236,103 +359,154 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     t2 = pd.DataFrame(fits.table2_rows(label, fit16))
     art["metrics"].append(_write_csv(t2, mdir / "table2.csv"))
     art["table2"] = t2
+    return comp, frames, fit15, fit16, fit16_mask, comp_thermo
 
-    # ---------------------------------------------------------------- fragmentation
+
+def _post_fragmentation(s, d, why):
+    """Fragmentation: Z before and after bonding from fragmentation.json."""
     s["Z_before_bonding"] = s["Z_after_bonding"] = None
-    d = dirs["fragmentation"]
     if d is not None and (d / "fragmentation.json").exists():
         try:
             fj = json.loads((d / "fragmentation.json").read_text())
             s["Z_before_bonding"] = fj.get("z_before")
             s["Z_after_bonding"] = fj.get("z_after")
             s["fragmentation"] = {k: v for k, v in fj.items() if not isinstance(v, (list, dict))}
-        except json.JSONDecodeError as exc:
+            if s["Z_after_bonding"] is None:
+                why["Z_after_bonding"] = f"{d / 'fragmentation.json'} has no z_after"
+        except (json.JSONDecodeError, OSError, UnicodeDecodeError, AttributeError) as exc:
             warnings.warn(f"{d / 'fragmentation.json'}: unreadable ({exc})")
+            why["Z_after_bonding"] = f"{d / 'fragmentation.json'}: unreadable ({exc})"
+    elif d is not None:
+        why["Z_after_bonding"] = f"{d / 'fragmentation.json'} missing"
 
-    # ---------------------------------------------------------------- stabilisation
-    stab = traj = None
+
+def _post_stabilisation(s, art, d, comp_thermo, errors, why):
+    """Stabilisation: kinetic energies, bounding-box distortion (thermo), robust distortion (outer layers of the
+    particle dumps), trajectories. metrics/stabilisation.csv, stabilisation_layers.csv, trajectories.csv."""
+    mdir = art["mdir"]
+    stab = robust = traj = th = None
     s["distortion_percent"] = s["ke_translational_final_J"] = s["ke_rotational_final_J"] = None
-    d = dirs["stabilisation"]
-    if d is not None and (d / "thermo.csv").exists():
-        th = read_thermo(d / "thermo.csv")
-        # the reference shape is the compacted body as it is released (its bounding box at the first row): the
-        # final wall positions would add the particle-wall overlaps of the compaction (0.2 mm at 100 MPa) to it
-        stab = metrics.stabilisation_table(th, None, source=str(d / "thermo.csv"))
-        s["distortion_reference"] = "body bounding box at the start of stabilisation (the compacted body)"
-        if comp_thermo is not None and len(metrics.compacted_box(comp_thermo)) == 6:
-            walls = metrics.stabilisation_table(th, metrics.compacted_box(comp_thermo), source=str(d / "thermo.csv"))
-            if "distortion_percent" in walls:
-                s["distortion_vs_compaction_walls_percent"] = float(walls["distortion_percent"].iloc[-1])
-        art["metrics"].append(_write_csv(stab, mdir / "stabilisation.csv"))
-        for c, k in (("ke_translational_J", "ke_translational_final_J"), ("ke_rotational_J", "ke_rotational_final_J")):
-            if c in stab:
-                s[k] = float(stab[c].iloc[-1])
-        if "distortion_percent" in stab:
-            s["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
-            s["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
-            last = stab.iloc[-1]
-            s["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
-        else:
-            warnings.warn(f"{d / 'thermo.csv'}: no bounding-box columns (xmin_m..zmax_m): no distortion")
-        if (d / "trajectories.dump").exists():
+    s["distortion_robust_percent"] = None
+    if d is None:
+        return stab, robust, traj
+    if (d / "thermo.csv").exists():
+        with errors.guard("stabilisation metrics skipped"):
+            th = read_thermo(d / "thermo.csv")
+            # the reference shape is the compacted body as it is released (its bounding box at the first row):
+            # the final wall positions would add the particle-wall overlaps of the compaction (0.2 mm at
+            # 100 MPa) to it
+            stab = metrics.stabilisation_table(th, None, source=str(d / "thermo.csv"))
+            s["distortion_reference"] = "body bounding box at the start of stabilisation (the compacted body)"
+            if comp_thermo is not None and len(metrics.compacted_box(comp_thermo)) == 6:
+                walls = metrics.stabilisation_table(th, metrics.compacted_box(comp_thermo),
+                                                    source=str(d / "thermo.csv"))
+                if "distortion_percent" in walls:
+                    s["distortion_vs_compaction_walls_percent"] = float(walls["distortion_percent"].iloc[-1])
+            art["metrics"].append(_write_csv(stab, mdir / "stabilisation.csv"))
+            for c, k in (("ke_translational_J", "ke_translational_final_J"),
+                         ("ke_rotational_J", "ke_rotational_final_J")):
+                if c in stab:
+                    s[k] = float(stab[c].iloc[-1])
+            if "distortion_percent" in stab:
+                s["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
+                s["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
+                last = stab.iloc[-1]
+                s["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
+            else:
+                msg = f"{d / 'thermo.csv'}: no bounding-box columns (xmin_m..zmax_m): no distortion"
+                warnings.warn(msg)
+                why["distortion_percent"] = msg
+    else:
+        why["distortion_percent"] = f"{d / 'thermo.csv'} missing"
+    if (d / "particles.dump").exists() or (d / "final.dump").exists():
+        with errors.guard("robust distortion skipped"):
+            layers, info = metrics.layer_table(_stage_frames(d), th)
+            if len(layers) >= 2:
+                robust = metrics.robust_distortion_table(layers, info)
+                if "time_s" in robust and stab is not None:
+                    robust.insert(2, "stage_time_s", robust["time_s"] - stab["time_s"].iloc[0])
+                art["metrics"].append(_write_csv(layers.merge(robust, on=[c for c in ("step", "time_s")
+                                                                          if c in robust]),
+                                                 mdir / "stabilisation_layers.csv"))
+                last = robust.iloc[-1]
+                s["distortion_robust_percent"] = float(last["distortion_robust_percent"])
+                s["distortion_robust_max_during_percent"] = float(robust["distortion_robust_percent"].max())
+                s["distortion_robust_faces_percent"] = {f: float(last[f"distortion_robust_{f}_percent"])
+                                                        for f in metrics.FACES}
+                s["distortion_robust_layers"] = info
+                s["distortion_robust_method"] = (
+                    "largest displacement of the mean centre of a face's outer particle layer (layers chosen in the "
+                    "first stabilisation frame, followed by atom id) from that frame, in % of the body length "
+                    f"between the opposite layers; dump frames steps {int(layers['step'].iloc[0])}-"
+                    f"{int(layers['step'].iloc[-1])} ({len(layers)} frames)")
+            else:
+                warnings.warn(f"{d}: {len(layers)} particle dump frame(s): no robust distortion")
+    if (d / "trajectories.dump").exists():
+        with errors.guard("trajectories skipped"):
             traj = metrics.trajectories_long(d / "trajectories.dump", th)
-            art["metrics"].append(_write_csv(traj[["id", "time_s", "x_m", "y_m", "z_m", "step"]],
-                                             mdir / "trajectories.csv"))
+            cols = ["id", "time_s", "x_m", "y_m", "z_m", "step"]
+            art["metrics"].append(_write_csv(traj[cols], mdir / "trajectories.csv"))
             s["trajectory_particles"] = int(traj["id"].nunique()) if len(traj) else 0
-    elif d is not None and (d / "trajectories.dump").exists():
-        traj = metrics.trajectories_long(d / "trajectories.dump", None)
-        art["metrics"].append(_write_csv(traj, mdir / "trajectories.csv"))
+    return stab, robust, traj
 
-    # ---------------------------------------------------------------- compression
-    mod = None
+
+def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why):
+    """Compression: E from the end-wall pressure (metrics/compression.csv) and nu from the outer layers of the
+    particle dumps over the same window (metrics/compression_lateral.csv)."""
+    mdir = art["mdir"]
+    mod = nu = None
     s["E_macro_Pa"] = s["E_window_strain"] = s["E_r2"] = None
-    d = dirs["compression"]
-    if d is not None and (d / "thermo.csv").exists():
-        th = read_thermo(d / "thermo.csv")
-        try:
-            mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
-                                              source=str(d / "thermo.csv"))
-        except (MissingColumnsError, ValueError) as exc:
-            warnings.warn(f"compression metrics skipped: {exc}")
-        if mod is not None:
-            art["metrics"].append(_write_csv(mod["table"], mdir / "compression.csv"))
-            s["compression"] = {k: v for k, v in mod.items() if k != "table"}
-            s["E_macro_Pa"] = mod["E_Pa"]
-            s["E_window_strain"] = mod["window_strain"]
-            s["E_r2"] = mod["r2"]
-            s["E_rule"] = mod["rule"]
-
-    # ---------------------------------------------------------------- VTK: final.dump, else the last frame of particles.dump
-    if vtk:
-        for st in ENGINE_STAGES:
-            d = dirs[st]
-            if d is None:
-                continue
-            fr = None
-            for name in ("final.dump", "particles.dump"):  # the stage's end state, else its last dump frame
-                if (d / name).exists():
-                    fr = read_last_frame(d / name, required=("id", "x", "y", "z"))
-                    if fr is not None:
-                        break
-            if fr is not None:
-                art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
-                                                   f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))
-
-    # ---------------------------------------------------------------- plots
-    P = art["plots"]
-    P["fig4"] = plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png") if comp is not None else None
-    P["fig5"] = plots.fig5_coordination(comp, frames, fit15, s, pdir / "fig5_coordination.png") \
-        if comp is not None else None
-    P["fig6"] = plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png") \
-        if comp is not None else None
-    P["fig7"] = plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png")
-    P["fig8"] = plots.fig8_distortion(stab, pdir / "fig8_distortion.png")
-    P["fig9"] = plots.fig9_trajectories(traj, pdir / "fig9_trajectories.png")
-    P["fig9b"] = plots.fig9_displacements(traj, pdir / "fig9b_displacements.png")
-    P["fig10"] = plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png") if mod else None
-    s["plots"] = {k: str(v.relative_to(run_dir)) for k, v in P.items() if v is not None}
-    s["metrics_files"] = [str(p.relative_to(run_dir)) for p in art["metrics"]]
-    s["vtk_files"] = [str(p.relative_to(run_dir)) for p in art["vtk"]]
-    art["scenario"] = scenario
-    art["scenario_text"] = scen_path.read_text() if scen_path.exists() else None
-    return s, art
+    s["nu_macro"] = None
+    if d is None:
+        return mod, nu
+    th = None
+    if (d / "thermo.csv").exists():
+        with errors.guard("compression metrics skipped"):
+            th = read_thermo(d / "thermo.csv")
+            try:
+                mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
+                                                  p_min_Pa=p_min, source=str(d / "thermo.csv"))
+            except (MissingColumnsError, ValueError) as exc:
+                warnings.warn(f"compression metrics skipped: {exc}")
+                why["E_macro_Pa"] = f"compression metrics skipped: {exc}"
+            if mod is not None:
+                art["metrics"].append(_write_csv(mod["table"], mdir / "compression.csv"))
+                s["compression"] = {k: v for k, v in mod.items() if k != "table"}
+                s["E_macro_Pa"] = mod["E_Pa"]
+                s["E_window_strain"] = mod["window_strain"]
+                s["E_r2"] = mod["r2"]
+                s["E_rule"] = mod["rule"]
+                if mod["E_Pa"] is None:
+                    why["E_macro_Pa"] = mod["reason"]
+    else:
+        why["E_macro_Pa"] = f"{d / 'thermo.csv'} missing"
+    if mod is None:
+        why["nu_macro"] = "no compression table (see E_macro_Pa)"
+        return mod, nu
+    window = None
+    if mod["E_Pa"] is not None:
+        steps = mod["table"]["step"].to_numpy()
+        window = (int(steps[mod["i0"]]), int(steps[mod["i1"]]))
+    with errors.guard("Poisson ratio skipped"):
+        layers, info = metrics.layer_table(_stage_frames(d), th)
+        if len(layers) < 2:
+            why["nu_macro"] = f"{d}: {len(layers)} particle dump frame(s), at least 2 needed"
+        else:
+            nu = metrics.poisson_ratio(metrics.lateral_strain_table(layers), mod["table"], window)
+            nu["layers"] = info
+            nu["bounding_box"] = metrics.poisson_ratio_bounding_box(mod["table"], th)
+            art["metrics"].append(_write_csv(nu["table"], mdir / "compression_lateral.csv"))
+            s["nu_macro"] = nu["nu"]
+            s["nu_r2"] = nu["r2"]
+            s["nu_frames"] = nu["n_frames"]
+            s["nu_window_step"] = nu["window_step"]
+            s["nu_method"] = nu["method"]
+            s["nu_bounding_box"] = nu["bounding_box"]
+            s["nu_layers"] = info
+            if nu["nu"] is None:
+                why["nu_macro"] = nu["reason"]
+                warnings.warn(f"{d}: no nu: {nu['reason']}")
+            elif nu["n_frames"] < 3:
+                warnings.warn(f"{d}: nu from {nu['n_frames']} dump frames only (lower output.dump_interval for "
+                              f"a fit)")
+    return mod, nu

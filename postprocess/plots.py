@@ -121,14 +121,18 @@ def fig7_kinetic_energy(stab: pd.DataFrame, path: Path) -> Path | None:
     return _save(fig, path)
 
 
-def fig8_distortion(stab: pd.DataFrame, path: Path) -> Path | None:
-    """Shape distortion vs time in stabilisation (the paper reports only the final value)."""
+def fig8_distortion(stab: pd.DataFrame, path: Path, robust: pd.DataFrame | None = None) -> Path | None:
+    """Shape distortion vs time in stabilisation (the paper reports only the final value): each face of the
+    bounding box, their largest, and the robust counterpart (largest outer-layer displacement) when given."""
     if stab is None or "distortion_percent" not in stab:
         return None
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for f in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax"):
         ax.plot(stab["stage_time_s"], stab[f"distortion_{f}_percent"], lw=0.8, label=f)
-    ax.plot(stab["stage_time_s"], stab["distortion_percent"], "k-", lw=1.5, label="largest")
+    ax.plot(stab["stage_time_s"], stab["distortion_percent"], "k-", lw=1.5, label="largest (bounding box)")
+    if robust is not None and "stage_time_s" in robust:
+        ax.plot(robust["stage_time_s"], robust["distortion_robust_percent"], "ro--", ms=4, lw=1.2,
+                label="largest (outer-layer mean, robust)")
     ax.set_xlabel("time since fragmentation t (s)")
     ax.set_ylabel("face deviation from the compacted body (% of its length)")
     ax.set_title("Shape distortion during stabilisation")
@@ -190,5 +194,30 @@ def fig10_compression(table: pd.DataFrame, mod: dict, path: Path) -> Path | None
     ax.set_xlabel("axial strain ε (1)")
     ax.set_ylabel("end-wall pressure p (MPa)")
     ax.set_title("Fig. 10: pressure vs axial strain (compression)")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig11_poisson(table: pd.DataFrame, nu: dict, path: Path) -> Path | None:
+    """Lateral strain vs axial strain of the body's outer layers per compression dump frame; the frames of the
+    nu fit (inside the E window) and the fitted line."""
+    if table is None or not len(table):
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    ax.plot(table["axial_strain_layers"], table["lateral_strain"], "o-", ms=3, lw=0.8, color="0.4",
+            label="outer layers, mean of x and y")
+    for c, lab in (("lateral_strain_x", "x"), ("lateral_strain_y", "y")):
+        ax.plot(table["axial_strain_layers"], table[c], lw=0.6, alpha=0.6, label=lab)
+    if nu.get("nu") is not None:
+        sel = table["in_fit"].to_numpy(bool)
+        e = table["axial_strain_layers"][sel].to_numpy()
+        y = table["lateral_strain"][sel].to_numpy()
+        ax.plot(e, y, "o", ms=6, mfc="none", color="C3", label="frames in the E window")
+        b = float(np.mean(y - nu["nu"] * e))
+        ee = np.linspace(e.min(), e.max(), 2)
+        ax.plot(ee, nu["nu"] * ee + b, "r-", lw=2, label=f"nu = {nu['nu']:.4g}")
+    ax.set_xlabel("axial strain of the body (shortening, 1)")
+    ax.set_ylabel("lateral strain (expansion, 1)")
+    ax.set_title("Poisson ratio: lateral vs axial strain (compression)")
     ax.legend(fontsize=8)
     return _save(fig, path)

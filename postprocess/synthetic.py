@@ -92,7 +92,7 @@ ranks = 1
 #: the constants the synthetic compaction is built with
 SYNTH = {"R": 0.0019, "cells": (4, 4, 8), "cell": 0.004, "v": 0.5, "dt": 1e-7, "thermo_every": 100,
          "dump_every": 2000, "T": 2.4e-3, "p_c": 4.299227e9, "D_c": 0.598595, "Z_0": 6.8, "C": 30.0,
-         "E": 2.0e9, "toe_strain": 5e-4, "final_strain": 5e-3}
+         "E": 2.0e9, "toe_strain": 5e-4, "final_strain": 5e-3, "nu": 0.25}
 
 
 def _lattice(cells, spacing, origin=(0.0, 0.0, 0.0)):
@@ -206,9 +206,24 @@ def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction
             tframes.append((int(st), list(zip(lo, hi)), {"id": ids, "x": xx[:, 0], "y": xx[:, 1], "z": xx[:, 2]}))
         write_dump(d / "trajectories.dump", tframes, order=["x", "y", "z", "id"])
         if comp_final:
+            # the compacted lattice, its faces moving out with the bounding box (affinely), every 5th row
             fr = comp_final[2]
-            write_dump(d / "particles.dump", [(int(steps[-1]), fr[1], fr[2])],
+            x0 = np.column_stack([fr[2][c] for c in "xyz"])
+            mid = x0.mean(axis=0)
+            half = (x0.max(axis=0) - x0.min(axis=0)) / 2
+            sframes = []
+            for i in range(0, len(steps), 5):
+                g = grow[i] * np.array([1.0, 1.0, 1.5])        # half-length growth: faces +1, +1, (+1 and +2) um
+                x = mid + (x0 - mid) * (1 + g / half)
+                x[:, 2] += 0.5 * grow[i]                       # zmin face moves out by 1 um, zmax by 2 um
+                cols = dict(fr[2]) | {"x": x[:, 0], "y": x[:, 1], "z": x[:, 2]}
+                sframes.append((int(steps[i]), fr[1], cols))
+            write_dump(d / "particles.dump", sframes,
                        order=["id", "type", "x", "y", "z", "radius", "vx", "vy", "vz", "c_contacts"])
+            r = fr[2]["radius"]
+            length = (x0 + r[:, None]).max(axis=0) - (x0 - r[:, None]).min(axis=0)
+            g_last = grow[(len(steps) - 1) // 5 * 5]
+            truth["distortion_robust_percent"] = float(np.max(100 * g_last * np.array([1.0, 1.0, 2.0]) / length))
         stage_json(d, int(steps[-1] - steps[0]), 3.0)
         truth["traj_ids"] = ids
         truth["traj_frames"] = len(tframes)
@@ -225,14 +240,31 @@ def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction
         et = S["toe_strain"]
         pr = np.where(eps < et, S["E"] * eps ** 2 / (2 * et), S["E"] * (eps - et / 2))
         zlo = 0.001 - 1e-5 + v * tt
+        zmin, zmax = np.maximum(zlo, 0.001), np.minimum(zlo + gap, 0.001 + Lz)
+        eb = 1 - (zmax - zmin) / Lz                            # body strain: the lateral faces follow with nu
+        wide = 1 + S["nu"] * eb
         th = {"step": np.arange(len(tt)) * 100, "time_s": 1.0 + tt,
               "wall_zlo_position_m": zlo, "wall_zhi_position_m": zlo + gap,
               "wall_zlo_force_N": -pr * A, "wall_zhi_force_N": pr * A,
-              "xmin_m": np.full(len(tt), 0.0), "xmax_m": np.full(len(tt), 0.015),
-              "ymin_m": np.full(len(tt), 0.0), "ymax_m": np.full(len(tt), 0.015),
-              "zmin_m": np.maximum(zlo, 0.001), "zmax_m": np.minimum(zlo + gap, 0.001 + Lz),
+              "xmin_m": 0.0075 * (1 - wide), "xmax_m": 0.0075 * (1 + wide),
+              "ymin_m": 0.0075 * (1 - wide), "ymax_m": 0.0075 * (1 + wide),
+              "zmin_m": zmin, "zmax_m": zmax,
               "ke_translational_J": np.full(len(tt), 1e-6), "ke_rotational_J": np.full(len(tt), 1e-7)}
         pd.DataFrame(th).to_csv(d / "thermo.csv", index=False)
+        # a 4 x 4 x 8 lattice filling the body, deformed affinely with the body (every 20th row)
+        rc = 0.0018
+        xl = _lattice((4, 4, 8), (0.015 - 2 * rc) / 3, origin=(0, 0, 0)) - (0.015 - 2 * rc) / 6 + rc
+        xl[:, 2] = (xl[:, 2] - xl[:, 2].min()) * (Lz - 2 * rc) / np.ptp(xl[:, 2]) + 0.001 + rc
+        nl = len(xl)
+        cframes = []
+        for i in range(0, len(tt), 20):
+            x = xl.copy()
+            x[:, :2] = 0.0075 + (x[:, :2] - 0.0075) * wide[i]
+            x[:, 2] = zmin[i] + (x[:, 2] - 0.001) * (1 - eb[i])
+            cframes.append((int(th["step"][i]), [(-0.01, 0.025)] * 2 + [(0.0, 0.032)],
+                            {"id": np.arange(1, nl + 1), "type": np.ones(nl, int), "x": x[:, 0], "y": x[:, 1],
+                             "z": x[:, 2], "radius": np.full(nl, rc)}))
+        write_dump(d / "particles.dump", cframes, order=["id", "type", "x", "y", "z", "radius"])
         stage_json(d, int(th["step"][-1]), 2.0)
         truth.update({"E": S["E"], "L0": Lz, "A0": A})
     return truth

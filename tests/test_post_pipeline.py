@@ -14,7 +14,8 @@ from demspec.postprocess.synthetic import SYNTH, make_synthetic_run
 SUMMARY_KEYS = {"n_particles", "D_initial", "D_transition", "T_transition", "Z_min", "Z_max", "Z_after_bonding",
                 "Z_before_bonding", "fit_eq15", "fit_eq16", "distortion_percent", "ke_translational_final_J",
                 "ke_rotational_final_J", "E_macro_Pa", "E_window_strain", "E_r2", "engine", "engine_version",
-                "ranks", "stages", "scenario_sha256", "material", "warnings"}
+                "ranks", "stages", "scenario_sha256", "material", "warnings", "errors", "missing_headlines", "nu_macro",
+                "nu_method", "nu_bounding_box", "distortion_robust_percent", "distortion_robust_method"}
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +32,14 @@ def test_post_writes_everything(full_run):
     run, truth, s = full_run
     assert SUMMARY_KEYS <= set(s)
     assert json.loads((run / "summary.json").read_text()) == s
-    for f in ("compaction", "compaction_frames", "table2", "stabilisation", "trajectories", "compression"):
+    for f in ("compaction", "compaction_frames", "table2", "stabilisation", "stabilisation_layers", "trajectories",
+              "compression", "compression_lateral"):
         assert (run / "metrics" / f"{f}.csv").stat().st_size > 0
     for f in ("fig4_compaction", "fig5_coordination", "fig6_pressure_density", "fig7_kinetic_energy",
-              "fig8_distortion", "fig9_trajectories", "fig10_compression"):
+              "fig8_distortion", "fig9_trajectories", "fig10_compression", "fig11_poisson"):
         assert (run / "plots" / f"{f}.png").read_bytes()[:4] == b"\x89PNG"
-    assert sorted(p.name for p in (run / "vtk").iterdir()) == ["compaction_last.vtk", "stabilisation_last.vtk"]
+    assert sorted(p.name for p in (run / "vtk").iterdir()) == ["compaction_last.vtk", "compression_last.vtk",
+                                                                "stabilisation_last.vtk"]
     vtk = (run / "vtk" / "compaction_last.vtk").read_text().splitlines()
     assert vtk[0].startswith("# vtk DataFile") and vtk[3] == "DATASET POLYDATA"
     assert "POINTS 128 double" in vtk and any(l.startswith("SCALARS radius") for l in vtk)
@@ -61,6 +64,13 @@ def test_post_values_match_the_curves_the_run_was_built_with(full_run):
     assert s["ke_translational_final_J"] == pytest.approx(truth["ke_translational_final_J"], rel=1e-9)
     assert s["E_macro_Pa"] == pytest.approx(SYNTH["E"], rel=0.015)
     assert s["E_r2"] >= 0.995 and s["E_window_strain"][1] == pytest.approx(SYNTH["final_strain"], rel=1e-6)
+    # the compression dumps deform affinely with nu: the outer layers and the bounding box both read it
+    assert s["nu_macro"] == pytest.approx(SYNTH["nu"], rel=1e-6)
+    assert s["nu_bounding_box"] == pytest.approx(SYNTH["nu"], rel=1e-6)
+    assert s["nu_frames"] >= 3 and "outer particle layers" in s["nu_method"]
+    # the stabilisation dumps move the faces out with the bounding box: both distortions agree
+    assert s["distortion_robust_percent"] == pytest.approx(truth["distortion_robust_percent"], rel=1e-6)
+    assert s["errors"] == [] and s["missing_headlines"] == {}
     assert s["stages"]["compaction"]["engine"] == "liggghts" and s["stages"]["compaction"]["steps"] == 24000
     assert s["stages"]["compaction"]["particle_steps_per_s"] == pytest.approx(24000 * 128 / 12.5)
     frames = pd.read_csv(run / "metrics" / "compaction_frames.csv")
