@@ -17,7 +17,6 @@ Every builder returns a ``Packing`` whose ``info`` is a JSON-serialisable report
 """
 from __future__ import annotations
 
-import csv
 import math
 import time
 from dataclasses import dataclass, field
@@ -27,8 +26,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import ndtr, ndtri
 
+from demspec.generator import physics
+
 __all__ = ["Packing", "PackingError", "build_packing", "lattice_packing", "jiang_packing", "file_packing",
-           "write_packing_csv", "read_packing_csv", "packing_density", "min_gap", "layer_densities"]
+           "write_packing_csv", "read_packing_csv", "read_packing_rows", "packing_density", "min_gap", "layer_densities"]
 
 DEFAULT_SEED = 10007
 FILL_ORDERS = ("bottom-up", "random", "centred")
@@ -733,49 +734,133 @@ def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0
 # ----------------------------------------------------------------------------------------------------------------
 # file
 
-def _read_csv(path):
-    """Read a CSV with a header naming at least x, y, z, radius (any order; an ``id`` column is optional, other
-    columns are ignored). Rows are returned sorted by id when ids are present (they must be unique integers),
-    in file order otherwise. SI units. info: kind "file", path, n_particles, radius statistics, ids."""
-    path = Path(path)
+CSV_COLUMNS = ("x", "y", "z", "radius")
+# a packing CSV row is five numbers of at most ~25 characters: 128 bytes per line bounds a file of MAX_PARTICLES rows
+MAX_CSV_LINE_BYTES = 128
+
+
+def _csv_text(path: Path, where: str) -> str:
+    """The text of a packing CSV: a regular, readable, bounded, non-binary, UTF-8 file (a BOM is dropped)."""
+    if path.is_dir():
+        raise PackingError(f"{where}: is a directory, not a CSV file")
+    if not path.exists():
+        raise PackingError(f"{where}: no such file")
+    if not path.is_file():
+        raise PackingError(f"{where}: not a regular file (a CSV file x,y,z,radius is expected)")
+    limit = physics.MAX_PARTICLES * MAX_CSV_LINE_BYTES
     try:
-        with open(path, newline="") as fh:
-            header = next(csv.reader(fh), None)
+        size = path.stat().st_size
+        if size > limit:
+            raise PackingError(f"{where}: {size} bytes, more than {limit} bytes ({physics.MAX_PARTICLES} particles "
+                               f"of {MAX_CSV_LINE_BYTES} bytes, the particle limit of generator/physics.py)")
+        data = path.read_bytes()
     except OSError as exc:
-        raise PackingError(f"packing.path = {str(path)!r}: cannot be read ({exc.strerror})") from None
-    if header is None:
-        raise PackingError(f"packing.path = {str(path)!r}: empty file, a header x,y,z,radius is required")
-    names = [h.strip().lower() for h in header]
-    missing = [c for c in ("x", "y", "z", "radius") if c not in names]
-    if missing:
-        raise PackingError(f"packing.path = {str(path)!r}: header {header} lacks {', '.join(missing)} "
-                           f"(needs x,y,z,radius, optionally id)")
+        raise PackingError(f"{where}: cannot be read ({exc.strerror})") from None
+    if b"\0" in data:
+        line = data[:data.index(b"\0")].count(b"\n") + 1
+        raise PackingError(f"{where}: line {line}: a NUL byte: a binary file, not a CSV text file")
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
-    except ValueError as exc:
-        raise PackingError(f"packing.path = {str(path)!r}: not a numeric CSV ({exc})") from None
-    if data.size == 0:
-        data = np.empty((0, len(names)))
-    if data.shape[1] != len(names):
-        raise PackingError(f"packing.path = {str(path)!r}: {data.shape[1]} columns, header has {len(names)}")
-    pos = np.ascontiguousarray(data[:, [names.index("x"), names.index("y"), names.index("z")]])
-    radii = np.ascontiguousarray(data[:, names.index("radius")])
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise PackingError(f"{where}: line {line}: byte 0x{data[exc.start]:02x} is not UTF-8 text "
+                           f"(save the CSV as UTF-8)") from None
+
+
+def _csv_header(header: str, lineno: int, where: str) -> list[str]:
+    """Column names of the header line (any letter case): x, y, z, radius required, id optional, others ignored."""
+    fields = [h.strip() for h in header.split(",")]
+    if len(fields) == 1:
+        for sep, word in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars"), (" ", "spaces")):
+            if sep in header.strip():
+                raise PackingError(f"{where}: line {lineno}: header {header.strip()!r} is one column: columns must "
+                                   f"be separated by commas, not {word}")
+    names = [f.lower() for f in fields]
+    twice = sorted({n for n in names if n and names.count(n) > 1})
+    if twice:
+        raise PackingError(f"{where}: line {lineno}: column {', '.join(twice)} appears twice in the header "
+                           f"{header.strip()!r}")
+    missing = [c for c in CSV_COLUMNS if c not in names]
+    if missing:
+        raise PackingError(f"{where}: line {lineno}: header {header.strip()!r} lacks {', '.join(missing)} "
+                           f"(needs x,y,z,radius in any order and letter case, optionally id)")
+    return names
+
+
+def _csv_numbers(rows, names: list[str], header: str, where: str) -> np.ndarray:
+    """The x, y, z, radius (and id) columns of the data rows [(line number, text)] as floats; a short or long row,
+    a field that is not a number or a non-finite value is refused naming its line and column."""
+    ncol = len(names)
+    for lineno, line in rows:
+        if line.count(",") != ncol - 1:
+            raise PackingError(f"{where}: line {lineno}: {line.count(',') + 1} fields, the header "
+                               f"{header.strip()!r} has {ncol}")
+    use = [names.index(c) for c in CSV_COLUMNS] + ([names.index("id")] if "id" in names else [])
+    try:
+        data = np.loadtxt([line for _, line in rows], delimiter=",", usecols=use, ndmin=2, dtype=float,
+                          comments=None)
+    except ValueError:
+        for lineno, line in rows:   # find the first field that is not a number, for the message
+            parts = line.split(",")
+            for col in use:
+                try:
+                    float(parts[col])
+                except ValueError:
+                    raise PackingError(f"{where}: line {lineno}, column {names[col]}: {parts[col].strip()!r} is not "
+                                       f"a number") from None
+        raise PackingError(f"{where}: not a numeric CSV") from None
+    finite = np.isfinite(data)
+    if not finite.all():
+        k, c = (int(a[0]) for a in np.nonzero(~finite))
+        text = rows[k][1].split(",")[use[c]].strip()
+        raise PackingError(f"{where}: line {rows[k][0]}, column {names[use[c]]}: {text!r} is not a finite number")
+    return data
+
+
+def _read_csv(path):
+    """Read a packing CSV: the one checked reader of x,y,z,radius files (file packings, the run directory's
+    packing.csv, the physics estimates). A header line names at least x, y, z, radius (any order, any letter
+    case; an ``id`` column is optional, other columns are ignored), separated by commas; blank lines are
+    skipped. Every problem is one PackingError naming the file and the line (1 = the first line of the file).
+    Rows are returned sorted by id when ids are present (unique integers), in file order otherwise.
+    Returns (Packing with info kind "file", path, n_particles, radius statistics; ids; line numbers)."""
+    path = Path(path)
+    where = f"packing.path = {str(path)!r}"
+    numbered = [(i, line) for i, line in enumerate(_csv_text(path, where).splitlines(), start=1) if line.strip()]
+    if not numbered:
+        raise PackingError(f"{where}: empty file: a header line x,y,z,radius (optionally id) is required")
+    (header_no, header), rows = numbered[0], numbered[1:]
+    names = _csv_header(header, header_no, where)
+    if not rows:
+        raise PackingError(f"{where}: no particles: only the header line (line {header_no})")
+    if len(rows) > physics.MAX_PARTICLES:
+        raise PackingError(f"{where}: {len(rows)} particles, more than the limit {physics.MAX_PARTICLES} "
+                           f"(generator/physics.py)")
+    data = _csv_numbers(rows, names, header, where)
+    lines = np.array([lineno for lineno, _ in rows], dtype=np.int64)
+    pos, radii = np.ascontiguousarray(data[:, :3]), np.ascontiguousarray(data[:, 3])
     if "id" in names:
-        ids = data[:, names.index("id")]
-        if not np.all(ids == np.round(ids)) or len(np.unique(ids)) != len(ids):
-            raise PackingError(f"packing.path = {str(path)!r}: the id column must hold unique integers")
+        ids = data[:, 4]
+        fractional = np.nonzero(ids != np.round(ids))[0]
+        if len(fractional):
+            k = int(fractional[0])
+            raise PackingError(f"{where}: line {lines[k]}, column id: {ids[k]!r} is not an integer")
         order = np.argsort(ids, kind="stable")
-        ids, pos, radii = ids[order].astype(np.int64), pos[order], radii[order]
+        ids, pos, radii, lines = ids[order].astype(np.int64), pos[order], radii[order], lines[order]
+        same = np.nonzero(ids[1:] == ids[:-1])[0]
+        if len(same):
+            k = int(same[0])
+            raise PackingError(f"{where}: lines {min(lines[k], lines[k + 1])} and {max(lines[k], lines[k + 1])}: "
+                               f"id {ids[k]} appears twice (ids must be unique)")
     else:
         ids = np.arange(1, len(radii) + 1, dtype=np.int64)
-    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(radii))):
-        raise PackingError(f"packing.path = {str(path)!r}: non-finite coordinates or radii")
     bad = np.nonzero(radii <= 0)[0]
     if len(bad):
-        raise PackingError(f"packing.path = {str(path)!r}: particle id {int(ids[bad[0]])} has radius "
-                           f"{radii[bad[0]]:g} m (must be > 0)")
+        k = int(bad[0])
+        raise PackingError(f"{where}: line {lines[k]}: particle id {int(ids[k])} has radius {radii[k]:g} m "
+                           f"(must be > 0)")
     info = {"kind": "file", "path": str(path), "n_particles": int(len(radii)), **_size_report(radii)}
-    return Packing(pos, radii, info), ids
+    return Packing(pos, radii, info), ids, lines
 
 
 def read_packing_csv(path) -> Packing:
@@ -783,31 +868,41 @@ def read_packing_csv(path) -> Packing:
     return _read_csv(path)[0]
 
 
+def read_packing_rows(path) -> tuple[Packing, np.ndarray]:
+    """``read_packing_csv`` and the particle ids (the file's id column, else 1..N in file order), sorted by id."""
+    packing, ids, _ = _read_csv(path)
+    return packing, ids
+
+
 def file_packing(path, box) -> Packing:
-    """A packing read from CSV (``read_packing_csv``) and checked: every sphere inside the box
-    (r <= x <= Lx - r, same for y, z; touching a wall is allowed) and no two spheres overlapping
-    (d_ij >= r_i + r_j; touching is allowed). Errors name the particle ids (file ids, else 1-based row numbers)."""
+    """A packing read from CSV (``read_packing_csv``) and checked: every sphere inside the box and no two spheres
+    overlapping, both up to the one touching tolerance (physics.TOUCH_TOLERANCE, relative): a sphere may touch a
+    wall (x >= r (1 - tol), same for y, z and the upper walls) and two spheres may touch
+    (d_ij >= (r_i + r_j)(1 - tol)), so an exactly touching lattice built with floating point is accepted.
+    Errors name the particle ids (file ids, else 1-based row numbers) and their lines."""
     b = _box(box)
-    pk, ids = _read_csv(path)
+    pk, ids, lines = _read_csv(path)
     p, r = pk.positions, pk.radii
-    if len(r) == 0:
-        raise PackingError(f"packing.path = {str(path)!r}: no particles")
-    low = p - r[:, None]
-    high = p + r[:, None] - b[None, :]
+    tol = physics.TOUCH_TOLERANCE
+    low = p - r[:, None] * (1.0 - tol)
+    high = p + r[:, None] * (1.0 - tol) - b[None, :]
     out = np.nonzero((low < 0).any(axis=1) | (high > 0).any(axis=1))[0]
     if len(out):
         k = int(out[0])
-        raise PackingError(f"packing.path = {str(path)!r}: particle id {int(ids[k])} at "
+        raise PackingError(f"packing.path = {str(path)!r}: line {lines[k]}: particle id {int(ids[k])} at "
                            f"({p[k, 0]:g}, {p[k, 1]:g}, {p[k, 2]:g}) m with radius {r[k]:g} m reaches outside the "
                            f"box [0, {b[0]:g}] x [0, {b[1]:g}] x [0, {b[2]:g}] m ({len(out)} such particles)")
     tree = cKDTree(p)
     i, j, d = _pairs_within_contact(tree, p, r, margin=0.0)
+    overlapping = d < (r[i] + r[j]) * (1.0 - tol)
+    i, j, d = i[overlapping], j[overlapping], d[overlapping]
     if len(i):
         ov = r[i] + r[j] - d
         k = int(np.argmax(ov))
-        raise PackingError(f"packing.path = {str(path)!r}: particles id {int(ids[i[k]])} and id {int(ids[j[k]])} "
-                           f"overlap by {ov[k]:g} m (distance {d[k]:g} m < r_i + r_j = {r[i[k]] + r[j[k]]:g} m); "
-                           f"{len(i)} overlapping pairs in all")
+        raise PackingError(f"packing.path = {str(path)!r}: lines {lines[i[k]]} and {lines[j[k]]}: particles id "
+                           f"{int(ids[i[k]])} and id {int(ids[j[k]])} overlap by {ov[k]:g} m (distance {d[k]:g} m < "
+                           f"(r_i + r_j)(1 - {tol:g}), r_i + r_j = {r[i[k]] + r[j[k]]:g} m); {len(i)} overlapping "
+                           f"pairs in all")
     pk.info.update({"packing_density": packing_density(p, r, b), "min_gap": min_gap(p, r),
                     "honoured": ["path"], "ids_in_file": bool(not np.array_equal(ids, np.arange(1, len(r) + 1)))})
     return pk

@@ -5,6 +5,7 @@ Each formula is one small function whose docstring names its equation in Maknick
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,15 +78,79 @@ def time_step(density: float, youngs_modulus: float, poisson_ratio: float, small
     return float(math.pi / (2.0 * beta) * math.sqrt(m / k))
 
 
-def critical_time_step(density: float, youngs_modulus: float, poisson_ratio: float, smallest_radius: float) -> float:
-    """dt_crit = 2 sqrt(m_ij / k_n) [s], the stability limit of velocity-Verlet for the stiffest, lightest contact.
+def critical_time_step(density: float, youngs_modulus: float, poisson_ratio: float, smallest_radius: float,
+                       pair_springs: int = 1) -> float:
+    """dt_crit = sqrt(m / (n k_n)) [s]: the largest stable velocity-Verlet step of a particle pressed on both sides.
 
-    m_ij = m/2 is the reduced mass of two smallest particles and k_n is Eq. (9) with R_ij = R_min/2. A time step
-    above it makes the contact oscillator unstable; Eq. (14) with beta = 20 sits ~18 times below it.
+    Velocity Verlet (the engines' integrator) is stable for omega dt < 2 (e.g. Allen & Tildesley, Computer
+    Simulation of Liquids, 2nd ed. 2017, Sec. 3.2; O'Sullivan & Bray 2004, Eng. Comput. 21, 278). A single
+    contact of two smallest particles (k_n, reduced mass m/2) has omega = sqrt(2 k_n / m) and would allow
+    2 sqrt(m/(2 k_n)); but in a compacted packing a particle is pressed by contacts on both sides: a chain of equal
+    spheres has the highest mode omega = 2 sqrt(k_n / m), and so has the smallest particle between two walls
+    (or two much larger particles: k -> 2 k_n each, R_ij -> R_min). Hence
+
+        dt_crit = 2 / omega_max = sqrt(m / (n k_n)),
+
+    m the mass of the smallest particle [kg], k_n Eq. (9) for two smallest particles (R_ij = R_min / 2) [N/m], and
+    n = pair_springs the number of springs acting in parallel on one pair: 1 (contacts only, or bonds only:
+    harmonic K = k_n/2 gives the force constant k_n), 2 when a bonded stage keeps the contacts on top of the bonds
+    (fragmentation.contacts = "keep"). Measured on decks/tiny.toml (engine-facts.md): dt = 3.5e-6 s, below the
+    one-contact 3.93e-6 s, loses atoms; 2.5e-6 s, below sqrt(m/k_n) = 2.78e-6 s, runs. Eq. (14) with beta = 20
+    sits 2 beta / pi = 12.7 times below it (for n = 1).
     """
-    m_ij = particle_mass(density, smallest_radius) / 2.0
+    m = particle_mass(density, smallest_radius)
     k = normal_stiffness(youngs_modulus, poisson_ratio, smallest_radius / 2.0)
-    return float(2.0 * math.sqrt(m_ij / k))
+    return float(math.sqrt(m / (pair_springs * k)))
+
+
+def scenario_critical_time_step(s: dict, smallest_radius_m: float) -> float:
+    """critical_time_step for a scenario: bonds and contacts in parallel when fragmentation.contacts = "keep"."""
+    m = s["material"]
+    springs = 2 if s["fragmentation"]["contacts"] == "keep" else 1
+    return critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], smallest_radius_m, springs)
+
+
+# ---- touching: one definition for file import, geometric counts, deck comments and the engine's count ------------
+
+TOUCH_TOLERANCE = 1e-9
+"""Relative tolerance of "touching": spheres i, j touch (or overlap) when |x_ij| <= (R_i + R_j)(1 + TOUCH_TOLERANCE),
+and overlap (are refused in a file packing) when |x_ij| < (R_i + R_j)(1 - TOUCH_TOLERANCE). An exactly touching
+lattice built with numpy lands its pairs ~1e-16 (R_i + R_j) either side of contact; 1e-9 absorbs that round-off
+by seven orders of magnitude and is still 1e6 times below the overlaps of a compacted packing (~1e-3 R).
+The engine's own count takes an absolute skin (LIGGGHTS 3.8 `compute contact/atom skin S`: |x_ij| <= R_i + R_j + S):
+contact_skin() gives S = TOUCH_TOLERANCE 2 R_max, the largest slack of the relative rule, so the engine counts every
+pair this rule counts (for equal spheres exactly the same pairs)."""
+
+
+def touching(distance, radius_i, radius_j):
+    """True where two spheres touch or overlap: |x_ij| <= (R_i + R_j)(1 + TOUCH_TOLERANCE) (see TOUCH_TOLERANCE)."""
+    return np.asarray(distance) <= (np.asarray(radius_i) + np.asarray(radius_j)) * (1.0 + TOUCH_TOLERANCE)
+
+
+def contact_skin(radius_max: float) -> float:
+    """The engine's absolute contact skin S = TOUCH_TOLERANCE 2 R_max [m] (see TOUCH_TOLERANCE)."""
+    return TOUCH_TOLERANCE * 2.0 * float(radius_max)
+
+
+# ---- limits: keys that scale memory or time are bounded before anything is allocated or run ---------------------
+# The workstation this toolkit targets has 24 GB of RAM (2 cores); the limits keep one run inside ~16 GiB and
+# inside what the engines accept. Measured on it (2026-12-14, /tmp/h1/mem.py, ru_maxrss): the generator needs
+# ~0.4 kB per lattice particle and ~1.1 kB per jiang particle (20 000 spheres); LIGGGHTS 3.8 ~0.9 kB per particle
+# in the gas phase (64 000 spheres: 79 MB vs 25 MB for 200), more in a dense packing (neighbour lists, contact
+# history). At 4 kB per particle, generator or engine, 16 GiB hold 4e6 particles.
+MAX_PARTICLES = 4_000_000
+# A lattice with fill_order = "centred" sorts all its cells (~12 eight-byte arrays per cell): 1e8 cells ~ 10 GB.
+MAX_LATTICE_CELLS = 100_000_000
+# Every atom-type pair is a deck entry ((n + 1)^2 per table; LAMMPS adds one wall fix per class and wall): 366
+# classes (poly, tolerance 0.002) gave a 4.7 MB compaction deck that LIGGGHTS read and ran in 5.6 s; 500 ~ 9 MB.
+MAX_SIZE_CLASSES = 500
+# LAMMPS and LIGGGHTS read `run N` as a 32-bit int (N > 2^31 - 1: "Invalid run command N value").
+MAX_STAGE_STEPS = 2**31 - 1
+# thermo.csv is read whole by pandas (~20 columns of 8 bytes): 1e7 rows ~ 1.6 GB.
+MAX_THERMO_ROWS = 10_000_000
+# particles.dump: frames x particles x ~250 bytes (13 columns at full precision); 50 GiB per stage on disk.
+MAX_DUMP_BYTES = 50 * 2**30
+DUMP_BYTES_PER_PARTICLE = 250
 
 
 # ---- size classes: the engines take stiffness per atom-type pair ---------------------------------------------------
@@ -106,6 +171,15 @@ class SizeClasses:
         return np.clip(idx, 0, self.count - 1) + 1
 
 
+def size_class_count(radius_min: float, radius_max: float, tolerance: float) -> int:
+    """Number of classes size_classes() makes (computed without allocating them): ceil(ln(R_max/R_min) / ln(s^2)),
+    s = 1 + tolerance; 1 for equal radii."""
+    if radius_max <= radius_min * (1.0 + 1e-12):
+        return 1
+    s = 1.0 + tolerance
+    return max(1, math.ceil(math.log(radius_max / radius_min) / math.log(s * s) - 1e-12))
+
+
 def size_classes(radius_min: float, radius_max: float, tolerance: float) -> SizeClasses:
     """Bin radii into classes so that no pair's k_n (Eq. 9) errs by more than `tolerance`.
 
@@ -113,12 +187,15 @@ def size_classes(radius_min: float, radius_max: float, tolerance: float) -> Size
     Geometric classes of width ratio s^2 with the geometric mean as representative keep every radius within a factor
     s = 1 + tolerance of its class radius, so |k_n(class)/k_n(true) - 1| <= s - 1 = tolerance for every pair
     (particle-wall pairs too: R_ij = R_i). The bound returned is the worst case over the whole range; 0 < tolerance < 1.
+    The count is limited to MAX_SIZE_CLASSES (the scenario check refuses more before anything is built).
     """
-    if radius_max <= radius_min * (1.0 + 1e-12):
+    count = size_class_count(radius_min, radius_max, tolerance)
+    if count > MAX_SIZE_CLASSES:
+        raise ValueError(f"timestep.size_class_tolerance = {tolerance!r}: {count} size classes for radii "
+                         f"{radius_min:g}-{radius_max:g} m, more than {MAX_SIZE_CLASSES}")
+    if count == 1 and radius_max <= radius_min * (1.0 + 1e-12):
         r = np.array([radius_min])
         return SizeClasses(radii=r, edges=np.array([radius_min, radius_min]), bound=0.0)
-    s = 1.0 + tolerance
-    count = max(1, math.ceil(math.log(radius_max / radius_min) / math.log(s * s) - 1e-12))
     edges = np.geomspace(radius_min, radius_max, count + 1)
     reps = np.sqrt(edges[:-1] * edges[1:])
     bound = float(math.sqrt(edges[1] / edges[0]) - 1.0)
@@ -165,14 +242,52 @@ def time_to_density(box: dict, wall_velocity, solid_volume: float, target_densit
     return float(brentq(lambda t: box_volume_at(box, wall_velocity, t) - target_volume, 0.0, meet * (1 - 1e-12)))
 
 
+def file_packing_radii(path) -> np.ndarray:
+    """Radii [m] of a file packing, read by the one checked CSV reader (generator.packing.read_packing_csv);
+    read once per file version (path, size, modification time)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+        version = (st.st_size, st.st_mtime_ns)
+    except OSError:
+        version = None
+    return _file_packing_radii(str(path), version)
+
+
+@functools.lru_cache(maxsize=8)
+def _file_packing_radii(path: str, version) -> np.ndarray:
+    from demspec.generator.packing import read_packing_csv  # local import: packing imports this module
+
+    radii = read_packing_csv(path).radii
+    radii.setflags(write=False)
+    return radii
+
+
 def smallest_radius(s: dict) -> float:
     p = s["packing"]
     if p["kind"] == "lattice":
         return p["radius"]
     if p["kind"] == "jiang":
         return p["radius_min"]
-    data = np.genfromtxt(p["path"], delimiter=",", names=True)
-    return float(np.min(data["radius"]))
+    return float(np.min(file_packing_radii(p["path"])))
+
+
+def jiang_mean_volume(p: dict) -> float:
+    """E[4/3 pi R^3] [m^3] of a jiang [packing] table's size law (generator.packing.mean_sphere_volume)."""
+    from demspec.generator.packing import mean_sphere_volume
+
+    return mean_sphere_volume(p["size_law"], p["size_basis"], p["radius_min"], p["radius_max"], p["size_std"])
+
+
+def estimated_particle_count(s: dict) -> int:
+    """N [1] known before the packing is built: exact for lattice and file packings and for jiang with
+    n_particles; for jiang with target_density, target x box volume / E[particle volume] (jiang_mean_volume)."""
+    p, box = s["packing"], s["box"]
+    if p["kind"] == "lattice" or (p["kind"] == "jiang" and p["n_particles"] > 0):
+        return int(p["n_particles"])
+    if p["kind"] == "jiang":
+        return int(math.ceil(p["target_density"] * box["x"] * box["y"] * box["z"] / jiang_mean_volume(p)))
+    return int(len(file_packing_radii(p["path"])))
 
 
 def estimated_solid_volume(s: dict) -> float:
@@ -185,8 +300,7 @@ def estimated_solid_volume(s: dict) -> float:
     if p["kind"] == "jiang":
         mean_r = 0.5 * (p["radius_min"] + p["radius_max"])
         return float(p["n_particles"] * sphere_volume(mean_r))
-    data = np.genfromtxt(p["path"], delimiter=",", names=True)
-    return float(np.sum(sphere_volume(data["radius"])))
+    return float(np.sum(sphere_volume(file_packing_radii(p["path"]))))
 
 
 def compaction_duration(s: dict, solid_volume: float | None = None) -> float:
@@ -243,6 +357,19 @@ def estimated_specimen_length(s: dict, positions, radii, compaction_time: float)
     lo = max(float(np.min(z - r)), travel)
     hi = min(float(np.max(z + r)), s["box"]["z"] - travel)
     return hi - lo
+
+
+def estimated_stage_durations(s: dict) -> dict[str, float]:
+    """Length [s] of each engine stage known before the packing is built (for the limits checked at validation).
+
+    Compaction by its stop rule (compaction_duration, the density rule from estimated_solid_volume); stabilisation
+    fragmentation.stabilisation_time; compression from the longest body the compaction can leave, box.z - 2 v_z t
+    (an upper bound of estimated_specimen_length), and the start gap of the smallest particle."""
+    t_comp = compaction_duration_upper_bound(s)
+    length = s["box"]["z"] - 2.0 * s["compaction"]["wall_velocity"][2] * t_comp
+    return {"compaction": t_comp,
+            "stabilisation": s["fragmentation"]["stabilisation_time"],
+            "compression": compression_duration(s, max(length, 0.0), compression_wall_gap(smallest_radius(s)))}
 
 
 def steps(duration: float, dt: float) -> int:
@@ -308,8 +435,7 @@ def mean_radius(s: dict) -> float:
         return p["radius"]
     if p["kind"] == "jiang":
         return 0.5 * (p["radius_min"] + p["radius_max"])
-    data = np.genfromtxt(p["path"], delimiter=",", names=True)
-    return float(np.mean(data["radius"]))
+    return float(np.mean(file_packing_radii(p["path"])))
 
 
 def reference_pressure(s: dict) -> float:

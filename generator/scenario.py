@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import tomli_w
+
 from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
 
 
@@ -38,15 +40,61 @@ def _positive(v): return v > 0
 def _non_negative(v): return v >= 0
 
 
+# LIGGGHTS reads its random seeds as a C int and wants primes > 10000 (ERROR otherwise; engine-facts.md); numpy
+# takes any such seed, so one rule serves both.
+SEED_MAX = 2**31 - 1
+
+
+def _is_prime(n: int) -> bool:
+    """Trial division by 2 and the odd numbers up to sqrt(n) (numpy, < 0.1 ms for n < 2^31)."""
+    import numpy as np
+
+    if n < 2 or n % 2 == 0:
+        return n == 2
+    divisors = np.arange(3, math.isqrt(n) + 1, 2, dtype=np.int64)
+    return not np.any(n % divisors == 0)
+
+
+def _is_seed(v: int) -> bool:
+    return 10000 < v <= SEED_MAX and _is_prime(v)
+
+
+def _is_name(v: str) -> bool:
+    return bool(v) and set(v) != {"."} and all(c.isascii() and (c.isalnum() or c in "-_.") for c in v)
+
+
+def _control_characters(text: str) -> list[str]:
+    """The characters of `text` that could break a line of a deck or job script (C0/C1 controls, line and
+    paragraph separators, other Unicode controls and format characters)."""
+    import unicodedata
+
+    return [c for c in text if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")]
+
+
+def _is_command(v: str) -> bool:
+    """A command line: non-empty, no control characters (a line break would start another command), and it
+    parses as shell words (shlex: balanced quotes)."""
+    import shlex
+
+    if not v.strip() or _control_characters(v):
+        return False
+    try:
+        return bool(shlex.split(v))
+    except ValueError:
+        return False
+
+
 POS = dict(check=_positive, allowed="must be > 0")
 NONNEG = dict(check=_non_negative, allowed="must be >= 0")
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "": {
-        "name": Key("str", None, lambda v: bool(v) and all(c.isalnum() or c in "-_." for c in v),
-                    "a non-empty name of letters, digits, '-', '_' or '.'"),
+        "name": Key("str", None, _is_name,
+                    "a non-empty name of ASCII letters, digits, '-', '_' or '.' (not only dots)"),
         "description": Key("str", ""),
-        "seed": Key("int", 10007, lambda v: v > 10000, "must be an integer > 10000 (LIGGGHTS seeds are primes > 10000)"),
+        "seed": Key("int", 10007, _is_seed,
+                    f"must be a prime > 10000 and <= {SEED_MAX} (LIGGGHTS seeds are primes > 10000, read as a C int), "
+                    "e.g. 10007, 10009, 15485863"),
     },
     "reading": {},  # free-form: how the scenario reads the paper's ambiguous points (strings)
     "box": {
@@ -132,8 +180,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "engine": {
         "name": Key("str", "liggghts", choices=("liggghts", "lammps")),
-        "executable": Key("str", "liggghts", lambda v: bool(v.strip()), "a non-empty command"),
-        "mpi_launcher": Key("str", "mpirun", lambda v: bool(v.strip()), "a non-empty command"),
+        "executable": Key("str", "liggghts", _is_command,
+                          "a non-empty command on one line with balanced quotes (e.g. 'liggghts' or '/opt/bin/lmp')"),
+        "mpi_launcher": Key("str", "mpirun", _is_command,
+                            "a non-empty command on one line with balanced quotes (e.g. 'mpirun' or 'srun --mpi=pmix')"),
         # "auto": the cores this process may use, or the Slurm allocation (runner.engine.resolve_ranks)
         "ranks": Key("ranks", "auto"),
     },
@@ -160,6 +210,7 @@ def _coerce(section: str, key: str, spec: Key, value: Any) -> Any:
     elif spec.kind == "str":
         if not isinstance(value, str):
             raise ScenarioError(name, value, "must be a string")
+        _check_text(name, value)
         if spec.choices and value not in spec.choices:
             raise ScenarioError(name, value, "must be one of " + ", ".join(repr(c) for c in spec.choices))
     elif spec.kind == "ranks":
@@ -172,9 +223,19 @@ def _coerce(section: str, key: str, spec: Key, value: Any) -> Any:
             what = "integers" if spec.kind == "ivec3" else "numbers"
             raise ScenarioError(name, value, f"must be a list of three {what}")
         value = [int(c) for c in value] if spec.kind == "ivec3" else [float(c) for c in value]
+        if not all(math.isfinite(c) for c in value):
+            raise ScenarioError(name, value, "must be a list of three finite numbers (no nan or inf)")
     if spec.check is not None and not spec.check(value):
         raise ScenarioError(name, value, spec.allowed)
     return value
+
+
+def _check_text(name: str, value: str) -> None:
+    """A string must be Unicode text that UTF-8 (and so TOML) can hold: no lone surrogates, which is what an
+    undecodable byte of a command-line argument becomes."""
+    if any("\ud800" <= c <= "\udfff" for c in value):
+        raise ScenarioError(name, value.encode("utf-8", "surrogateescape").decode("utf-8", "replace"),
+                            "must be valid UTF-8 text")
 
 
 def _did_you_mean(word: str, candidates) -> str:
@@ -199,6 +260,10 @@ def parse_override(text: str) -> tuple[str, str, Any]:
 def _apply_override(raw: dict, section: str, key: str, value: Any) -> None:
     if section not in SCHEMA:
         raise ScenarioError(f"{section}.{key}", value, "unknown section" + _did_you_mean(section, SCHEMA))
+    dotted = _qualified(section, key)
+    if isinstance(value, dict) or (section == "" and key in SCHEMA and key):
+        raise ScenarioError(f"--set {dotted}", value, "--set sets one key, not a whole table: "
+                                                      f"write --set {key if section == '' else section}.KEY=VALUE")
     target = raw.setdefault(section, {}) if section else raw
     target[key] = value
 
@@ -219,6 +284,7 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
             for key, value in given.items():
                 if not isinstance(value, str):
                     raise ScenarioError(f"reading.{key}", value, "readings are strings that say which reading is used")
+                _check_text(f"reading.{key}", value)
             resolved["reading"] = dict(given)
             continue
         out = resolved if section == "" else resolved.setdefault(section, {})
@@ -236,6 +302,8 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
                 out[key] = list(spec.default) if isinstance(spec.default, list) else spec.default
     _cross_checks(resolved, base_dir)
     apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (physics.py)
+    _check_time_step(resolved)
+    _check_stage_sizes(resolved)
     return resolved
 
 
@@ -249,6 +317,12 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
     if p["kind"] == "lattice":
         cells = p["cells"]
         n_cells = cells[0] * cells[1] * cells[2]
+        if n_cells > physics.MAX_LATTICE_CELLS:
+            raise ScenarioError("packing.cells", cells, f"{n_cells} cells, more than the limit "
+                                f"{physics.MAX_LATTICE_CELLS} (memory; generator/physics.py)")
+        if p["n_particles"] > physics.MAX_PARTICLES:
+            raise ScenarioError("packing.n_particles", p["n_particles"],
+                                f"more than the limit {physics.MAX_PARTICLES} particles (memory; generator/physics.py)")
         if p["n_particles"] < 1:
             raise ScenarioError("packing.n_particles", p["n_particles"], "a lattice packing needs n_particles >= 1")
         if p["n_particles"] > n_cells:
@@ -273,6 +347,16 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.size_std", p["size_std"],
                                 "must be 0 when both packing.n_particles and packing.target_density are given "
                                 "(the spread that honours both is solved for)")
+        if p["n_layers"] * 2 * p["radius_max"] > box["z"]:
+            raise ScenarioError("packing.n_layers", p["n_layers"],
+                                f"layers thinner than the largest sphere (box.z / n_layers < 2 radius_max = "
+                                f"{2 * p['radius_max']:g} m); at most {int(box['z'] / (2 * p['radius_max']))} layers")
+        n_estimate = physics.estimated_particle_count(s)
+        if n_estimate > physics.MAX_PARTICLES:
+            key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
+            raise ScenarioError(key, p["n_particles"] if p["n_particles"] > 0 else p["target_density"],
+                                f"~{n_estimate:.3g} particles in this box, more than the limit {physics.MAX_PARTICLES} "
+                                "(memory; generator/physics.py)")
         if p["n_particles"] > 0:
             smallest_volume = p["n_particles"] * 4.0 / 3.0 * math.pi * p["radius_min"] ** 3
             if smallest_volume > 0.74 * box["x"] * box["y"] * box["z"]:
@@ -284,9 +368,24 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
         path = Path(p["path"])
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
+        _check_text("packing.path", p["path"])
+        if _control_characters(p["path"]):
+            raise ScenarioError("packing.path", p["path"], "a path on one line (no control characters)")
+        if path.is_dir():
+            raise ScenarioError("packing.path", p["path"], f"is a directory ({path}), not a CSV file")
         if not path.is_file():
-            raise ScenarioError("packing.path", p["path"], f"no such file ({path})")
+            raise ScenarioError("packing.path", p["path"],
+                                f"no such file ({path})" if not path.exists() else f"not a regular file ({path})")
         p["path"] = str(path.resolve())
+        physics.file_packing_radii(p["path"])   # the checked CSV reader: a bad file is refused here, by line
+
+    r_min, r_max = _radius_range(s)
+    n_classes = physics.size_class_count(r_min, r_max, s["timestep"]["size_class_tolerance"])
+    if n_classes > physics.MAX_SIZE_CLASSES:
+        raise ScenarioError("timestep.size_class_tolerance", s["timestep"]["size_class_tolerance"],
+                            f"gives {n_classes} size classes for radii {r_min:g}-{r_max:g} m, more than the limit "
+                            f"{physics.MAX_SIZE_CLASSES} (one atom type each); at radius ratio {r_max / r_min:.3g} "
+                            f"the tolerance must be >= {math.sqrt((r_max / r_min) ** (1 / physics.MAX_SIZE_CLASSES)) - 1:.2g}")
 
     c = s["compaction"]
     if c["stop"] == "time" and c["time"] <= 0:
@@ -312,26 +411,107 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
                             "not supported with engine.name = 'lammps' (BPM bonds are stress-free at bonding: "
                             "use rest_length = 'current', or engine.name = 'liggghts' for Eq. 19's R_i + R_j)")
 
+
+
+def _radius_range(s: dict) -> tuple[float, float]:
+    """Smallest and largest radius [m] known before the packing is built."""
+    from demspec.generator import physics
+
+    p = s["packing"]
+    if p["kind"] == "lattice":
+        return p["radius"], p["radius"]
+    if p["kind"] == "jiang":
+        return p["radius_min"], p["radius_max"]
+    radii = physics.file_packing_radii(p["path"])
+    return float(radii.min()), float(radii.max())
+
+
+def _check_time_step(s: dict) -> None:
+    """dt (explicit, Eq. 14 or a speed preset's) must be below the critical step of a particle pressed on both
+    sides (physics.critical_time_step)."""
+    from demspec.generator import physics
+
     r_min = physics.smallest_radius(s)
-    dt_eq14 = physics.time_step(s["material"]["density"], s["material"]["youngs_modulus"],
-                                s["material"]["poisson_ratio"], r_min, s["timestep"]["beta"])
-    dt_crit = physics.critical_time_step(s["material"]["density"], s["material"]["youngs_modulus"],
-                                         s["material"]["poisson_ratio"], r_min)
+    m = s["material"]
+    dt_eq14 = physics.time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], r_min, s["timestep"]["beta"])
+    dt_crit = physics.scenario_critical_time_step(s, r_min)
+    why = ("sqrt(m/k_n) of the smallest particle pressed on both sides"
+           + (", halved in k for bonds and contacts in parallel (fragmentation.contacts = 'keep')"
+              if s["fragmentation"]["contacts"] == "keep" else ""))
+    given = s.get("speed_resolution", {}).get("given", {})
     if s["timestep"]["dt"] == 0 and dt_eq14 > dt_crit:
         raise ScenarioError("timestep.beta", s["timestep"]["beta"],
-                            f"gives dt = {dt_eq14:.3g} s (Eq. 14) above the critical step {dt_crit:.3g} s; "
+                            f"gives dt = {dt_eq14:.3g} s (Eq. 14) above the critical step {dt_crit:.3g} s ({why}); "
                             f"beta must be >= {s['timestep']['beta'] * dt_eq14 / dt_crit:.3g}")
     if s["timestep"]["dt"] > dt_crit:
-        raise ScenarioError("timestep.dt", s["timestep"]["dt"], f"must be <= the critical step {dt_crit:.3g} s")
+        key = "speed.dt_fraction" if "timestep.dt" in given else "timestep.dt"
+        value = s["speed"]["dt_fraction"] if "timestep.dt" in given else s["timestep"]["dt"]
+        raise ScenarioError(key, value, f"gives dt = {s['timestep']['dt']:.3g} s, above the critical step "
+                                        f"{dt_crit:.3g} s ({why})")
+
+
+def _check_stage_sizes(s: dict) -> None:
+    """Stage lengths in steps, thermo rows and dump volume within the limits of generator/physics.py, checked
+    before anything is built or run."""
+    from demspec.generator import physics
+
+    dt = physics.stage_time_step(s)
+    keys = {"compaction": "compaction.max_time" if s["compaction"]["stop"] == "pressure" else "compaction.time",
+            "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity"}
+    if s["compaction"]["stop"] == "density":
+        keys["compaction"] = "compaction.target_density"
+    n = physics.estimated_particle_count(s)
+    for stage, duration in physics.estimated_stage_durations(s).items():
+        n_steps = duration / dt
+        key = keys[stage]
+        value = s[key.split(".")[0]][key.split(".")[1]]
+        if n_steps > physics.MAX_STAGE_STEPS:
+            raise ScenarioError(key, value, f"the {stage} would take {n_steps:.3g} steps of dt = {dt:.3g} s "
+                                            f"({duration:.3g} s), more than the engines' limit {physics.MAX_STAGE_STEPS} "
+                                            "steps of one run")
+        rows = n_steps / s["output"]["thermo_interval"]
+        if rows > physics.MAX_THERMO_ROWS:
+            raise ScenarioError("output.thermo_interval", s["output"]["thermo_interval"],
+                                f"gives {rows:.3g} thermo rows in the {stage} ({n_steps:.3g} steps), more than the "
+                                f"limit {physics.MAX_THERMO_ROWS}; must be >= "
+                                f"{math.ceil(n_steps / physics.MAX_THERMO_ROWS)}")
+        dump_bytes = (n_steps / s["output"]["dump_interval"] + 1) * n * physics.DUMP_BYTES_PER_PARTICLE
+        if dump_bytes > physics.MAX_DUMP_BYTES:
+            raise ScenarioError("output.dump_interval", s["output"]["dump_interval"],
+                                f"the {stage} would dump ~{dump_bytes / 2**30:.3g} GiB ({n} particles, "
+                                f"{n_steps:.3g} steps), more than the limit {physics.MAX_DUMP_BYTES / 2**30:.0f} GiB")
+
+
+MAX_TOML_BYTES = 16 * 2**20   # a scenario or profile is a page of keys; 16 MiB leaves room for long readings
 
 
 def read_toml(path: str | Path, what: str) -> dict:
-    """A TOML file as a dict; a missing or invalid file is a ScenarioError naming `what` (e.g. "scenario")."""
+    """A TOML file as a dict. A missing, unreadable, oversized, binary, non-UTF-8 or invalid file is one
+    ScenarioError naming `what` (e.g. "scenario") and the path."""
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise ScenarioError(what, str(path), "is a directory, not a TOML file")
+    if not path.exists():
         raise ScenarioError(what, str(path), "no such file")
+    if not path.is_file():
+        raise ScenarioError(what, str(path), "is not a regular file (a TOML file is expected)")
     try:
-        return tomllib.loads(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_TOML_BYTES:
+            raise ScenarioError(what, str(path), f"is {size} bytes, larger than {MAX_TOML_BYTES} bytes: not a scenario")
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(what, str(path), f"cannot be read ({exc.strerror})") from None
+    if b"\0" in data:
+        raise ScenarioError(what, str(path), "is a binary file (it holds NUL bytes), not TOML text")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise ScenarioError(what, str(path), f"is not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "
+                                             "TOML files are UTF-8: re-save it as UTF-8") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(what, str(path), f"is not valid TOML ({exc})") from None
 
@@ -347,30 +527,29 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
 
 # ---- writing the resolved scenario ---------------------------------------------------------------------------------
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def dumps_scenario(s: dict) -> str:
-    """The resolved scenario as TOML text (deterministic key order: the SCHEMA's)."""
-    # a speed preset's resolved keys are written as the scenario gave them, so the file resolves the same again
+def scenario_document(s: dict) -> dict:
+    """The resolved scenario as the nested dict that is written: SCHEMA's key order, every key present (a speed
+    preset's resolved keys as the scenario gave them, so the file resolves to the same numbers again)."""
     given = s.get("speed_resolution", {}).get("given", {})
-    lines = [f"{k} = {_toml_value(s[k])}" for k in SCHEMA[""]]
+    doc: dict[str, Any] = {k: s[k] for k in SCHEMA[""]}
     for section in SCHEMA:
         if not section:
             continue
-        lines += ["", f"[{section}]"]
         keys = s[section].keys() if section == "reading" else SCHEMA[section].keys()
-        lines += [f"{k} = {_toml_value(given.get(f'{section}.{k}', s[section][k]))}" for k in keys]
-    return "\n".join(lines) + "\n"
+        doc[section] = {k: given.get(f"{section}.{k}", s[section][k]) for k in keys}
+    return doc
+
+
+def dumps_scenario(s: dict) -> str:
+    """The resolved scenario as TOML text (tomli-w, the writer that pairs with tomllib; SCHEMA key order)."""
+    return tomli_w.dumps(scenario_document(s))
+
+
+def same_scenario(path: str | Path, s: dict) -> bool:
+    """True when the TOML file at `path` (a run directory's scenario.toml) holds the resolved scenario `s`:
+    compared as parsed TOML, so a different writer's formatting does not count. An unreadable file raises
+    ScenarioError (read_toml)."""
+    return read_toml(path, "recorded scenario") == tomllib.loads(dumps_scenario(s))
 
 
 def scenario_hash(s: dict) -> str:

@@ -39,8 +39,28 @@ def test_eq14_time_step_reading_notes_value():
 def test_critical_step_is_above_eq14():
     dt = physics.time_step(2300, 13e9, 0.2, 1e-3, 20)
     crit = physics.critical_time_step(2300, 13e9, 0.2, 1e-3)
-    # pi/(2 beta) sqrt(m/k) vs 2 sqrt(m/(2k)): ratio = 2 sqrt(1/2) * 2 beta / pi
-    assert crit / dt == pytest.approx(math.sqrt(2) * 40 / math.pi, rel=1e-12)
+    # pi/(2 beta) sqrt(m/k) vs sqrt(m/k) (a particle pressed on both sides): ratio = 2 beta / pi
+    assert crit / dt == pytest.approx(40 / math.pi, rel=1e-12)
+    # bonds and contacts in parallel (contacts = "keep") double the pair stiffness
+    assert physics.critical_time_step(2300, 13e9, 0.2, 1e-3, pair_springs=2) == pytest.approx(crit / math.sqrt(2))
+
+
+def test_critical_step_is_the_highest_mode_of_a_pressed_chain():
+    """sqrt(m/k_n) is 2/omega_max of a chain of equal spheres between two walls (k_wall = 2 k_n, Eq. 9 with
+    R_ij = R): the largest eigenvalue of the chain's stiffness matrix, computed with numpy."""
+    E, nu, R, rho = 13e9, 0.2, 1.9e-3, 2300.0
+    k = float(physics.normal_stiffness(E, nu, R / 2))
+    k_wall = float(physics.normal_stiffness(E, nu, R))
+    m = float(physics.particle_mass(rho, R))
+    n = 200
+    K = np.diag(np.full(n, 2 * k)) - np.diag(np.full(n - 1, k), 1) - np.diag(np.full(n - 1, k), -1)
+    K[0, 0] = K[-1, -1] = k + k_wall
+    omega_max = math.sqrt(np.linalg.eigvalsh(K / m).max())
+    crit = physics.critical_time_step(rho, E, nu, R)
+    assert 2 / omega_max == pytest.approx(crit, rel=1e-3)   # the chain's top mode -> 2 sqrt(k/m) as n grows
+    assert 2 / omega_max >= crit                          # never below the bound
+    # a single sphere between two walls: omega = sqrt(2 k_wall / m) = 2 sqrt(k/m): the same bound, exactly
+    assert 2 / math.sqrt(2 * k_wall / m) == pytest.approx(crit, rel=1e-12)
 
 
 @pytest.mark.parametrize("tolerance", [0.01, 0.05, 0.1])
