@@ -82,11 +82,11 @@ def _split_top_level(text: str) -> list[str]:
     return [p.strip() for p in parts]
 
 
-def _number(text: str, option: str, whole: str, what: str) -> float:
+def _number(text: str, option: str, whole: str, what: str, forms: str = VARY_FORMS) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise ScenarioError(option, whole, f"{what} {text!r} is not a number; written {VARY_FORMS}") from None
+        raise ScenarioError(option, whole, f"{what} {text!r} is not a number; written {forms}") from None
     if not math.isfinite(value):
         raise ScenarioError(option, whole, f"{what} must be finite")
     return value
@@ -103,7 +103,7 @@ def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
     parts = rest.split(":")
     if not sep or not key.strip() or len(parts) != 2:
         raise ScenarioError(option, text, "is written KEY=LO:HI (the interval to search)")
-    lo, hi = (_number(p.strip(), option, text, w) for p, w in zip(parts, ("LO", "HI")))
+    lo, hi = (_number(p.strip(), option, text, w, "KEY=LO:HI") for p, w in zip(parts, ("LO", "HI")))
     if not lo < hi:
         raise ScenarioError(option, text, "needs LO < HI")
     return key.strip(), lo, hi
@@ -519,7 +519,7 @@ def parse_target(text: str) -> tuple[str, float]:
     if metric not in METRIC_STAGE:
         raise ScenarioError("--target", metric, "must be a scalar metric of summary.json: "
                             + ", ".join(sorted(METRIC_STAGE)))
-    target = _number(value.strip(), "--target", text, "VALUE")
+    target = _number(value.strip(), "--target", text, "VALUE", "METRIC=VALUE")
     if target == 0:
         raise ScenarioError("--target", text, "VALUE must be non-zero (the tolerance is relative)")
     return metric, target
@@ -562,7 +562,7 @@ def calibrate(scenario_path: Path, key: str, lo: float, hi: float, metric: str, 
         return record
 
     def evaluate(x: float) -> float:
-        x = rounded(x)
+        x = float(f"{x:.8g}")          # the value as named and run (8 significant digits)
         if x in cache:
             return cache[x]
         if len(evaluations) >= max_evaluations:

@@ -1,0 +1,127 @@
+"""The Python API for notebooks: the same runs, sweeps and calibrations as the command, returning data.
+
+    import demspec
+    summary = demspec.run("decks/tiny.toml", out="runs/tiny", set={"fragmentation.overlap_factor_alpha": 1.2})
+    table = demspec.sweep("decks/tiny.toml", vary={"fragmentation.overlap_factor_alpha": [1.2, 1.4, 1.6]})
+    record = demspec.calibrate("decks/tiny.toml", vary={"fragmentation.overlap_factor_alpha": (1.0, 1.6)},
+                               target={"Z_after_bonding": 8.0})
+
+Values of `set` and `vary` are Python values (numbers, strings, lists) or the text the command takes
+("1.0:1.5:6" for six evenly spaced values). Bad input raises demspec.generator.scenario.ScenarioError (one line,
+as the command prints it); an engine failure raises runner.engine.EngineError or runner.stages.StageError; a failed
+variant of a sweep is a warning and its row's status reads "failed".
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario
+
+if TYPE_CHECKING:                      # pandas is imported by the functions that return tables (a fast `demspec`)
+    import pandas as pd
+
+
+def _overrides(values: dict | list | None) -> list[str]:
+    """{"section.key": value} (or a list of "section.key=value") as --set strings."""
+    from demspec.runner.study import value_text
+
+    if values is None:
+        return []
+    if isinstance(values, (list, tuple)):
+        return [str(v) for v in values]
+    return [f"{key}={value_text(value)}" for key, value in values.items()]
+
+
+def _varies(vary: dict) -> list:
+    from demspec.runner.study import parse_vary, value_text
+
+    if not isinstance(vary, dict) or not vary:
+        raise ScenarioError("vary", vary, 'a dict {"section.key": [values] or "LO:HI:N"}')
+    out = []
+    for key, spec in vary.items():
+        if isinstance(spec, str):
+            out.append(parse_vary(f"{key}={spec}", "vary"))
+        elif isinstance(spec, (list, tuple)) and spec:
+            out.append(parse_vary(f"{key}=" + ",".join(value_text(v) for v in spec), "vary"))
+        else:
+            raise ScenarioError(f"vary[{key!r}]", spec, 'a list of values or "LO:HI:N"')
+    return out
+
+
+def run(scenario: str | Path, out: str | Path | None = None, set: dict | list | None = None,
+        stages: tuple | list | None = None, post: bool = True, force: bool = False,
+        log: Callable[[str], None] = print) -> dict:
+    """Generate (if needed) and run the stages of one scenario, then post-process; returns summary.json as a dict
+    ({} with post=False). Completed stages with the same inputs are skipped, as in `demspec run`."""
+    from demspec import postprocess
+    from demspec.runner.stages import STAGES, RunContext, run_stages
+    from demspec.runner.study import ensure_generated
+
+    s = load_scenario(scenario, _overrides(set))
+    run_dir = Path(out) if out is not None else Path("runs") / s["name"]
+    existing = run_dir / "scenario.toml"
+    if existing.is_file() and existing.read_text() != dumps_scenario(s) and not force:
+        raise ScenarioError("out", str(run_dir), "holds a run of a different scenario; force=True to overwrite it")
+    chosen = tuple(stages) if stages else STAGES
+    ensure_generated(s, run_dir)
+    run_stages(RunContext(run_dir=run_dir, scenario=s, progress=False, log=log), chosen)
+    if not post:
+        return {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")            # listed in summary["warnings"]
+        return postprocess.post(run_dir)
+
+
+def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: dict | list | None = None,
+          zip: bool = False, jobs: int | None = None, force: bool = False,
+          log: Callable[[str], None] = print) -> pd.DataFrame:
+    """Run (or resume) a sweep as `demspec sweep` does; returns the sweep table (the rows of SWEEP_DIR/sweep.csv:
+    variant, the varied keys, status, every scalar of each summary.json)."""
+    from demspec.postprocess.study import sweep_table
+    from demspec.runner.study import StudyError, make_study, run_sweep
+
+    study = make_study(Path(scenario), _varies(vary), _overrides(set), zipped=zip,
+                       out=Path(out) if out is not None else None)
+    try:
+        run_sweep(study, jobs=jobs, force=force, log=log)
+    except StudyError as exc:
+        warnings.warn(str(exc))
+    return sweep_table(study.out)
+
+
+def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02, out: str | Path | None = None,
+              set: dict | list | None = None, max_evaluations: int = 12,
+              log: Callable[[str], None] = print) -> dict:
+    """Solve METRIC(KEY) = VALUE as `demspec calibrate` does: vary = {key: (lo, hi)}, target = {metric: value}.
+    Returns the calibration record (DIR/calibration.json: key, value, metric, target, achieved, evaluations,
+    converged, ...); raises runner.study.StudyError when [lo, hi] does not bracket the target."""
+    from demspec.runner.study import METRIC_STAGE, calibrate as solve
+
+    if not isinstance(vary, dict) or len(vary) != 1:
+        raise ScenarioError("vary", vary, "one key and its interval: {\"section.key\": (lo, hi)}")
+    (key, interval), = vary.items()
+    if not isinstance(interval, (list, tuple)) or len(interval) != 2 or not interval[0] < interval[1]:
+        raise ScenarioError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
+    if not isinstance(target, dict) or len(target) != 1:
+        raise ScenarioError("target", target, "one metric and its value: {\"Z_after_bonding\": 10.3}")
+    (metric, value), = target.items()
+    if metric not in METRIC_STAGE:
+        raise ScenarioError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
+    return solve(Path(scenario), key, float(interval[0]), float(interval[1]), metric, float(value), tol=tol,
+                 out=Path(out) if out is not None else None, base_overrides=_overrides(set),
+                 max_evaluations=max_evaluations, log=log)
+
+
+def read_sweep(sweep_dir: str | Path) -> pd.DataFrame:
+    """The sweep table of an existing sweep directory (as sweep.csv)."""
+    from demspec.postprocess.study import sweep_table
+
+    return sweep_table(Path(sweep_dir))
+
+
+def read_calibration(out: str | Path) -> dict[str, Any]:
+    """DIR/calibration.json of an earlier calibration."""
+    return json.loads((Path(out) / "calibration.json").read_text())
