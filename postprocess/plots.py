@@ -48,7 +48,8 @@ def fig4_compaction(comp: pd.DataFrame, summary: dict, path: Path) -> Path | Non
         if summary.get("D_transition") is not None:
             b.plot([T1], [summary["D_transition"]], "ro")
     a.legend()
-    b.legend()
+    if T1 is not None:
+        b.legend()
     return _save(fig, path)
 
 
