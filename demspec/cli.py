@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from demspec import __version__
-from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario
+from demspec.generator.scenario import ScenarioError, load_scenario
 
 EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
 
@@ -41,6 +41,23 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the promise's one-line errors: 'demspec: error: <command>: <message>', exit 2."""
+
+    def error(self, message):
+        where = self.prog.removeprefix("demspec").strip()
+        self.exit(EXIT_BAD_INPUT, f"demspec: error: {where + ': ' if where else ''}{message} "
+                                  f"(see `{self.prog} --help`)\n")
+
+
+def _output_path(text: str) -> Path:
+    """-o RUN_DIR: a non-empty path ("" would silently mean the current directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is an empty path; give a directory, or leave -o out for the "
+                                         "default")
+    return Path(text)
+
+
 def default_run_dir(scenario: dict) -> Path:
     return Path("runs") / scenario["name"]
 
@@ -50,7 +67,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, writes: bool) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scenario key (repeatable), validated like the file")
     if writes:
-        p.add_argument("-o", "--output", type=Path, default=None, metavar="RUN_DIR",
+        p.add_argument("-o", "--output", type=_output_path, default=None, metavar="RUN_DIR",
                        help="run directory (default runs/<scenario name>/)")
         p.add_argument("--force", action="store_true",
                        help="overwrite a run directory made from a different scenario")
@@ -59,7 +76,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, writes: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="demspec", description=DESCRIPTION, epilog=EPILOG,
+    parser = _Parser(prog="demspec", description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"demspec {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -93,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_a", type=Path)
     p.add_argument("run_b", type=Path, nargs="?", default=None,
                    help="the second run (omit it for a sweep directory: its variants side by side)")
-    p.add_argument("-o", "--output", type=Path, default=None, metavar="DIR",
+    p.add_argument("-o", "--output", type=_output_path, default=None, metavar="DIR",
                    help="where to write the comparison (default RUN_A/compare-<name of RUN_B>/)")
     p = sub.add_parser("sweep", help="run a scenario for every combination of --vary values (stages shared)",
                        description="Variants of one scenario, each a complete run directory SWEEP_DIR/<key=value>/; "
@@ -223,13 +240,58 @@ def _hold_run_lock(args, run_dir: Path) -> None:
         stack.enter_context(lock)
 
 
+def check_output_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None:
+    """Refuse a run directory that cannot be made before anything is written: a path with a control character
+    (it would break the job scripts' lines), an existing file, a path through a file, or (probe) a place where
+    no directory can be created (e.g. under /proc, a read-only file system): a temporary directory is made and
+    removed at once in the nearest existing ancestor."""
+    import tempfile
+
+    from demspec.generator.scenario import _control_characters
+
+    text = str(run_dir)
+    if _control_characters(text) or any("\ud800" <= c <= "\udfff" for c in text):
+        raise ScenarioError(key, text, "a directory path on one line of UTF-8 text (no control characters)")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ScenarioError(key, text, "is a file, not a directory")
+    ancestor = run_dir.absolute()
+    while not ancestor.exists():
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ScenarioError(key, text, f"cannot be created: {ancestor} is a file, not a directory")
+    if probe:
+        try:
+            Path(tempfile.mkdtemp(prefix=".demspec-probe-", dir=ancestor)).rmdir()
+        except OSError as exc:
+            raise ScenarioError(key, text, f"cannot be created in {ancestor} ({exc.strerror})") from None
+
+
+def _recorded_same(run_dir: Path, s: dict) -> bool:
+    """RUN_DIR/scenario.toml holds the scenario `s` (False when absent or unreadable)."""
+    from demspec.generator.scenario import same_scenario
+
+    return same_scenario(run_dir / "scenario.toml", s)
+
+
 def _prepare_run_dir(args, s: dict) -> Path:
-    """Refuse to overwrite a run directory made from a different scenario (unless --force)."""
+    """The run directory of a writing command, checked before anything is written: it can be created
+    (check_output_dir) and does not hold a run of a different scenario (unless --force)."""
+    from demspec.generator.scenario import read_toml
+
     run_dir = args.output or default_run_dir(s)
+    check_output_dir(run_dir)
     existing = run_dir / "scenario.toml"
-    if existing.is_file() and existing.read_text() != dumps_scenario(s) and not args.force:
-        raise ScenarioError("-o", str(run_dir), "holds a run of a different scenario; use --force to overwrite it "
-                                                "or -o another directory")
+    if (existing.exists() or existing.is_symlink()) and not args.force:
+        try:
+            read_toml(existing, "recorded scenario")
+        except ScenarioError as exc:
+            raise ScenarioError("-o", str(run_dir), f"holds a scenario.toml that cannot be read ({exc.allowed}); use "
+                                                    "--force to overwrite the run or -o another directory") from None
+        if not _recorded_same(run_dir, s):
+            raise ScenarioError("-o", str(run_dir), "holds a run of a different scenario; use --force to overwrite "
+                                                    "it or -o another directory")
     return run_dir
 
 
@@ -253,6 +315,19 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def _require_engine(s: dict, stages) -> None:
+    """`run` needs the engine's programs here (generate and submit do not: decks are also made for a cluster)."""
+    from demspec.runner.engine import missing_programs
+
+    if not set(stages) & {"compaction", "stabilisation", "compression"}:
+        return
+    missing = missing_programs(s["engine"])
+    if missing:
+        key, program = missing[0]
+        raise ScenarioError(key, program, "no such program on PATH: install the engine or set " + key
+                            + " (`generate` and `submit --dry-run` work without it)")
+
+
 def cmd_run(args) -> int:
     from demspec.generator.generate import generate
     from demspec.runner.stages import STAGES, RunContext, run_stages
@@ -263,10 +338,9 @@ def cmd_run(args) -> int:
         if stage not in STAGES:
             raise ScenarioError("--stages", stage, "must be among " + ", ".join(STAGES))
     run_dir = _prepare_run_dir(args, s)
+    _require_engine(s, stages)                # a missing engine is refused before anything is written
     _hold_run_lock(args, run_dir)             # one writer of RUN_DIR: generate, stages and post
-    existing = run_dir / "scenario.toml"
-    if not (existing.is_file() and existing.read_text() == dumps_scenario(s)
-            and (run_dir / "inputs" / "in.compaction").is_file()):
+    if not (_recorded_same(run_dir, s) and (run_dir / "inputs" / "in.compaction").is_file()):
         generate(s, run_dir)
     # with --json, stdout carries only the JSON: the stage messages go to stderr
     log = (lambda message: print(message, file=sys.stderr)) if args.json else print
@@ -396,6 +470,7 @@ def cmd_submit(args) -> int:
 
     s = load_scenario(args.scenario, args.overrides)
     run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
+    check_output_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's
     return hpc.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
                       overrides=args.overrides, force=args.force)
 
@@ -501,6 +576,10 @@ def main(argv=None) -> int:
         return _fail(str(exc), EXIT_FAILURE)
     except KeyboardInterrupt:
         return _fail("interrupted; completed stages are kept, rerun to finish", 130)
+    except Exception as exc:   # the last resort: never a traceback, but one line that asks for a bug report
+        text = " ".join(str(exc).split()) or "(no message)"
+        return _fail(f"internal error {type(exc).__name__}: {text}. This is a bug in demspec: please report it "
+                     f"with the command line (completed stages are kept)", EXIT_FAILURE)
 
 
 if __name__ == "__main__":

@@ -547,9 +547,12 @@ def dumps_scenario(s: dict) -> str:
 
 def same_scenario(path: str | Path, s: dict) -> bool:
     """True when the TOML file at `path` (a run directory's scenario.toml) holds the resolved scenario `s`:
-    compared as parsed TOML, so a different writer's formatting does not count. An unreadable file raises
-    ScenarioError (read_toml)."""
-    return read_toml(path, "recorded scenario") == tomllib.loads(dumps_scenario(s))
+    compared as parsed TOML, so a different writer's formatting does not count. False when the file is absent or
+    cannot be read as TOML (read_toml says why)."""
+    try:
+        return read_toml(path, "recorded scenario") == tomllib.loads(dumps_scenario(s))
+    except ScenarioError:
+        return False
 
 
 def scenario_hash(s: dict) -> str:

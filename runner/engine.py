@@ -2,11 +2,13 @@
 the engine's own thermo lines, and turn failures into one clear message (the engine's ERROR line + the log path)."""
 from __future__ import annotations
 
+import collections
 import importlib.util
 import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -27,9 +29,12 @@ STEP_LINE = re.compile(r"^\s*(\d+)\s+[-+0-9.eE]")
 class EngineError(RuntimeError):
     """The engine failed: `line` is the engine's own error line, `log` the path of its full output."""
 
-    def __init__(self, stage: str, line: str, log: Path, returncode: int | None):
+    def __init__(self, stage: str, line: str, log: Path | None, returncode: int | None):
         self.stage, self.line, self.log, self.returncode = stage, line, log, returncode
-        super().__init__(f"{stage}: engine failed: {line} (exit code {returncode}; full output: {log})")
+        where = [f"exit code {returncode}"] if returncode is not None else []
+        if log is not None and Path(log).exists():
+            where.append(f"full output: {log}")
+        super().__init__(f"{stage}: engine failed: {line}" + (f" ({'; '.join(where)})" if where else ""))
 
 
 @dataclass
@@ -109,6 +114,51 @@ def engine_command(engine: dict, deck: str) -> list[str]:
     return command
 
 
+def missing_programs(engine: dict) -> list[tuple[str, str]]:
+    """The programs of the scenario's [engine] that cannot be started here: (key, program) for engine.executable
+    and, with ranks > 1, engine.mpi_launcher (their first word, looked up on PATH like the shell does)."""
+    engine = resolve(engine)
+    wanted = [("engine.executable", engine["executable"])]
+    if engine["ranks"] > 1:
+        wanted.append(("engine.mpi_launcher", engine["mpi_launcher"]))
+    missing = []
+    for key, command in wanted:
+        words = shlex.split(command)
+        if not words or shutil.which(words[0]) is None:
+            missing.append((key, words[0] if words else command))
+    return missing
+
+
+def last_words(lines, count: int = 3, width: int = 160) -> str:
+    """The last `count` non-empty lines of an output, one line joined by ' | ' (each cut to `width` characters)."""
+    tail = [line.strip() for line in lines if line.strip()][-count:]
+    return " | ".join(line if len(line) <= width else line[:width] + "..." for line in tail)
+
+
+def exit_description(returncode: int) -> str:
+    """'exited with code N' or, for a negative code (a signal), 'was killed by SIGNAME'."""
+    if returncode < 0:
+        try:
+            return f"was killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with code {returncode}"
+
+
+def lost_atoms_advice(facts: dict | None) -> str:
+    """What a 'Lost atoms' failure says besides the engine's line: the dt and wall speed used and the likely cause."""
+    if not facts:
+        return ""
+    parts = [f"dt = {facts['dt_s']:.4g} s"]
+    if facts.get("dt_critical_s"):
+        parts[-1] += f" (critical step {facts['dt_critical_s']:.4g} s)"
+    if facts.get("wall_speed_m_per_s"):
+        parts.append(f"wall speed {facts['wall_speed_m_per_s']:.4g} m/s")
+    return ("; " + ", ".join(parts) + ": particles crossed a wall or left the box, most likely because the time "
+            "step is too large for this packing (lower timestep.dt or raise timestep.beta) or the walls move too "
+            "fast for the contact stiffness (lower the wall speed)")
+
+
 def find_error(lines) -> str | None:
     for line in lines:
         for pattern in ERROR_PATTERNS:
@@ -119,25 +169,28 @@ def find_error(lines) -> str | None:
 
 
 def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: int,
-               progress: bool = True) -> EngineResult:
+               progress: bool = True, facts: dict | None = None) -> EngineResult:
     """Run the engine in `workdir` on `deck`; the screen output goes to workdir/stdout.txt.
 
     Progress (percent of steps, ETA) comes from the step column of the engine's thermo lines. Raises EngineError
-    with the engine's ERROR line when it reports one, loses atoms, or exits non-zero.
+    with the engine's ERROR line when it reports one, loses atoms, or exits non-zero (then, without an ERROR line,
+    with the last lines the engine or its MPI launcher printed). `facts` (dt_s, dt_critical_s, wall_speed_m_per_s)
+    are named in a "Lost atoms" message.
     """
     workdir = Path(workdir)
     stdout_path = workdir / "stdout.txt"
+    missing = missing_programs(engine)
+    if missing:
+        raise EngineError(stage, "; ".join(f"{key}: program {program!r} not found on PATH" for key, program in missing),
+                          None, None)
     command = engine_command(engine, deck)
-    executable = command[3] if command[0] == "stdbuf" else command[0]
-    if shutil.which(executable) is None:
-        raise EngineError(stage, f"executable not found: {executable!r} (engine.executable / engine.mpi_launcher)",
-                          stdout_path, None)
     start = time.monotonic()
     bar = tqdm(total=total_steps, desc=f"{stage:>13}", unit="step", disable=not progress, dynamic_ncols=True,
                mininterval=0.5, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} steps "
                                            "[{elapsed}<{remaining}, {rate_fmt}]")
     error_line = None
     last_step = 0
+    tail: collections.deque[str] = collections.deque(maxlen=20)
     with open(stdout_path, "w", encoding="utf-8") as out:
         # errors="replace": an aborting engine can print stray non-UTF-8 bytes (seen with LIGGGHTS ERROR output)
         proc = subprocess.Popen(command, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -146,6 +199,8 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
         try:
             for line in proc.stdout:
                 out.write(line)
+                if line.strip():
+                    tail.append(line)
                 if error_line is None:
                     error_line = find_error([line])
                 m = STEP_LINE.match(line)
@@ -166,8 +221,14 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
         log = workdir / LOG_NAMES.get(engine.get("name"), "log.liggghts")
         if log.exists():
             error_line = find_error(log.read_text(errors="replace").splitlines())
+    if error_line is not None and "lost atoms" in error_line.lower():
+        error_line += lost_atoms_advice(facts)
+    if error_line is None and returncode != 0:
+        words = last_words(tail)
+        error_line = (f"the engine {exit_description(returncode)} without an ERROR line; "
+                      + (f"its last words: {words}" if words else "it printed nothing"))
     if error_line is not None or returncode != 0:
-        raise EngineError(stage, error_line or "no ERROR line in the engine output", stdout_path, returncode)
+        raise EngineError(stage, error_line, stdout_path, returncode)
     return EngineResult(wall_time_s=wall, returncode=returncode, stdout=stdout_path)
 
 

@@ -35,7 +35,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from demspec.generator.scenario import ScenarioError, dumps_scenario, read_toml, validate
+from demspec.generator.scenario import ScenarioError, dumps_scenario, read_toml, same_scenario, validate
 from demspec.runner import rundir
 from demspec.runner.rundir import ENGINE_STAGES, StageError
 
@@ -440,9 +440,9 @@ def submit(scenario: dict, run_dir: Path, profile: Path | None = None, dry_run: 
     if not dry_run and shutil.which("sbatch") is None:
         raise SchedulerError("submit: sbatch not found (is the Slurm client installed and on PATH?)")
     existing = run_dir / "scenario.toml"
-    current = (existing.is_file() and existing.read_text() == dumps_scenario(s)
-               and (run_dir / "inputs" / "in.compaction").is_file() and (run_dir / "generate.json").is_file())
-    if existing.is_file() and existing.read_text() != dumps_scenario(s) and not force:
+    same = existing.is_file() and same_scenario(existing, s)
+    current = same and (run_dir / "inputs" / "in.compaction").is_file() and (run_dir / "generate.json").is_file()
+    if existing.is_file() and not same and not force:
         raise ScenarioError("-o", str(run_dir), "holds a run of a different scenario (or engine settings of another "
                                                 "profile); use --force to overwrite it or -o another directory")
     previous = read_jobs(run_dir)
