@@ -12,6 +12,8 @@ metrics/), then writes into out_dir:
   curves.csv                 every curve of both runs interpolated onto the common grids, and B - A
   compare_<curve>.png        A and B overlaid (top) and B - A (bottom), one figure per curve group
   compare_E.png              E of both runs and their difference
+  scenario_keys.csv          the scenario keys whose resolved values differ (key, A, B), also named in compare.md
+                             and printed; the runs are labelled by their directory names
 
 Curves: packing density D(t), side- and end-wall pressure p(t) (compaction), coordination number Z(t) (compaction
 thermo), kinetic energies (compaction and stabilisation, translational and rotational), axial stress-strain
@@ -100,12 +102,45 @@ def _fmt(v) -> str:
     return f"{v:.6g}"
 
 
+def _flat_scenario(run: Path) -> dict:
+    """RUN/scenario.toml as {"section.key": value} (top-level keys without a section)."""
+    import tomllib
+
+    path = run / "scenario.toml"
+    raw = tomllib.loads(path.read_text()) if path.is_file() else {}
+    flat = {}
+    for key, value in raw.items():
+        if isinstance(value, dict):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    return flat
+
+
+def differing_keys(run_a: Path, run_b: Path) -> list[tuple[str, object, object]]:
+    """(key, A, B) for every scenario key whose resolved value differs between the two runs (None: absent)."""
+    a, b = _flat_scenario(Path(run_a)), _flat_scenario(Path(run_b))
+    return [(k, a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+
+
+def run_labels(run_a: Path, run_b: Path) -> tuple[str, str]:
+    """The runs' directory names (with their parents when the names are equal)."""
+    a, b = Path(run_a).resolve(), Path(run_b).resolve()
+    if a.name != b.name:
+        return a.name, b.name
+    return f"{a.parent.name}/{a.name}", f"{b.parent.name}/{b.name}"
+
+
 def compare(run_a: Path, run_b: Path, out_dir: Path) -> int:
     run_a, run_b, out_dir = Path(run_a), Path(run_b), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sa, sb = _summary(run_a), _summary(run_b)
-    label_a = f"A: {run_a.name} ({sa.get('engine') or '?'})"
-    label_b = f"B: {run_b.name} ({sb.get('engine') or '?'})"
+    name_a, name_b = run_labels(run_a, run_b)
+    engines = "" if sa.get("engine") == sb.get("engine") else "engine"
+    label_a = f"A: {name_a}" + (f" ({sa.get('engine') or '?'})" if engines else "")
+    label_b = f"B: {name_b}" + (f" ({sb.get('engine') or '?'})" if engines else "")
+    keys = differing_keys(run_a, run_b)
+    pd.DataFrame(keys, columns=["key", "A", "B"]).to_csv(out_dir / "scenario_keys.csv", index=False)
 
     rows = []
     for key in SCALARS:
@@ -183,7 +218,9 @@ def compare(run_a: Path, run_b: Path, out_dir: Path) -> int:
     md = [f"# demspec compare", "", f"- A: `{run_a}` — {sa.get('engine_version') or sa.get('engine')}",
           f"- B: `{run_b}` — {sb.get('engine_version') or sb.get('engine')}",
           f"- scenarios: A `{sa.get('scenario_name')}` ({str(sa.get('scenario_sha256', ''))[:12]}), "
-          f"B `{sb.get('scenario_name')}` ({str(sb.get('scenario_sha256', ''))[:12]})", "",
+          f"B `{sb.get('scenario_name')}` ({str(sb.get('scenario_sha256', ''))[:12]})",
+          "- scenario keys that differ: " + ("; ".join(f"`{k}` A {a!r}, B {b!r}" for k, a, b in keys)
+                                             if keys else "none"), "",
           "Scalars: A, B, B - A, (B - A)/|A|. Curves (interpolated onto the common grid): the point of the largest "
           "|B - A| and the RMS of B - A, relative to max |A|.", "",
           "| quantity | kind | A | B | B - A | rel. | RMS(B - A) | RMS rel. |", "|---|---|---|---|---|---|---|---|"]
@@ -192,5 +229,7 @@ def compare(run_a: Path, run_b: Path, out_dir: Path) -> int:
                   f"{_fmt(r['relative'])} | {_fmt(r['rms_B_minus_A'])} | {_fmt(r['rms_relative'])} |")
     md += ["", "Plots: " + ", ".join(f"[{p}]({p})" for p in plots), ""]
     (out_dir / "compare.md").write_text("\n".join(md))
+    print(f"compare: A = {name_a}, B = {name_b}; scenario keys that differ: "
+          + (", ".join(f"{k} (A {a!r}, B {b!r})" for k, a, b in keys) if keys else "none"))
     print(f"compare: {len(rows)} rows, {len(plots)} plots in {out_dir}")
     return 0
