@@ -608,8 +608,9 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
     e_window : (strain_lo, strain_hi) -> fit the points in that strain range (inclusive) instead of the
         automatic rule (:func:`linear_segment`).
     min_points, p_min_Pa : a compression that never loads the specimen gives NO E: the fit needs at least
-        ``min_points`` loaded rows (:func:`loaded_rows`) and a positive slope; otherwise E_Pa is None, ``reason``
-        says why and a warning is issued.
+        ``min_points`` loaded rows (:func:`loaded_rows`) and a positive slope whose pressure rise over the window
+        exceeds p_min_Pa and 1 % of the window's largest pressure; otherwise E_Pa is None, ``reason`` says why
+        and a warning is issued.
     Returns {E_Pa, window_strain [lo, hi], r2, n_points, rule, rule_satisfied, L0_m, A0_m2, intercept_Pa,
     i0, i1, reason, table} (table: :func:`compression_table` output with boolean columns ``loaded``, ``in_fit``).
     """
@@ -658,8 +659,11 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
             return no_e(f"the fit window holds {n_loaded} loaded rows, at least {min_points} needed")
         if not fit["rule_satisfied"]:
             warnings.warn(f"{source}: no run satisfies the E window rule; best-R^2 fallback used", stacklevel=2)
-    if not fit["slope"] > 0:
-        return no_e(f"the fitted slope is {fit['slope']:.3g} Pa (not positive): the specimen does not resist "
+    rise = fit["slope"] * (fit["x_hi"] - fit["x_lo"])          # Pa, the fitted pressure rise over the window
+    p_win = float(np.nanmax(np.abs(p[idx])))
+    if not (fit["slope"] > 0 and rise > max(p_min_Pa, 0.01 * p_win)):
+        return no_e(f"the end-wall pressure does not rise over the fit window (slope {fit['slope']:.3g} Pa, rise "
+                    f"{rise:.3g} Pa of {p_win:.3g} Pa; not positive or below 1 %): the specimen does not resist "
                     f"the compression")
     table.loc[table.index[idx], "in_fit"] = True
     result.update({"E_Pa": fit["slope"], "window_strain": [fit["x_lo"], fit["x_hi"]], "r2": fit["r2"],

@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 
 from demspec.postprocess.metrics import (compression_modulus, detect_transition, frame_times, linear_segment,
-                                 stabilisation_table)
+                                         outer_layers, stabilisation_table)
 
 E = 3.7e9
 
@@ -134,3 +134,121 @@ def test_stabilisation_distortion_and_energy():
     assert st["distortion_ymin_percent"].iloc[-1] == pytest.approx(0.05)
     assert st["stage_time_s"].iloc[0] == 0 and st["stage_time_s"].iloc[-1] == pytest.approx(0.04)
     assert st["expansion_zmax_m"].iloc[-1] == pytest.approx(8e-5)
+
+
+# ------------------------------------------------------------------ a compression that never loads: no E (issue 10)
+
+def test_no_e_when_the_walls_never_reach_the_specimen():
+    th = compression_thermo()
+    th["wall_zhi_position_m"] = th["wall_zlo_position_m"] + 0.2   # the gap never closes below L0
+    th["wall_zlo_force_N"] = th["wall_zhi_force_N"] = 0.0
+    with pytest.warns(UserWarning, match="never reached"):
+        mod = compression_modulus(th)
+    assert mod["E_Pa"] is None and mod["r2"] is None and "never reached" in mod["reason"]
+
+
+@pytest.mark.parametrize("force", [0.0, 1e-12])
+def test_no_e_from_zero_or_round_off_forces(force):
+    """Walls closing on a specimen that does not resist (the LAMMPS case of E = 0.0, R^2 = 1.0): no number."""
+    th = compression_thermo()
+    th["wall_zlo_force_N"], th["wall_zhi_force_N"] = -force, force
+    with pytest.warns(UserWarning, match="no E"):
+        mod = compression_modulus(th, p_min_Pa=13e9 * 1e-6)
+    assert mod["E_Pa"] is None and "loaded rows" in mod["reason"]
+    assert not mod["table"]["loaded"].any() and not mod["table"]["in_fit"].any()
+
+
+def test_no_e_when_one_end_wall_carries_no_force():
+    th = compression_thermo()
+    th["wall_zlo_force_N"] = 0.0
+    with pytest.warns(UserWarning, match="no E"):
+        assert compression_modulus(th)["E_Pa"] is None
+
+
+def test_no_e_from_a_handful_of_loaded_rows():
+    """Loaded only in the last 4 rows (the walls barely touch it before the final strain): fewer than 6."""
+    th = compression_thermo()
+    p = th["wall_zhi_force_N"].to_numpy().copy()
+    p[:-4] = 0.0
+    th["wall_zlo_force_N"], th["wall_zhi_force_N"] = -p, p
+    with pytest.warns(UserWarning, match="only 4 loaded rows"):
+        mod = compression_modulus(th)
+    assert mod["E_Pa"] is None
+    with pytest.warns(UserWarning, match="e_window"):   # the override obeys the same rule
+        assert compression_modulus(th, e_window=(0.0, 0.005))["E_Pa"] is None
+
+
+def test_no_e_from_a_constant_force():
+    """A constant force on both walls (a slope of 0 with R^2 = 1 by the old rule) is not a modulus."""
+    th = compression_thermo()
+    th["wall_zlo_force_N"], th["wall_zhi_force_N"] = -5.0, 5.0
+    with pytest.warns(UserWarning, match="not positive"):
+        mod = compression_modulus(th)
+    assert mod["E_Pa"] is None
+
+
+# ------------------------------------------------------------------ outer layers, robust distortion, nu (issues 11, 12)
+
+def cubic_block(n=(6, 6, 12), R=0.002):
+    g = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3)
+    return (g + 0.5) * 2 * R, np.full(len(g), R)
+
+
+def frame(step, x, r):
+    """A dump frame as iter_dump yields it (ids 1..n sorted)."""
+    from demspec.runner.readers import Frame
+    n = len(x)
+    return Frame(timestep=step, natoms=n, box=np.array([[-1.0, 1.0]] * 3), source="test", index=0,
+                 columns={"id": np.arange(1, n + 1), "x": x[:, 0], "y": x[:, 1], "z": x[:, 2], "radius": r})
+
+
+def test_outer_layers_are_the_face_layers_even_with_a_particle_standing_out():
+    x, r = cubic_block()
+    x[0, 0] -= 0.003              # particle 1 (a corner, on xmin) stands 3 mm = 1.5 diameters out of the body
+    layers = outer_layers(x, r)
+    assert len(layers["xmin"]) == 6 * 12 and 0 in layers["xmin"]        # the face layer, the outlier included
+    assert set(np.round(x[layers["xmin"][1:], 0], 9)) == {0.002}
+    assert len(layers["zmax"]) == 36 and len(layers["ymin"]) == 72
+
+
+def test_robust_distortion_is_not_driven_by_one_particle():
+    """One surface particle leaves the xmax face by 1 mm: the bounding box reads 1 mm of distortion, the mean of
+    the outer layer 1 mm / 72 (the face holds 6 x 12 particles)."""
+    from demspec.postprocess.metrics import layer_table, robust_distortion_table
+    x0, r = cubic_block()
+    out = np.flatnonzero(np.isclose(x0[:, 0], x0[:, 0].max()))[17]
+    frames = []
+    for k, dx in enumerate((0.0, 0.5e-3, 1.0e-3)):
+        x = x0.copy()
+        x[out, 0] += dx
+        frames.append(frame(k * 100, x, r))
+    layers, info = layer_table(frames)
+    rob = robust_distortion_table(layers, info)
+    L = 12 * 0.002
+    assert info["body_length_x_m"] == pytest.approx(L)
+    assert rob["expansion_robust_xmax_m"].iloc[-1] == pytest.approx(1e-3 / 72, rel=1e-9)
+    assert rob["distortion_robust_percent"].iloc[-1] == pytest.approx(100 * 1e-3 / 72 / L, rel=1e-9)
+    bbox = 100 * 1e-3 / L                     # what the bounding box reads for the same frames
+    assert rob["distortion_robust_percent"].iloc[-1] < bbox / 50
+
+
+def test_poisson_ratio_of_an_affine_deformation_over_the_e_window():
+    """Frames of a block deformed affinely (lateral = nu x axial), nu = 0.27; a frame outside the E window with a
+    different ratio is left out of the fit; too few frames -> no nu, with the reason."""
+    from demspec.postprocess.metrics import lateral_strain_table, layer_table, poisson_ratio
+    x0, r = cubic_block()
+    c = x0.mean(axis=0)
+    frames, steps = [], []
+    for k, ea in enumerate((0.0, 0.001, 0.002, 0.003, 0.004)):
+        nu = 0.1 if k == 1 else 0.27     # frame 1 lies before the E window
+        x = c + (x0 - c) * np.array([1 + nu * ea, 1 + nu * ea, 1 - ea])
+        frames.append(frame(k * 1000, x, r))
+        steps.append(k * 1000)
+    lat = lateral_strain_table(layer_table(frames)[0])
+    comp = pd.DataFrame({"step": steps, "axial_strain": [0.0, 0.001, 0.002, 0.003, 0.004]})
+    res = poisson_ratio(lat, comp, (2000, 4000))
+    assert res["nu"] == pytest.approx(0.27, rel=1e-9) and res["n_frames"] == 3
+    assert res["table"]["in_fit"].tolist() == [False, False, True, True, True]
+    res = poisson_ratio(lat, comp, (3500, 4000))
+    assert res["nu"] is None and "dump_interval" in res["reason"]
+    assert poisson_ratio(lat, comp, None)["nu"] is None
