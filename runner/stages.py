@@ -46,7 +46,7 @@ import numpy as np
 import pandas as pd
 
 from demspec.runner import rundir
-from demspec.runner.engine import engine_version, run_engine
+from demspec.runner.engine import engine_version, failure_facts, run_engine
 from demspec.runner.rundir import STAGES, UPSTREAM, StageError  # noqa: F401  (StageError: part of this API)
 from demspec.runner.thermo import write_thermo_csv
 from demspec.runner.engine import resolve_ranks
@@ -249,7 +249,8 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
     steps, n_particles, dt, columns = (prep.meta[k] for k in ("steps", "n_particles", "dt", "thermo_columns"))
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
             f"{resolve_ranks(engine['ranks'])} rank(s) in {partial}")
-    result = run_engine(engine, rundir.deck_name(stage), partial, stage, steps, progress=ctx.progress)
+    result = run_engine(engine, rundir.deck_name(stage), partial, stage, steps, progress=ctx.progress,
+                        facts=failure_facts(ctx.scenario, stage, dt))
     thermo = write_thermo_csv(result.stdout, columns, partial / "thermo.csv")
     if thermo.empty:
         raise StageError(f"{stage}: no thermo rows in {result.stdout}")
