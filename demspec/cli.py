@@ -350,11 +350,20 @@ def cmd_run(args) -> int:
     if args.no_post:
         log(f"post-processing skipped (--no-post): demspec post {run_dir}")
         return 0
-    _post_and_print(run_dir, None, args.json)
+    problem = _post_problem(_post_and_print(run_dir, None, args.json))
+    if problem:   # the stages ran; say clearly what post could not give
+        print(f"demspec: warning: {problem}", file=sys.stderr)
     return 0
 
 
-def _post_and_print(run_dir: Path, e_window, as_json: bool) -> None:
+def _post_problem(summary: dict) -> str | None:
+    """One line naming the damaged files (summary["errors"]) and the missing headline results with why, or None."""
+    parts = list(summary.get("errors") or [])
+    parts += [f"no {key}: {why}" for key, why in (summary.get("missing_headlines") or {}).items()]
+    return "; ".join(parts) or None
+
+
+def _post_and_print(run_dir: Path, e_window, as_json: bool) -> dict:
     """Post-process run_dir and print its headline numbers (the closing block, or JSON)."""
     import tomllib
 
@@ -365,13 +374,15 @@ def _post_and_print(run_dir: Path, e_window, as_json: bool) -> None:
     scenario = tomllib.loads((run_dir / "scenario.toml").read_text())
     numbers = headline_numbers(summary, scenario, run_dir)
     print(json.dumps(numbers, indent=2) if as_json else format_headline(numbers))
+    return summary
 
 
 def cmd_post(args) -> int:
     if not (args.run_dir / "scenario.toml").is_file():
         raise ScenarioError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
-    _post_and_print(args.run_dir, tuple(args.e_window) if args.e_window else None, args.json)
-    return 0
+    problem = _post_problem(_post_and_print(args.run_dir, tuple(args.e_window) if args.e_window else None,
+                                            args.json))
+    return _fail(problem, EXIT_FAILURE) if problem else 0
 
 
 def _tree_size(path: Path) -> int:
