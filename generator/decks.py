@@ -68,6 +68,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "friction": _pair_table(n_types, material["friction"], material["friction_wall"]),
         "gravity": {"magnitude": g_mag, "direction": (g / g_mag).tolist()} if g_mag > 0 else None,
         "skin": 0.25 * r_min,
+        "contact_skin": physics.contact_skin(r_max),   # the engine's contact count: physics.TOUCH_TOLERANCE
         "comm_cutoff": 2.0 * r_max + 0.25 * r_min,
         "atom_style": "granular",
         "bond_style": "",

@@ -14,7 +14,7 @@ Rules (also in postprocess/README.md):
   p_thr = max(threshold_Pa, threshold_fraction * max p) (defaults 0 Pa and 1 % of the largest side-wall
   pressure of the stage). D_1 = D(T_1), Z_min = Z(T_1), Z_max = Z at the last row.
 * Coordination number: engine Z = 2 n_contacts / N (thermo) and mean c_contacts (dump); geometric Z =
-  2 n_pairs / N with n_pairs the pairs with |x_ij| <= (R_i + R_j)(1 + rel_tol) (cKDTree), rel_tol = 1e-9
+  2 n_pairs / N with n_pairs the pairs with |x_ij| <= (R_i + R_j)(1 + rel_tol) (cKDTree), rel_tol = TOUCH_TOLERANCE
   to absorb round-off for exactly touching spheres.
 * Shape distortion (stabilisation): for each face of the body's bounding box (xmin_m .. zmax_m), the
   deviation from the compacted box (final compaction wall positions) in % of the box length along that
@@ -40,6 +40,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
+from demspec.generator.physics import TOUCH_TOLERANCE   # the one definition of touching
 from demspec.runner.rundir import END_WALLS, SIDE_WALLS, iter_dump, require_columns
 
 ALL_WALLS = SIDE_WALLS + END_WALLS
@@ -60,7 +61,7 @@ def packing_density_box(radii, box_lengths) -> float:
     return solid_volume(radii) / float(np.prod(box_lengths))
 
 
-def geometric_contacts(positions, radii, rel_tol: float = 1e-9, periodic_box=None):
+def geometric_contacts(positions, radii, rel_tol: float = TOUCH_TOLERANCE, periodic_box=None):
     """Pairs in contact by geometry: |x_ij| <= (R_i + R_j)(1 + rel_tol), i.e. overlap >= 0.
 
     Returns (pairs (m, 2) int array with i < j, per-particle contact counts (n,)). ``periodic_box`` (3,)
@@ -85,7 +86,7 @@ def geometric_contacts(positions, radii, rel_tol: float = 1e-9, periodic_box=Non
     return pairs.astype(np.int64), counts
 
 
-def coordination_geometric(positions, radii, rel_tol: float = 1e-9) -> float:
+def coordination_geometric(positions, radii, rel_tol: float = TOUCH_TOLERANCE) -> float:
     """Mean coordination number 2 n_pairs / N from geometry (see :func:`geometric_contacts`)."""
     pairs, _ = geometric_contacts(positions, radii, rel_tol)
     n = len(np.asarray(radii))
@@ -365,7 +366,7 @@ def frame_times(steps, thermo: pd.DataFrame) -> np.ndarray:
 
 
 def frames_table(dump_path: str | Path, thermo: pd.DataFrame | None, radii_by_id: pd.Series | None = None,
-                 comp: pd.DataFrame | None = None, rel_tol: float = 1e-9) -> pd.DataFrame:
+                 comp: pd.DataFrame | None = None, rel_tol: float = TOUCH_TOLERANCE) -> pd.DataFrame:
     """Per dump frame: step, time_s, n_atoms, coordination_number_dump (mean c_contacts),
     coordination_number_geometric, packing_density (interpolated from ``comp`` at the frame time).
 
