@@ -1,4 +1,4 @@
-"""``post(run_dir)``: read a run directory, write metrics/*.csv, plots/*.png, vtk/*.vtk, summary.json,
+"""``post(run_dir)``: read a run directory, write metrics/*.csv, plots/*.png, vtk/ (ParaView), summary.json,
 report.md and report.html. Works on whatever stages exist."""
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from . import fits, metrics, plots
 from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
 from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
                                    read_packing, read_thermo, stage_folder)
-from .vtk import write_vtk_points
+from .vtk import stage_wall_meshes, write_stage_series, write_vtk_points
 #: what a damaged run directory raises while it is read: DumpFormatError, ThermoError (ValueError subclasses),
 #: MissingColumnsError (a KeyError), pandas' parser errors (ValueError), UnicodeDecodeError (ValueError),
 #: unreadable files (OSError), non-numeric columns (TypeError). Caught per section: the section is skipped, the
@@ -102,7 +102,7 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     run_dir : the run directory (layout of docs/ARCHITECTURE.md).
     e_window : (strain_lo, strain_hi) to fit E on that axial-strain range instead of the automatic rule
         (``demspec post RUN_DIR --e-window 0.001 0.003``).
-    vtk, report : write RUN_DIR/vtk/*.vtk and report.md/.html.
+    vtk, report : write RUN_DIR/vtk/ (<stage>.pvd time series, <stage>_last.vtk) and report.md/.html.
     transition_fraction, transition_rows : gas->solid rule, see :func:`postprocess.metrics.detect_transition`.
     contact_rel_tol : tolerance of the geometric contact test |x_ij| <= (R_i + R_j)(1 + tol).
     e_r2_min, e_slope_tol : E window rule, see :func:`postprocess.metrics.linear_segment`.
@@ -261,6 +261,12 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
                 if fr is not None:
                     art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
                                                        f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))
+            # ParaView time series: vtk/<stage>.pvd over every frame (the frames themselves in vtk/<stage>/)
+            with errors.guard(f"{st} VTK time series skipped"):
+                th = read_thermo(d / "thermo.csv") if (d / "thermo.csv").exists() else None
+                series = write_stage_series(_stage_frames(d, required=("id", "x", "y", "z")), th,
+                                            stage_wall_meshes(run_dir, d, th), vdir, st)
+                art["vtk"] += series[:1]
 
     # ---------------------------------------------------------------- plots
     P = art["plots"]

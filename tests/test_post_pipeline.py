@@ -38,8 +38,9 @@ def test_post_writes_everything(full_run):
     for f in ("fig4_compaction", "fig5_coordination", "fig6_pressure_density", "fig7_kinetic_energy",
               "fig8_distortion", "fig9_trajectories", "fig10_compression", "fig11_poisson"):
         assert (run / "plots" / f"{f}.png").read_bytes()[:4] == b"\x89PNG"
-    assert sorted(p.name for p in (run / "vtk").iterdir()) == ["compaction_last.vtk", "compression_last.vtk",
-                                                                "stabilisation_last.vtk"]
+    stages = ("compaction", "compression", "stabilisation")
+    assert sorted(p.name for p in (run / "vtk").iterdir()) == sorted(
+        [f"{st}{ext}" for st in stages for ext in ("", ".pvd", "_last.vtk")])   # <stage>/ holds the series' frames
     vtk = (run / "vtk" / "compaction_last.vtk").read_text().splitlines()
     assert vtk[0].startswith("# vtk DataFile") and vtk[3] == "DATASET POLYDATA"
     assert "POINTS 128 double" in vtk and any(l.startswith("SCALARS radius") for l in vtk)
