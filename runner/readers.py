@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -371,6 +372,11 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
                     at = first_data_line + block.count(b"\n", 0, bad)
                     raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: fewer than {natoms} atom "
                                           f"lines (found 'ITEM:' at line {at})") from None
+                at = re.search(r"at row (\d+), column (\d+)", str(exc))   # numpy: row from 0, column from 1
+                if at:
+                    raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: line "
+                                          f"{first_data_line + int(at.group(1))}, column {at.group(2)}: "
+                                          f"{str(exc)[:at.start()].strip()}") from None
                 raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: atom lines {first_data_line}-"
                                       f"{first_data_line + natoms - 1}: {exc}") from None
             del block
