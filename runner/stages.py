@@ -155,10 +155,14 @@ def fragmentation_parameters(scenario: dict) -> dict:
 
 
 def fragmentation_code() -> str:
-    """Code version of the fragmentation: the source of the modules and functions that compute it."""
+    """Code version of the fragmentation: the source of the modules and functions that compute it (the bond and
+    data-file modules whole; of physics the stiffness of Eq. (9) and the size classes it uses)."""
     from demspec.generator import bonds, datafile, physics
 
-    return rundir.code_digest(bonds, datafile, physics, fragmentation_parameters, run_fragmentation, final_state)
+    return rundir.code_digest(bonds, datafile, physics.normal_stiffness, physics.reduced_radius,
+                              physics.shear_modulus, physics.SizeClasses, physics.size_class_count,
+                              physics.size_classes, physics.classes_for_radii, fragmentation_parameters,
+                              run_fragmentation, final_state)
 
 
 def prepare_fragmentation(ctx: RunContext, workdir: Path) -> Prepared:
