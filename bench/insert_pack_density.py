@@ -11,7 +11,7 @@ generator.packing.jiang_packing on the same law and box and prints both densitie
 
     .venv/bin/python bench/insert_pack_density.py [--maxattempt 200] [--bins 20] [--target 0.52]
         [--insert-targets 0.40,0.45]
-Needs the `liggghts` binary (Debian package liggghts). Seeds are primes > 10000 (engine-facts.md).
+Needs the `liggghts` binary (Debian package liggghts). Seeds are primes > 10000 (docs/engines.md).
 """
 from __future__ import annotations
 

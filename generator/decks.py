@@ -153,7 +153,7 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
         "n_bonds": n_bonds,
         "viscous": bond_damping(scenario, classes),
         "remove_rigid_motion": scenario["fragmentation"]["remove_rigid_motion"] == "yes",
-        # bonds must survive on several MPI ranks: ghosts out to the longest bond (engine-facts.md)
+        # bonds must survive on several MPI ranks: ghosts out to the longest bond (docs/engines.md)
         "comm_cutoff": max(ctx["comm_cutoff"], longest_bond * 1.05 + ctx["skin"]),
     })
     return ctx

@@ -94,7 +94,7 @@ def critical_time_step(density: float, youngs_modulus: float, poisson_ratio: flo
     m the mass of the smallest particle [kg], k_n Eq. (9) for two smallest particles (R_ij = R_min / 2) [N/m], and
     n = pair_springs the number of springs acting in parallel on one pair: 1 (contacts only, or bonds only:
     harmonic K = k_n/2 gives the force constant k_n), 2 when a bonded stage keeps the contacts on top of the bonds
-    (fragmentation.contacts = "keep"). Measured on decks/tiny.toml (engine-facts.md): dt = 3.5e-6 s, below the
+    (fragmentation.contacts = "keep"). Measured on decks/tiny.toml (docs/engines.md): dt = 3.5e-6 s, below the
     one-contact 3.93e-6 s, loses atoms; 2.5e-6 s, below sqrt(m/k_n) = 2.78e-6 s, runs. Eq. (14) with beta = 20
     sits 2 beta / pi = 12.7 times below it (for n = 1).
     """

@@ -42,7 +42,7 @@ from demspec.runner.rundir import ENGINE_STAGES, StageError
 JOB_STAGES = rundir.STAGES + ("post",)
 PYTHON_STAGES = rundir.PYTHON_STAGES + ("post",)
 DESCRIPTIONS = dict(rundir.DESCRIPTIONS, post="metrics, fits, plots, summary.json and report (demspec post)")
-DEFAULT_RATE_PER_TASK = 4.0e6   # particle-steps/s of one LIGGGHTS rank (measured 4.8e6, dense, 1 rank: engine-facts)
+DEFAULT_RATE_PER_TASK = 4.0e6   # particle-steps/s of one LIGGGHTS rank (measured 4.8e6, dense, 1 rank: docs/engines.md)
 ACTIVE_STATES = ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUEUED", "REQUEUE_HOLD",
                  "REQUEUE_FED", "RESIZING", "SIGNALING", "STAGE_OUT", "STOPPED")
 FAILED_STATES = ("FAILED", "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY", "BOOT_FAIL", "DEADLINE", "PREEMPTED")

@@ -16,7 +16,7 @@ def parse_thermo(text: str, columns: list[str]) -> pd.DataFrame:
     """Rows of every thermo block (from a 'Step ...' header to 'Loop time'); duplicated steps keep the first row.
 
     A later `run` in the same deck repeats the last step of the previous one, and LIGGGHTS reports mesh forces
-    twice on that repeated row (engine-facts.md), so the first occurrence is the right one.
+    twice on that repeated row (docs/engines.md), so the first occurrence is the right one.
     """
     names = ["step"] + list(columns)
     rows = []

@@ -18,7 +18,7 @@ POLY = tomllib.loads((ROOT / "decks" / "poly.toml").read_text())
 MONO = tomllib.loads((ROOT / "decks" / "mono.toml").read_text())
 POLY_BOX = (POLY["box"]["x"], POLY["box"]["y"], POLY["box"]["z"])
 MONO_BOX = (MONO["box"]["x"], MONO["box"]["y"], MONO["box"]["z"])
-INSERT_PACK_DENSITY = 0.406  # best LIGGGHTS fix insert/pack reached for the poly law (engine-facts.md)
+INSERT_PACK_DENSITY = 0.406  # best LIGGGHTS fix insert/pack reached for the poly law (docs/engines.md)
 
 
 def sphere_volume(r):
