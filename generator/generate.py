@@ -76,8 +76,7 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
         "speed": scenario.get("speed_resolution", {"preset": scenario["speed"]["preset"]}),
         "dt_eq14_s": physics.time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], float(radii.min()),
                                        scenario["timestep"]["beta"]),
-        "dt_critical_s": physics.critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"],
-                                                    float(radii.min())),
+        "dt_critical_s": physics.scenario_critical_time_step(scenario, float(radii.min())),
         "stage_time_s": stages,
         "stage_steps": {k: physics.steps(v, dt) for k, v in stages.items()},
     }

@@ -317,12 +317,12 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
     if p["kind"] == "lattice":
         cells = p["cells"]
         n_cells = cells[0] * cells[1] * cells[2]
-        if n_cells > physics.MAX_LATTICE_CELLS:
-            raise ScenarioError("packing.cells", cells, f"{n_cells} cells, more than the limit "
-                                f"{physics.MAX_LATTICE_CELLS} (memory; generator/physics.py)")
         if p["n_particles"] > physics.MAX_PARTICLES:
             raise ScenarioError("packing.n_particles", p["n_particles"],
                                 f"more than the limit {physics.MAX_PARTICLES} particles (memory; generator/physics.py)")
+        if n_cells > physics.MAX_LATTICE_CELLS:
+            raise ScenarioError("packing.cells", cells, f"{n_cells} cells, more than the limit "
+                                f"{physics.MAX_LATTICE_CELLS} (memory; generator/physics.py)")
         if p["n_particles"] < 1:
             raise ScenarioError("packing.n_particles", p["n_particles"], "a lattice packing needs n_particles >= 1")
         if p["n_particles"] > n_cells:
@@ -505,7 +505,7 @@ def read_toml(path: str | Path, what: str) -> dict:
     if b"\0" in data:
         raise ScenarioError(what, str(path), "is a binary file (it holds NUL bytes), not TOML text")
     try:
-        text = data.decode("utf-8")
+        text = data.decode("utf-8-sig")   # a byte-order mark (as some Windows editors write) is dropped
     except UnicodeDecodeError as exc:
         line = data[:exc.start].count(b"\n") + 1
         raise ScenarioError(what, str(path), f"is not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "

@@ -129,10 +129,31 @@ def missing_programs(engine: dict) -> list[tuple[str, str]]:
     return missing
 
 
-def last_words(lines, count: int = 3, width: int = 160) -> str:
-    """The last `count` non-empty lines of an output, one line joined by ' | ' (each cut to `width` characters)."""
-    tail = [line.strip() for line in lines if line.strip()][-count:]
-    return " | ".join(line if len(line) <= width else line[:width] + "..." for line in tail)
+def _is_rule(line: str) -> bool:
+    text = line.strip()
+    return len(text) >= 10 and set(text) <= set("-=*#")
+
+
+def last_words(lines, count: int = 3, width: int = 300) -> str:
+    """What a program said last, as one line (cut to `width` characters). Launchers (OpenMPI, MPICH, srun) end
+    with a block between rule lines ('-----'): its first paragraph is their message (e.g. mpirun's "There are not
+    enough slots available ..."). Otherwise the last `count` non-empty lines joined by ' | '."""
+    tail = [line.rstrip() for line in lines]
+    while tail and (not tail[-1].strip() or _is_rule(tail[-1])):
+        tail.pop()
+    rules = [i for i, line in enumerate(tail) if _is_rule(line)]
+    if rules:
+        paragraph = []
+        for line in tail[rules[-1] + 1:]:
+            if not line.strip():
+                if paragraph:
+                    break
+                continue
+            paragraph.append(line.strip())
+        text = " ".join(paragraph)
+    else:
+        text = " | ".join([line.strip() for line in tail if line.strip()][-count:])
+    return text if len(text) <= width else text[:width] + "..."
 
 
 def exit_description(returncode: int) -> str:
@@ -208,7 +229,7 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
                                            "[{elapsed}<{remaining}, {rate_fmt}]")
     error_line = None
     last_step = 0
-    tail: collections.deque[str] = collections.deque(maxlen=20)
+    tail: collections.deque[str] = collections.deque(maxlen=60)
     with open(stdout_path, "w", encoding="utf-8") as out:
         # errors="replace": an aborting engine can print stray non-UTF-8 bytes (seen with LIGGGHTS ERROR output)
         proc = subprocess.Popen(command, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -217,8 +238,7 @@ def run_engine(engine: dict, deck: str, workdir: Path, stage: str, total_steps: 
         try:
             for line in proc.stdout:
                 out.write(line)
-                if line.strip():
-                    tail.append(line)
+                tail.append(line)
                 if error_line is None:
                     error_line = find_error([line])
                 m = STEP_LINE.match(line)
