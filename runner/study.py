@@ -395,7 +395,7 @@ def _post_task(run_dir: str, report: bool) -> tuple[str, str]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")      # post lists its warnings in summary.json["warnings"]
-            postprocess.post(Path(run_dir), vtk=report, report=report)
+            postprocess.post(Path(run_dir), vtk=False, report=report)    # VTK: `demspec post <variant>`
         return "ok", ""
     except Exception as exc:    # noqa: BLE001 -- one line per variant, the sweep goes on
         return "failed", f"post: {type(exc).__name__}: {exc}"
