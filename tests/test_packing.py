@@ -252,3 +252,66 @@ def test_min_gap_and_density():
     assert packing_density(p, r, (1.0, 1.0, 1.0)) == pytest.approx(sphere_volume(r).sum())
     with pytest.raises(PackingError, match="packing.kind"):
         build_packing({"kind": "hexagonal"}, (1, 1, 1), 1)
+
+
+# ---- touching is one definition (issue 9, class 4) -----------------------------------------------------------------
+
+def _fcc_block(n: int, radius: float):
+    """Centres of an n x n x n FCC block of touching spheres (lattice constant 2 sqrt(2) R, numpy-built) and the
+    box that holds it with every outer sphere touching a wall."""
+    import itertools
+
+    a = 2 * math.sqrt(2) * radius
+    basis = np.array([(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)])
+    cells = np.array(list(itertools.product(range(n), repeat=3)), float)
+    pos = (cells[:, None, :] + basis[None]).reshape(-1, 3) * a + radius
+    return pos, pos.max(axis=0) + radius, a
+
+
+def test_touching_tolerance_accepts_round_off_and_refuses_overlap(tmp_path):
+    from demspec.generator.physics import TOUCH_TOLERANCE, touching
+
+    pos, box, _ = _fcc_block(3, 0.001)
+    tree = cKDTree(pos)
+    pairs = tree.query_pairs(0.0021, output_type="ndarray")
+    d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+    assert np.any(d < 0.002) and np.all(np.abs(d / 0.002 - 1) < 1e-14)   # round-off on both sides of contact
+    assert touching(d, 0.001, 0.001).all()
+    write_packing_csv(Packing(pos, np.full(len(pos), 0.001)), tmp_path / "fcc.csv")
+    assert file_packing(tmp_path / "fcc.csv", box).info["n_particles"] == 108
+    # an overlap of 10 tolerances is refused, and so is a sphere reaching 10 tolerances through a wall
+    squeezed = pos.copy()
+    squeezed[1] += (pos[0] - pos[1]) * 10 * TOUCH_TOLERANCE
+    write_packing_csv(Packing(squeezed + 1e-4, np.full(len(pos), 0.001)), tmp_path / "over.csv")
+    with pytest.raises(PackingError, match="overlap by"):
+        file_packing(tmp_path / "over.csv", box + 2e-4)
+    with pytest.raises(PackingError, match="outside the box"):
+        file_packing(tmp_path / "fcc.csv", box * (1 - 10 * TOUCH_TOLERANCE))
+
+
+def test_touching_fcc_block_has_interior_z12_in_the_engine(tmp_path, liggghts):
+    """The engine's own count (LIGGGHTS compute contact/atom with the shared skin) sees every touching pair of a
+    numpy-built FCC block: interior Z = 12 at step 0, and every particle's count equals the geometric count of
+    postprocess (the same tolerance). Without the skin the interior read 0-9 (2026-12-14)."""
+    from conftest import DECKS, demspec
+    from demspec.postprocess.metrics import geometric_contacts
+    from demspec.runner.readers import iter_dump
+
+    radius = 0.001
+    pos, box, a = _fcc_block(4, radius)
+    write_packing_csv(Packing(pos, np.full(len(pos), radius)), tmp_path / "fcc.csv")
+    side = float(box.max()) * (1 + 1e-9)
+    run = tmp_path / "run"
+    demspec("run", DECKS / "tiny.toml", "-o", run, "--stages", "compaction", "--no-progress", "--no-post",
+            "--set", "packing.kind='file'", "--set", f"packing.path='{tmp_path / 'fcc.csv'}'",
+            *[arg for axis in "xyz" for arg in ("--set", f"box.{axis}={side!r}")],
+            "--set", "compaction.wall_velocity=[0.001,0.001,0.001]", "--set", "compaction.time=1e-6",
+            "--set", "output.dump_interval=1", check=True)
+    frame = next(iter(iter_dump(run / "compaction" / "particles.dump")))
+    assert frame.timestep == 0
+    x, r, engine = frame.positions(), frame["radius"], frame["c_contacts"].astype(int)
+    interior = np.all((x > radius + 0.99 * a) & (x < side - radius - 0.99 * a), axis=1)
+    assert interior.sum() == 32
+    assert np.all(engine[interior] == 12), np.unique(engine[interior], return_counts=True)
+    _, geometric = geometric_contacts(x, r)
+    assert np.array_equal(engine, geometric)

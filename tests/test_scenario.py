@@ -94,3 +94,62 @@ def test_existing_run_of_other_scenario_is_not_overwritten(tmp_path):
     assert (run_dir / "scenario.toml").read_text() == before
     demspec("generate", DECKS / "tiny.toml", "-o", run_dir, "--set", "material.friction=0.5", "--force", check=True)
     assert "friction = 0.5" in (run_dir / "scenario.toml").read_text()
+
+
+# ---- what demspec writes, it reads back (issue 9, class 11): property-based round trip ---------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+# any Unicode text TOML can hold: every character except lone surrogates (UTF-8 cannot encode them)
+TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=40)
+FINITE = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def scenarios(draw):
+    """decks/tiny.toml with drawn strings (description, readings with any keys), numbers and a seed."""
+    raw = tomllib.loads((DECKS / "tiny.toml").read_text())
+    raw["description"] = draw(TEXT)
+    raw["reading"] = draw(st.dictionaries(st.text(alphabet=st.characters(blacklist_categories=("Cs",)),
+                                                  min_size=1, max_size=12), TEXT, max_size=5))
+    raw["seed"] = draw(st.sampled_from([10007, 10009, 10037, 99991, 15485863, 2147483647]))
+    m = raw["material"]
+    m["density"] = draw(st.floats(100.0, 2e4))
+    m["youngs_modulus"] = draw(st.floats(1e6, 1e12))
+    m["poisson_ratio"] = draw(st.floats(-0.99, 0.49))
+    m["friction"] = draw(st.floats(0.0, 2.0))
+    raw["gravity"]["acceleration"] = draw(st.lists(FINITE, min_size=3, max_size=3))
+    raw["output"]["thermo_interval"] = draw(st.integers(1, 10**6))
+    raw["engine"]["executable"] = draw(st.sampled_from(["liggghts", "/opt/LIGGGHTS 3.8/bin/lmp_auto",
+                                                        "'my engine' -sf omp", 'env "A=b c" liggghts']))
+    return raw
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios())
+def test_load_dump_load_round_trip(raw):
+    """validate -> dumps_scenario (tomli-w) -> tomllib -> validate gives the same scenario and the same text,
+    for strings with every kind of character (line breaks, quotes, backslashes, controls, non-BMP) and any
+    finite float (-0.0, subnormals, 1e308)."""
+    s = validate(raw)
+    text = dumps_scenario(s)
+    again = validate(tomllib.loads(text))
+    assert again == s
+    assert dumps_scenario(again) == text
+    assert again["description"] == raw["description"] and again["reading"] == raw["reading"]
+    for got, want in zip(again["gravity"]["acceleration"], raw["gravity"]["acceleration"]):
+        assert str(got) == str(float(want))     # bit for bit, the sign of -0.0 included
+
+
+def test_same_scenario_compares_parsed_toml(tmp_path):
+    """A recorded scenario.toml in another writer's formatting (inline arrays, comments) is the same scenario."""
+    from demspec.generator.scenario import same_scenario
+
+    s = load_scenario(DECKS / "tiny.toml")
+    path = tmp_path / "scenario.toml"
+    path.write_text("# written by hand\n" + dumps_scenario(s).replace("[\n    5,\n    5,\n    10,\n]", "[5, 5, 10]"))
+    assert "[5, 5, 10]" in path.read_text() and same_scenario(path, s)
+    assert not same_scenario(path, load_scenario(DECKS / "tiny.toml", ["material.friction=0.5"]))
+    path.write_bytes(b"\xff\xfe binary")
+    assert not same_scenario(path, s)
