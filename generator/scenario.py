@@ -40,7 +40,7 @@ def _positive(v): return v > 0
 def _non_negative(v): return v >= 0
 
 
-# LIGGGHTS reads its random seeds as a C int and wants primes > 10000 (ERROR otherwise; engine-facts.md); numpy
+# LIGGGHTS reads its random seeds as a C int and wants primes > 10000 (ERROR otherwise; docs/engines.md); numpy
 # takes any such seed, so one rule serves both.
 SEED_MAX = 2**31 - 1
 
