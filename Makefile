@@ -22,8 +22,10 @@ install-python:
 test:
 	$(VENV)/bin/pytest -q
 
+TINY_DIR ?= runs/tiny
+
 specimen-tiny:
-	$(DEMSPEC) run decks/tiny.toml --force
+	$(DEMSPEC) run decks/tiny.toml -o $(TINY_DIR) --force
 
 specimen-mono:
 	$(DEMSPEC) info decks/mono.toml --rate

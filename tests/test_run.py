@@ -93,7 +93,7 @@ def test_rerun_skips_completed_stages(full_run):
     run_dir, _ = full_run
     before = {s: (run_dir / s / "stage.json").read_text() for s in STAGES}
     proc = demspec("run", DECKS / "tiny.toml", "-o", run_dir, "--no-progress", "--no-post", check=True)
-    assert proc.stdout.count("skipped") == 4, proc.stdout
+    assert proc.stdout.count("with the same inputs, skipped") == 4, proc.stdout
     assert {s: (run_dir / s / "stage.json").read_text() for s in STAGES} == before
 
 
@@ -138,7 +138,7 @@ def test_kill_9_of_the_engine_loses_no_completed_stage(tmp_path, liggghts):
     kept = (run_dir / "compaction" / "stage.json").read_text()
     proc = demspec("run", DECKS / "tiny.toml", "-o", run_dir, "--no-progress", "--no-post", *slow, check=True,
                    timeout=900)
-    assert proc.stdout.count("skipped") == 2
+    assert proc.stdout.count("with the same inputs, skipped") == 2
     assert (run_dir / "compaction" / "stage.json").read_text() == kept
     assert (run_dir / "compression" / "stage.json").exists()
 
@@ -159,8 +159,10 @@ def test_engine_error_is_reported_with_its_line_and_log(tmp_path, liggghts):
 def test_missing_executable_is_reported(tmp_path):
     proc = demspec("run", DECKS / "tiny.toml", "-o", tmp_path / "x", "--set", "engine.executable='no-such-liggghts'",
                    "--no-progress", "--no-post")
-    assert proc.returncode == 1
-    assert "executable not found: 'no-such-liggghts'" in proc.stderr
+    # refused as bad input before anything is written (issue 9, class 6)
+    assert proc.returncode == 2
+    assert "engine.executable = 'no-such-liggghts'" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
 
 
 def test_two_mpi_ranks_agree_with_one(full_run, tmp_path):
@@ -191,15 +193,18 @@ def test_contacts_kept_after_bonding(tmp_path, liggghts):
     assert thermo["n_contacts"].iloc[0] > 0           # the compacted contacts are still there
 
 
-def test_make_specimen_tiny_under_a_minute(liggghts):
-    """`make specimen-tiny` (README quick start): the whole tiny specimen with postprocessing, < 60 s."""
-    start = time.monotonic()
-    proc = subprocess.run(["make", "specimen-tiny", "VENV=" + str(DEMSPEC.parent.parent)], cwd=DECKS.parent,
-                          capture_output=True, text=True, timeout=300)
+def test_make_specimen_tiny_under_a_minute(liggghts, tmp_path):
+    """`make specimen-tiny` (README quick start): the whole tiny specimen with postprocessing, < 60 s. Its run
+    directory goes to tmp_path (TINY_DIR): a test never writes runs/tiny, a user's run, inside the repository."""
+    run_dir = tmp_path / "tiny"
+    start, started_at = time.monotonic(), time.time()
+    proc = subprocess.run(["make", "specimen-tiny", "VENV=" + str(DEMSPEC.parent.parent), f"TINY_DIR={run_dir}"],
+                          cwd=DECKS.parent, capture_output=True, text=True, timeout=300)
     elapsed = time.monotonic() - start
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert elapsed < 60, elapsed
-    run_dir = DECKS.parent / "runs" / "tiny"
+    assert not (DECKS.parent / "runs" / "tiny" / "scenario.toml").exists() or \
+        (DECKS.parent / "runs" / "tiny" / "scenario.toml").stat().st_mtime < started_at
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["n_particles"] == 200 and summary["E_macro_Pa"] > 0
     for name in ("report.md", "report.html", "plots/fig4_compaction.png", "plots/fig10_compression.png"):
