@@ -238,6 +238,9 @@ def _hold_run_lock(args, run_dir: Path) -> None:
         atexit.register(lock.release)
     else:
         stack.enter_context(lock)
+    from demspec.runner.hpc import refuse_foreign_chain
+
+    refuse_foreign_chain(run_dir)             # nor beside a submitted chain (unless this is one of its jobs)
 
 
 def check_output_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None:
@@ -483,7 +486,7 @@ def cmd_submit(args) -> int:
     run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
     check_output_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's
     return hpc.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
-                      overrides=args.overrides, force=args.force)
+                      overrides=args.overrides, force=args.force, wait_lock=args.wait_lock)
 
 
 def cmd_status(args) -> int:

@@ -426,10 +426,43 @@ def _physics(scenario: dict, run_dir: Path, generated: bool) -> dict:
     return derived_physics(scenario, packing.radii, packing.positions)
 
 
+def foreign_chain(run_dir: Path) -> list[dict]:
+    """The jobs of RUN_DIR's submitted chain that are pending or running, unless this process is one of them
+    (SLURM_JOB_ID): a local `demspec run` beside them would be a second writer between two of their jobs."""
+    import os
+
+    record = read_jobs(run_dir)
+    if not record:
+        return []
+    mine = os.environ.get("SLURM_JOB_ID")
+    ids = {j["job_id"] for j in record.get("jobs", [])}
+    if mine and mine in ids:
+        return []
+    return _active_jobs(record)
+
+
+def refuse_foreign_chain(run_dir: Path) -> None:
+    active = foreign_chain(run_dir)
+    if active:
+        raise rundir.LockError(f"run directory {run_dir} belongs to a Slurm chain still in the queue (jobs "
+                               + ", ".join(f"{j['job_id']} {j['stage']}" for j in active)
+                               + f"); wait for it or `demspec cancel {run_dir}` first")
+
+
 def submit(scenario: dict, run_dir: Path, profile: Path | None = None, dry_run: bool = False,
-           scenario_path: Path | None = None, overrides: list[str] = (), force: bool = False) -> int:
+           scenario_path: Path | None = None, overrides: list[str] = (), force: bool = False,
+           wait_lock: bool = False) -> int:
     """Generate the run directory (unless it already holds this scenario), write the job scripts of the stages not
-    yet done and submit them as an afterok chain (dry run: print scripts and sbatch commands, write nothing)."""
+    yet done and submit them as an afterok chain (dry run: print scripts and sbatch commands, write nothing).
+    Holds the run directory's lock while it writes (runner.rundir.run_lock)."""
+    if dry_run:
+        return _submit(scenario, run_dir, profile, dry_run, scenario_path, overrides, force)
+    with rundir.run_lock(Path(run_dir).resolve(), wait=wait_lock):
+        return _submit(scenario, run_dir, profile, dry_run, scenario_path, overrides, force)
+
+
+def _submit(scenario: dict, run_dir: Path, profile: Path | None, dry_run: bool, scenario_path: Path | None,
+            overrides: list[str], force: bool) -> int:
     from demspec.generator.generate import generate
 
     prof = load_profile(profile)

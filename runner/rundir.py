@@ -458,15 +458,20 @@ class Lock:
         if self.key in _HELD:
             _HELD[self.key][1] += 1
             return self
-        if not self.path.parent.exists():
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._created_parent = True
+        try:
+            if not self.path.parent.exists():
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._created_parent = True
+        except OSError as exc:
+            raise LockError(f"{self.what}: cannot create {self.path.parent} for its lock: {exc.strerror}") from None
         waiting = False
         while True:
             record = holder_record()
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
+            except OSError as exc:
+                if not isinstance(exc, FileExistsError):
+                    raise LockError(f"{self.what}: cannot write its lock {self.path}: {exc.strerror}") from None
                 holder = read_json(self.path)
                 reason = stale_reason(holder, self.path)
                 if reason:

@@ -216,3 +216,31 @@ def test_lock_refusal_names_a_slurm_holder_and_release_keeps_a_foreign_lock(tmp_
     with pytest.raises(rundir.LockError, match=r"in use by Slurm job 4242 \(pid \d+ on "):
         rundir.Lock(lock, "run directory X").acquire()
     assert json.loads(lock.read_text()) == record
+
+
+def _hold_lock(path: str, out: str) -> None:
+    """One of several processes: take the lock (waiting), note when it held it."""
+    with rundir.Lock(Path(path), "shared", wait=True, poll_s=0.01, log=lambda _: None):
+        start = time.time()
+        time.sleep(0.2)
+        Path(out).write_text(f"{start} {time.time()}")
+
+
+def test_one_holder_at_a_time_when_several_take_over_a_stale_lock(tmp_path):
+    """Four processes start on a lock left by a dead pid: it is taken over once, and the holds never overlap."""
+    import multiprocessing
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    lock = tmp_path / "stage.lock"
+    lock.write_text(json.dumps(dict(rundir.holder_record(), pid=dead.pid, process_start="0")))
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=_hold_lock, args=(str(lock), str(tmp_path / f"held{i}"))) for i in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=60)
+        assert p.exitcode == 0
+    spans = sorted(tuple(map(float, (tmp_path / f"held{i}").read_text().split())) for i in range(4))
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), spans
+    assert not lock.exists()
