@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from . import fits, metrics, plots
+from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
 from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
                                    read_packing, read_thermo, stage_folder)
@@ -79,8 +80,12 @@ def _write_csv(df: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-class _Errors(list):
-    """The reader errors of one post() call; ``guard(what)`` skips a section on a damaged file."""
+class _Errors:
+    """The reader errors of one post() call; ``guard(what)`` skips a section on a damaged file. A file that
+    several sections read is reported once, with the sections it cost (:meth:`lines`)."""
+
+    def __init__(self):
+        self.skipped: dict[str, list[str]] = {}   # message (file and line) -> what was skipped
 
     @contextlib.contextmanager
     def guard(self, what: str):
@@ -88,13 +93,15 @@ class _Errors(list):
             yield
         except READ_ERRORS as exc:
             msg = str(exc).strip("'\"") if isinstance(exc, KeyError) else str(exc)
-            self.append(f"{what}: {msg}")
-            warnings.warn(f"{what}: {msg}")
+            self.skipped.setdefault(msg, []).append(what)
+
+    def lines(self) -> list[str]:
+        return [f"{msg} ({', '.join(whats)} skipped)" for msg, whats in self.skipped.items()]
 
 
 def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vtk: bool = True,
-         report: bool = True, transition_fraction: float = 0.01, transition_rows: int = 10,
-         contact_rel_tol: float = 1e-9, e_r2_min: float = 0.995, e_slope_tol: float = 0.05) -> dict:
+         report: bool = True, plots: bool = True, transition_fraction: float = 0.01, transition_rows: int = 10,
+         contact_rel_tol: float = TOUCH_TOLERANCE, e_r2_min: float = 0.995, e_slope_tol: float = 0.05) -> dict:
     """Post-process RUN_DIR and return the summary dict (also written to RUN_DIR/summary.json).
 
     Parameters
@@ -102,6 +109,7 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     run_dir : the run directory (layout of docs/ARCHITECTURE.md).
     e_window : (strain_lo, strain_hi) to fit E on that axial-strain range instead of the automatic rule
         (``demspec post RUN_DIR --e-window 0.001 0.003``).
+    plots : draw plots/*.png (off for quick checks of many runs; the report then has no figures).
     vtk, report : write RUN_DIR/vtk/ (<stage>.pvd time series, <stage>_last.vtk) and report.md/.html.
     transition_fraction, transition_rows : gas->solid rule, see :func:`postprocess.metrics.detect_transition`.
     contact_rel_tol : tolerance of the geometric contact test |x_ij| <= (R_i + R_j)(1 + tol).
@@ -121,7 +129,7 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         summary, artefacts = _post(run_dir, e_window, vtk, transition_fraction, transition_rows,
-                                   contact_rel_tol, e_r2_min, e_slope_tol, errors)
+                                   contact_rel_tol, e_r2_min, e_slope_tol, errors, plots)
     msgs = []
     for w in caught:
         msg = str(w.message)
@@ -130,7 +138,7 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
         if not issubclass(w.category, DeprecationWarning):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     summary["warnings"] = msgs
-    summary["errors"] = list(errors)
+    summary["errors"] = errors.lines()
     summary = _clean(summary)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if report:
@@ -139,14 +147,15 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     return summary
 
 
-def missing_headlines(s: dict, why: dict[str, str], errors: list[str]) -> dict[str, str]:
+def missing_headlines(s: dict, why: dict[str, str], errors: _Errors) -> dict[str, str]:
     """{headline key: why it is missing} for each :data:`HEADLINES` result a complete stage did not give."""
     out = {}
     for key, stage in HEADLINES.items():
         if s["stage_status"].get(stage) != "complete" or s.get(key) is not None:
             continue
-        errs = [e for e in errors if f"/{stage}/" in e or e.startswith(stage)]
-        out[key] = why.get(key) or (errs[0] if errs else f"not computed from {stage}/ (see the warnings)")
+        errs = [msg for msg, whats in errors.skipped.items() if any(w.startswith(stage) for w in whats)]
+        damaged = f"not computed: {errs[0].split(': ')[0]} is damaged" if errs else None
+        out[key] = why.get(key) or damaged or f"not computed from {stage}/ (see the warnings)"
     return out
 
 
@@ -163,7 +172,8 @@ def _stage_frames(d: Path, required=("id", "x", "y", "z", "radius")):
             yield fr
 
 
-def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope_tol, errors: _Errors):
+def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope_tol, errors: _Errors,
+          draw: bool = True):
     mdir, pdir, vdir = run_dir / "metrics", run_dir / "plots", run_dir / "vtk"
     art: dict = {"metrics": [], "plots": {}, "vtk": [], "mdir": mdir}
     s: dict = {"run_dir": str(run_dir.resolve()), "post_date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
@@ -173,7 +183,7 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     scenario = {}
     if scen_path.exists():
         s["scenario_sha256"] = hashlib.sha256(scen_path.read_bytes()).hexdigest()
-        with errors.guard(f"{scen_path}: scenario details skipped"):
+        with errors.guard("scenario details"):
             try:
                 scenario = tomllib.loads(scen_path.read_text())
             except tomllib.TOMLDecodeError as exc:
@@ -188,7 +198,7 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     packing = None
     radii = None
     if (run_dir / "packing.csv").exists():
-        with errors.guard("packing metrics skipped"):
+        with errors.guard("packing density"):
             packing = read_packing(run_dir)
             radii = packing["radius"].to_numpy(dtype=float)
             s["n_particles"] = int(len(packing))
@@ -252,7 +262,7 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
             if d is None:
                 continue
             fr = None
-            with errors.guard(f"{st} VTK skipped"):
+            with errors.guard(f"{st} VTK"):
                 for name in ("final.dump", "particles.dump"):  # the stage's end state, else its last dump frame
                     if (d / name).exists():
                         fr = read_last_frame(d / name, required=("id", "x", "y", "z"))
@@ -262,7 +272,7 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
                     art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
                                                        f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))
             # ParaView time series: vtk/<stage>.pvd over every frame (the frames themselves in vtk/<stage>/)
-            with errors.guard(f"{st} VTK time series skipped"):
+            with errors.guard(f"{st} VTK time series"):
                 th = read_thermo(d / "thermo.csv") if (d / "thermo.csv").exists() else None
                 series = write_stage_series(_stage_frames(d, required=("id", "x", "y", "z")), th,
                                             stage_wall_meshes(run_dir, d, th), vdir, st)
@@ -283,16 +293,16 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
         "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png") if mod else None,
         "fig11": lambda: plots.fig11_poisson(nu["table"], nu, pdir / "fig11_poisson.png") if nu else None,
     }
-    for key, draw in figures.items():
-        with errors.guard(f"plot {key} skipped"):
-            P[key] = draw()
+    for key, figure in figures.items() if draw else ():
+        with errors.guard(f"plot {key}"):
+            P[key] = figure()
     s["plots"] = {k: str(v.relative_to(run_dir)) for k, v in P.items() if v is not None}
     s["metrics_files"] = [str(p.relative_to(run_dir)) for p in art["metrics"]]
     s["vtk_files"] = [str(p.relative_to(run_dir)) for p in art["vtk"]]
     s["missing_headlines"] = missing_headlines(s, why, errors)
     art["scenario"] = scenario
     art["scenario_text"] = None
-    with errors.guard(f"{scen_path}: [reading] skipped"):
+    with errors.guard("scenario [reading]"):
         art["scenario_text"] = scen_path.read_text() if scen_path.exists() else None
     return s, art
 
@@ -305,7 +315,7 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
     fit16_mask = None
     s["compaction"] = None
     if d is not None and (d / "thermo.csv").exists():
-        with errors.guard("compaction metrics skipped"):
+        with errors.guard("compaction metrics"):
             comp_thermo = read_thermo(d / "thermo.csv")
             if radii is not None:
                 try:
@@ -318,7 +328,7 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
             if comp is not None:
                 art["metrics"].append(_write_csv(comp, mdir / "compaction.csv"))
     if d is not None and (d / "particles.dump").exists():
-        with errors.guard("compaction frames skipped"):
+        with errors.guard("compaction frames"):
             radii_by_id = packing.set_index("id")["radius"] if packing is not None else None
             frames = metrics.frames_table(d / "particles.dump", comp_thermo, radii_by_id, comp, rel_tol)
             art["metrics"].append(_write_csv(frames, mdir / "compaction_frames.csv"))
@@ -396,7 +406,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
     if d is None:
         return stab, robust, traj
     if (d / "thermo.csv").exists():
-        with errors.guard("stabilisation metrics skipped"):
+        with errors.guard("stabilisation metrics"):
             th = read_thermo(d / "thermo.csv")
             # the reference shape is the compacted body as it is released (its bounding box at the first row):
             # the final wall positions would add the particle-wall overlaps of the compaction (0.2 mm at
@@ -425,7 +435,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
     else:
         why["distortion_percent"] = f"{d / 'thermo.csv'} missing"
     if (d / "particles.dump").exists() or (d / "final.dump").exists():
-        with errors.guard("robust distortion skipped"):
+        with errors.guard("stabilisation robust distortion"):
             layers, info = metrics.layer_table(_stage_frames(d), th)
             if len(layers) >= 2:
                 robust = metrics.robust_distortion_table(layers, info)
@@ -448,7 +458,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
             else:
                 warnings.warn(f"{d}: {len(layers)} particle dump frame(s): no robust distortion")
     if (d / "trajectories.dump").exists():
-        with errors.guard("trajectories skipped"):
+        with errors.guard("stabilisation trajectories"):
             traj = metrics.trajectories_long(d / "trajectories.dump", th)
             cols = ["id", "time_s", "x_m", "y_m", "z_m", "step"]
             art["metrics"].append(_write_csv(traj[cols], mdir / "trajectories.csv"))
@@ -467,7 +477,7 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
         return mod, nu
     th = None
     if (d / "thermo.csv").exists():
-        with errors.guard("compression metrics skipped"):
+        with errors.guard("compression metrics"):
             th = read_thermo(d / "thermo.csv")
             try:
                 mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
@@ -493,7 +503,7 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
     if mod["E_Pa"] is not None:
         steps = mod["table"]["step"].to_numpy()
         window = (int(steps[mod["i0"]]), int(steps[mod["i1"]]))
-    with errors.guard("Poisson ratio skipped"):
+    with errors.guard("compression Poisson ratio"):
         layers, info = metrics.layer_table(_stage_frames(d), th)
         if len(layers) < 2:
             why["nu_macro"] = f"{d}: {len(layers)} particle dump frame(s), at least 2 needed"

@@ -43,9 +43,13 @@ ROWS = [
     ("Z_after_bonding", "Z after bonding (alpha = {alpha})", "1", 1, "paper: alpha = 1.4"),
     ("distortion_percent", "final shape distortion (after {stabilisation_time} s)", "%", 1,
      "largest face deviation from the compacted body, % of its length; paper: after 0.06 s"),
+    ("distortion_robust_percent", "final shape distortion, robust (outer particle layers)", "%", 1,
+     "largest displacement of the mean of a face's outer layer; one particle cannot drive it"),
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
+    ("nu_macro", "macroscopic Poisson ratio nu", "1", 1,
+     "lateral/axial strain of the outer particle layers over the E window; paper: not reported"),
 ]
 
 

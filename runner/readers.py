@@ -233,9 +233,10 @@ def _parse_block(block: bytes, n: int, ncol: int) -> np.ndarray:
     return np.ascontiguousarray(arr.T)
 
 
-def _fmt_where(path: Path, index: int, timestep) -> str:
+def _fmt_where(path: Path, index: int, timestep, line: int | None = None) -> str:
     ts = "?" if timestep is None else timestep
-    return f"{path}: frame {index} (timestep {ts})"
+    at = "" if line is None else f" at line {line}"
+    return f"{path}: frame {index} (timestep {ts}){at}"
 
 
 def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iterable[str] | None = None,
@@ -261,6 +262,9 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
         buf = _Buf(fh, chunk_size)
         index = 0
         lineno = 0  # lines consumed so far
+
+        def where():   # the current frame, for error messages (index, timestep, frame_line as parsed so far)
+            return _fmt_where(path, index, timestep, frame_line)
 
         def truncated(ts, what):
             warnings.warn(f"{_fmt_where(path, index, ts)}: truncated last frame ({what}); frame skipped",
@@ -342,17 +346,17 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
                             return
                         lineno += 1
                 except ValueError as exc:
-                    raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: line {lineno}: bad header: {exc}") \
+                    raise DumpFormatError(f"{where()}: line {lineno}: bad header: {exc}") \
                         from None
             if natoms is None or box is None:
-                raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: header lacks NUMBER OF ATOMS or "
+                raise DumpFormatError(f"{where()}: header lacks NUMBER OF ATOMS or "
                                       f"BOX BOUNDS")
             if len(set(names)) != len(names):
-                raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: duplicate column names {names}")
+                raise DumpFormatError(f"{where()}: duplicate column names {names}")
             missing = [c for c in sorted(required) if c not in names]
             if missing:
                 raise DumpFormatError(
-                    f"{_fmt_where(path, index, timestep)}: missing required column(s) {', '.join(missing)}; "
+                    f"{where()}: missing required column(s) {', '.join(missing)}; "
                     f"columns present: {' '.join(names)}")
             block, complete, terminated = buf.take_lines(natoms)
             first_data_line = lineno + 1
@@ -370,14 +374,14 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
                 bad = block.find(b"ITEM:")
                 if bad >= 0:
                     at = first_data_line + block.count(b"\n", 0, bad)
-                    raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: fewer than {natoms} atom "
+                    raise DumpFormatError(f"{where()}: fewer than {natoms} atom "
                                           f"lines (found 'ITEM:' at line {at})") from None
-                at = re.search(r"at row (\d+), column (\d+)", str(exc))   # numpy: row from 0, column from 1
+                at = re.search(r"at row (\d+)(, column \d+)?", str(exc))   # numpy: row from 0, column from 1
                 if at:
                     raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: line "
-                                          f"{first_data_line + int(at.group(1))}, column {at.group(2)}: "
+                                          f"{first_data_line + int(at.group(1))}{at.group(2) or ''}: "
                                           f"{str(exc)[:at.start()].strip()}") from None
-                raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: atom lines {first_data_line}-"
+                raise DumpFormatError(f"{where()}: atom lines {first_data_line}-"
                                       f"{first_data_line + natoms - 1}: {exc}") from None
             del block
             ids = data[names.index("id")]
@@ -390,16 +394,16 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
                 col = data[j]
                 if name in _INT_COLUMNS:
                     if not np.all(np.isfinite(col)) or np.any(col != np.round(col)):
-                        raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: non-integer values in "
+                        raise DumpFormatError(f"{where()}: non-integer values in "
                                               f"column {name!r}")
                     col = col.astype(np.int64)
                 cols[name] = col
             if natoms > 1 and np.any(np.diff(cols["id"]) == 0):
                 dup = cols["id"][1:][np.diff(cols["id"]) == 0][:5]
-                raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: duplicate atom ids {dup.tolist()}")
+                raise DumpFormatError(f"{where()}: duplicate atom ids {dup.tolist()}")
             if not np.isfinite(data).all():
                 badcols = [names[j] for j in range(len(names)) if not np.isfinite(data[j]).all()]
-                warnings.warn(f"{_fmt_where(path, index, timestep)}: non-finite values in column(s) "
+                warnings.warn(f"{where()}: non-finite values in column(s) "
                               f"{', '.join(badcols)}", NonFiniteWarning, stacklevel=2)
             yield Frame(timestep=timestep, natoms=natoms, box=box, columns=cols, source=path, index=index,
                         boundary=boundary, box_tilt=tilt, time=time, line=frame_line)

@@ -136,3 +136,212 @@ def test_missing_columns_skip_metric_with_warning(tmp_path):
     assert s["E_macro_Pa"] is None
     assert any("wall_zhi_force_N" in w and "compression" in w for w in s["warnings"])
     assert s["D_transition"] is not None
+
+
+# ------------------------------------------------------------------ post on a damaged run (issue 9, class 9)
+
+def _lines(path):
+    return path.read_text().splitlines()
+
+
+def _put(path, lines):
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _atom_line(path, frame, row):
+    """Index (0-based) in the dump's lines of atom line `row` of frame `frame`."""
+    heads = [k for k, l in enumerate(_lines(path)) if l.startswith("ITEM: ATOMS")]
+    return heads[frame] + 1 + row
+
+
+def damage_dump_value(run):          # a non-numeric value in the middle of a frame
+    p = run / "compaction" / "particles.dump"
+    L = _lines(p)
+    k = _atom_line(p, 2, 5)
+    L[k] = L[k].replace(" ", " x", 1)
+    _put(p, L)
+    return p, f"line {k + 1}"
+
+
+def damage_dump_natoms(run):         # NUMBER OF ATOMS is not a number
+    p = run / "compaction" / "particles.dump"
+    L = _lines(p)
+    k = [i for i, l in enumerate(L) if l == "ITEM: NUMBER OF ATOMS"][1] + 1
+    L[k] = "12x"
+    _put(p, L)
+    return p, f"line {k + 1}"
+
+
+def damage_dump_missing_lines(run):  # a frame with fewer atom lines than it declares, in the middle of the file
+    p = run / "compaction" / "particles.dump"
+    L = _lines(p)
+    k = _atom_line(p, 1, 3)
+    del L[k:k + 4]
+    _put(p, L)
+    return p, "line"
+
+
+def damage_dump_duplicate_ids(run):
+    p = run / "compaction" / "particles.dump"
+    L = _lines(p)
+    k = _atom_line(p, 0, 0)
+    L[k + 1] = L[k]
+    _put(p, L)
+    return p, "line"
+
+
+def damage_dump_binary(run):
+    p = run / "compaction" / "particles.dump"
+    p.write_bytes(b"\x00\xff\xfe garbage \x89PNG\r\n" * 50)
+    return p, "line 1"
+
+
+def damage_thermo_value(run):        # a junk value in a middle row of the stabilisation thermo.csv
+    p = run / "stabilisation" / "thermo.csv"
+    L = _lines(p)
+    f = L[5].split(",")
+    f[2] = "abc"
+    L[5] = ",".join(f)
+    _put(p, L)
+    return p, "line 6"
+
+
+def damage_thermo_empty(run):
+    p = run / "stabilisation" / "thermo.csv"
+    p.write_text("")
+    return p, "thermo"
+
+
+def damage_thermo_extra_field(run):  # one row with a field too many
+    p = run / "compression" / "thermo.csv"
+    L = _lines(p)
+    L[7] += ",1.0,2.0"
+    _put(p, L)
+    return p, "line 8"
+
+
+def damage_thermo_binary(run):
+    p = run / "compression" / "thermo.csv"
+    p.write_bytes(b"step,time_s\n\xff\xfe\x00\x01\n")
+    return p, "compression"
+
+
+def damage_thermo_no_time(run):
+    p = run / "compression" / "thermo.csv"
+    pd.read_csv(p).drop(columns=["time_s"]).to_csv(p, index=False)
+    return p, "time_s"
+
+
+def damage_packing_radius(run):
+    p = run / "packing.csv"
+    L = _lines(p)
+    L[3] = ",".join(L[3].split(",")[:-1] + ["big"])
+    _put(p, L)
+    return p, "line 4"
+
+
+def damage_packing_empty(run):
+    p = run / "packing.csv"
+    p.write_text("")
+    return p, "packing.csv"
+
+
+def damage_packing_header_only(run):
+    p = run / "packing.csv"
+    p.write_text("id,x,y,z,radius\n")
+    return p, "packing.csv"
+
+
+def damage_packing_no_radius(run):
+    p = run / "packing.csv"
+    pd.read_csv(p).drop(columns=["radius"]).to_csv(p, index=False)
+    return p, "radius"
+
+
+def damage_compression_dump(run):    # the particle dump of the compression (nu): a non-numeric value
+    p = run / "compression" / "particles.dump"
+    L = _lines(p)
+    k = _atom_line(p, 3, 2)
+    L[k] = L[k] + " extra"
+    _put(p, L)
+    return p, "line"
+
+
+def damage_trajectories(run):
+    p = run / "stabilisation" / "trajectories.dump"
+    L = _lines(p)
+    L[1] = "not-a-step"
+    _put(p, L)
+    return p, "line 2"
+
+
+DAMAGES = [damage_dump_value, damage_dump_natoms, damage_dump_missing_lines, damage_dump_duplicate_ids,
+           damage_dump_binary, damage_thermo_value, damage_thermo_empty, damage_thermo_extra_field,
+           damage_thermo_binary, damage_thermo_no_time, damage_packing_radius, damage_packing_empty,
+           damage_packing_header_only, damage_packing_no_radius, damage_compression_dump, damage_trajectories]
+
+
+@pytest.fixture(scope="module")
+def clean_run_template(tmp_path_factory):
+    run = tmp_path_factory.mktemp("template") / "run"
+    make_synthetic_run(run)
+    return run
+
+
+@pytest.mark.parametrize("damage", DAMAGES, ids=lambda f: f.__name__[len("damage_"):])
+def test_post_on_a_damaged_run_reports_the_file_and_keeps_the_rest(tmp_path, clean_run_template, damage):
+    """Every reader error becomes one entry of summary["errors"] naming the file (and line where it has one);
+    post() does not raise, and whatever does not depend on the damaged file is still computed and written."""
+    run = tmp_path / "run"
+    shutil.copytree(clean_run_template, run)
+    path, where = damage(run)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = post(run, vtk=False, plots=False)
+    assert any(str(path) in e and where in e for e in s["errors"]), s["errors"]
+    assert json.loads((run / "summary.json").read_text())["errors"] == s["errors"]
+    assert (run / "report.md").exists() and str(path) in (run / "report.md").read_text()
+    assert str(path) in (run / "report.html").read_text()
+    stage = path.parent.name if path.parent != run else "packing"
+    # the stages that do not read the damaged file still give their numbers
+    if stage not in ("compaction", "packing"):
+        assert s["D_transition"] is not None
+    if stage != "stabilisation":
+        assert s["distortion_percent"] is not None
+    if stage != "compression":
+        assert s["E_macro_Pa"] is not None and s["nu_macro"] is not None
+    if path.name == "particles.dump" and stage == "compression":
+        assert s["E_macro_Pa"] is not None and s["nu_macro"] is None and "nu_macro" in s["missing_headlines"]
+
+
+def test_demspec_post_on_a_damaged_run_exits_1_with_one_line(tmp_path, clean_run_template):
+    from conftest import demspec
+    run = tmp_path / "run"
+    shutil.copytree(clean_run_template, run)
+    path, where = damage_thermo_value(run)
+    proc = demspec("post", run)
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    err = [l for l in proc.stderr.splitlines() if l.startswith("demspec: error:")]
+    assert len(err) == 1 and str(path) in err[0] and where in err[0] and "distortion_percent" in err[0]
+    assert (run / "summary.json").exists() and (run / "metrics" / "compression.csv").exists()
+
+
+def test_unloaded_compression_gives_no_e_and_post_exits_1(tmp_path, clean_run_template):
+    """The end walls close but the specimen carries no force (issue 10): no E, no nu, why, exit 1."""
+    from conftest import demspec
+    run = tmp_path / "run"
+    shutil.copytree(clean_run_template, run)
+    p = run / "compression" / "thermo.csv"
+    th = pd.read_csv(p)
+    th["wall_zlo_force_N"] = 0.0
+    th["wall_zhi_force_N"] = 0.0
+    th.to_csv(p, index=False)
+    with pytest.warns(UserWarning, match="no E"):
+        s = post(run, vtk=False, report=False, plots=False)
+    assert s["E_macro_Pa"] is None and s["E_r2"] is None and s["nu_macro"] is None
+    assert "loaded rows" in s["missing_headlines"]["E_macro_Pa"] and "nu_macro" in s["missing_headlines"]
+    assert s["errors"] == []
+    proc = demspec("post", run)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "no E_macro_Pa" in proc.stderr.splitlines()[-1]
