@@ -40,6 +40,20 @@ def dt_source(scenario: dict) -> str:
     return f"Eq. (14), beta = {scenario['timestep']['beta']:g}"
 
 
+def tangential_law(material: dict) -> dict:
+    """The LAMMPS tangential sub-model of the contacts (material.tangential_model).
+
+    "linearised": `linear_history` with the constant k_t sqrt(h_ref) of Eq. (8) per type pair (the kt table).
+    "mindlin": `mindlin` k_m: LAMMPS's force is k_m a xi with the contact radius a = sqrt(R_ij h) (hooke normal
+    model; R_ij = R_i at a wall), and Eq. (8) with Eq. (10) is F_t = 8/3 G sqrt(R_ij)/(2 - nu) sqrt(h) xi, so
+    k_m = 8/3 G/(2 - nu) [Pa], the same for every pair: Eq. (10) evaluated at R_ij = 1 m.
+    """
+    if material["tangential_model"] == "mindlin":
+        k_m = float(physics.tangential_stiffness(material["youngs_modulus"], material["poisson_ratio"], 1.0))
+        return {"model": "mindlin", "style": "mindlin", "mindlin_k": k_m}  # Eq. (10), N/m^1.5 at R = 1 m -> Pa
+    return {"model": "linearised", "style": "linear_history", "mindlin_k": 0.0}
+
+
 def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: int, radii, stage: str) -> dict:
     """What every stage deck shares: system, contact tables, time step, output intervals."""
     material = scenario["material"]
@@ -66,6 +80,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "gamman": _pair_table(n_types, material["damping_normal"], material["damping_normal"]),
         "gammat": _pair_table(n_types, material["damping_tangential"], material["damping_tangential"]),
         "friction": _pair_table(n_types, material["friction"], material["friction_wall"]),
+        "tangential": tangential_law(material),
         "gravity": {"magnitude": g_mag, "direction": (g / g_mag).tolist()} if g_mag > 0 else None,
         "skin": 0.25 * r_min,
         "contact_skin": physics.contact_skin(r_max),   # the engine's contact count: physics.TOUCH_TOLERANCE

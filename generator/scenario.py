@@ -133,6 +133,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "friction": Key("float", 0.3, **NONNEG),
         "friction_wall": Key("float", 0.0, **NONNEG),
         "tangential_overlap_ratio": Key("float", 0.001, lambda v: 0 < v < 1, "must be in (0, 1)"),
+        # Eq. (8): "linearised" k_t sqrt(h_ref) (both engines) | "mindlin" k_t sqrt(h) exactly (LAMMPS only)
+        "tangential_model": Key("str", "linearised", choices=("linearised", "mindlin")),
     },
     "timestep": {
         "beta": Key("float", 20.0, **POS),
@@ -152,6 +154,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "overlap_factor_alpha": Key("float", 1.4, lambda v: v >= 1, "must be >= 1 (Eq. 5: alpha >= 1)"),
         "rest_length": Key("str", "current", choices=("current", "contact")),
         "contacts": Key("str", "exclude", choices=("exclude", "keep")),
+        # "central": normal springs only (both engines) | "rotational": LAMMPS bpm/rotational (docs/lammps.md)
+        "bond_model": Key("str", "central", choices=("central", "rotational")),
         "bond_damping": Key("str", "viscous", choices=("viscous", "none")),
         "bond_damping_rate": Key("float", 0.0, **NONNEG),
         "remove_rigid_motion": Key("str", "yes", choices=("yes", "no")),
@@ -405,6 +409,14 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("compaction.wall_velocity", c["wall_velocity"],
                                 f"the {axis} walls would meet (travel {travel:g} m >= box.{axis} = {box[axis]:g} m)")
 
+    if s["engine"]["name"] == "liggghts" and s["material"]["tangential_model"] == "mindlin":
+        raise ScenarioError("material.tangential_model", "mindlin",
+                            "needs engine.name = 'lammps' (LIGGGHTS's tangential spring is constant: Eq. 8 "
+                            "linearised at h_ref = material.tangential_overlap_ratio R_ij; use 'linearised')")
+    if s["engine"]["name"] == "liggghts" and s["fragmentation"]["bond_model"] == "rotational":
+        raise ScenarioError("fragmentation.bond_model", "rotational",
+                            "needs engine.name = 'lammps' (LIGGGHTS bonds are central harmonic springs; "
+                            "use 'central')")
     if s["engine"]["name"] == "lammps" and s["fragmentation"]["rest_length"] == "contact":
         # LAMMPS BPM bonds take their rest length from the distance at the first force computation
         raise ScenarioError("fragmentation.rest_length", "contact",
