@@ -480,8 +480,13 @@ def cmd_completion(args) -> int:
 
 
 def cmd_submit(args) -> int:
-    from demspec.runner import hpc
+    from demspec.runner import hpc, study
 
+    if study.is_sweep_file(args.scenario):             # a study: one job per stage wave (runner/study.py)
+        spec = study.load_sweep_file(args.scenario)
+        st = study.make_study(spec["scenario"], spec["varies"], spec["overrides"] + args.overrides,
+                              zipped=spec["zip"], out=args.output or spec["output"])
+        return study.submit_sweep(st, profile=args.profile, jobs=spec["jobs"], dry_run=args.dry_run, force=args.force)
     s = load_scenario(args.scenario, args.overrides)
     run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
     check_output_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's

@@ -386,7 +386,8 @@ def _stage_task(run_dir: str, scenario: dict, stage: str, store: str, prefix: st
                                                                                                flush=True))
         return "ok", ""
     except (EngineError, StageError, ScenarioError) as exc:
-        return "failed", f"{stage}: {exc}"
+        message = str(exc)
+        return "failed", message if message.startswith(f"{stage}:") else f"{stage}: {message}"
 
 
 def _post_task(run_dir: str, report: bool) -> tuple[str, str]:
