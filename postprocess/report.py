@@ -146,6 +146,8 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
     out["report_html"] = str(report) if report.is_file() else None
     out["summary_json"] = str(run_dir / "summary.json")
     out["warnings"] = list(summary.get("warnings") or [])
+    out["errors"] = list(summary.get("errors") or [])                      # damaged files (post skipped a part)
+    out["missing_headlines"] = dict(summary.get("missing_headlines") or {})
     return out
 
 
@@ -171,6 +173,10 @@ def format_headline(h: dict) -> str:
     if h["wall_time_s"]:
         lines.append("  wall time           " + ", ".join(f"{st} {num(t, '.3g')} s"
                                                        for st, t in h["wall_time_s"].items()))
+    for key, why in h.get("missing_headlines", {}).items():
+        lines.append(f"  no {key:<16} {why}")
+    if h.get("errors"):
+        lines.append(f"  damaged files       {len(h['errors'])} (listed in summary.json and the report)")
     if h["warnings"]:
         lines.append(f"  warnings            {len(h['warnings'])} (listed in summary.json and the report)")
     lines.append(f"  report              {h['report_html'] or '— (not written)'}")
