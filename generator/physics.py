@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 def sphere_volume(radius):
@@ -239,6 +238,8 @@ def time_to_density(box: dict, wall_velocity, solid_volume: float, target_densit
     if box_volume_at(box, wall_velocity, 0.0) <= target_volume:
         return 0.0
     meet = min(box[a] / (2.0 * v) for a, v in zip("xyz", wall_velocity) if v > 0)
+    from scipy.optimize import brentq   # here, not at the top: scipy.optimize alone takes ~1 s to import
+
     return float(brentq(lambda t: box_volume_at(box, wall_velocity, t) - target_volume, 0.0, meet * (1 - 1e-12)))
 
 
