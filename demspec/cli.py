@@ -179,7 +179,9 @@ def cmd_info(args) -> int:
         source = f"{d['dt_source']}; Eq. (14) would give {d['dt_eq14_s']:.5g} s"
     print(f"time step           dt = {d['dt_s']:.5g} s ({source}; critical {d['dt_critical_s']:.5g} s)")
     for stage, steps in d["stage_steps"].items():
-        print(f"  {stage:<17} {d['stage_time_s'][stage]:.6g} s = {steps} steps")
+        # compression: the run measures the body after stabilisation; the packing's z-extent stands in for it here
+        note = " (estimated from the packing's length)" if stage == "compression" else ""
+        print(f"  {stage:<17} {d['stage_time_s'][stage]:.6g} s = {steps} steps{note}")
     for line in speed_lines(d["speed"]):
         print(line)
     if args.rate:
