@@ -95,24 +95,30 @@ def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: 
 def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02, out: str | Path | None = None,
               set: dict | list | None = None, max_evaluations: int = 12,
               log: Callable[[str], None] = print) -> dict:
-    """Solve METRIC(KEY) = VALUE as `demspec calibrate` does: vary = {key: (lo, hi)}, target = {metric: value}.
+    """Solve METRIC(KEY) = VALUE as `demspec calibrate` does: vary = {key: (lo, hi)}, target = {metric: value};
+    or two of each (in order: the first key meets the first target, e.g. {"material.youngs_modulus": (5e9, 30e9),
+    "fragmentation.overlap_factor_alpha": (1.1, 1.6)} with {"E_macro_Pa": 3.7e9, "nu_macro": 0.2}).
     Returns the calibration record (DIR/calibration.json: key, value, metric, target, achieved, evaluations,
-    converged, ...); raises runner.study.StudyError when [lo, hi] does not bracket the target."""
-    from demspec.runner.study import METRIC_STAGE, calibrate as solve
+    converged, ...; lists for two keys); raises runner.study.StudyError when an interval does not bracket its
+    target."""
+    from demspec.runner.study import METRIC_STAGE, calibrate_keys
 
-    if not isinstance(vary, dict) or len(vary) != 1:
-        raise ScenarioError("vary", vary, "one key and its interval: {\"section.key\": (lo, hi)}")
-    (key, interval), = vary.items()
-    if not isinstance(interval, (list, tuple)) or len(interval) != 2 or not interval[0] < interval[1]:
-        raise ScenarioError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
-    if not isinstance(target, dict) or len(target) != 1:
-        raise ScenarioError("target", target, "one metric and its value: {\"Z_after_bonding\": 10.3}")
-    (metric, value), = target.items()
-    if metric not in METRIC_STAGE:
-        raise ScenarioError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
-    return solve(Path(scenario), key, float(interval[0]), float(interval[1]), metric, float(value), tol=tol,
-                 out=Path(out) if out is not None else None, base_overrides=_overrides(set),
-                 max_evaluations=max_evaluations, log=log)
+    if not isinstance(vary, dict) or len(vary) not in (1, 2):
+        raise ScenarioError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")
+    keys = []
+    for key, interval in vary.items():
+        if not isinstance(interval, (list, tuple)) or len(interval) != 2 or not interval[0] < interval[1]:
+            raise ScenarioError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
+        keys.append((key, float(interval[0]), float(interval[1])))
+    if not isinstance(target, dict) or len(target) != len(keys):
+        raise ScenarioError("target", target, f"one metric and its value per key ({len(keys)}): "
+                                              "{\"Z_after_bonding\": 10.3}")
+    for metric in target:
+        if metric not in METRIC_STAGE:
+            raise ScenarioError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
+    return calibrate_keys(Path(scenario), keys, [(m, float(v)) for m, v in target.items()], tol=tol,
+                          out=Path(out) if out is not None else None, base_overrides=_overrides(set),
+                          max_evaluations=max_evaluations, log=log)
 
 
 def read_sweep(sweep_dir: str | Path) -> pd.DataFrame:

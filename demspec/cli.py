@@ -134,9 +134,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "DIR/calibration.json; the last line printed is the answer. -o default: "
                                    "runs/<scenario name>-calibrate/.")
     _add_scenario_args(p, writes=True)
-    p.add_argument("--vary", required=True, metavar="KEY=LO:HI", help="the key and the interval to search")
-    p.add_argument("--target", required=True, metavar="METRIC=VALUE",
-                   help="a scalar of summary.json and its target, e.g. Z_after_bonding=10.3")
+    p.add_argument("--vary", required=True, action="append", metavar="KEY=LO:HI",
+                   help="the key and the interval to search (twice for two targets: the i-th --vary meets the "
+                        "i-th --target)")
+    p.add_argument("--target", required=True, action="append", metavar="METRIC=VALUE",
+                   help="a scalar of summary.json and its target, e.g. Z_after_bonding=10.3 (once or twice)")
     p.add_argument("--tol", type=float, default=0.02, metavar="REL",
                    help="stop when |METRIC - VALUE| <= REL |VALUE| (default 0.02)")
     p.add_argument("--max-evaluations", type=int, default=12, metavar="N", help="at most N runs (default 12)")
@@ -382,9 +384,17 @@ def _post_and_print(run_dir: Path, e_window, as_json: bool) -> dict:
     return summary
 
 
+def _require_recorded_scenario(run_dir: Path) -> None:
+    """A run directory's scenario.toml must read as TOML (not binary, UTF-8): else exit 2 naming the file."""
+    from demspec.generator.scenario import read_toml
+
+    read_toml(run_dir / "scenario.toml", "RUN_DIR/scenario.toml")
+
+
 def cmd_post(args) -> int:
     if not (args.run_dir / "scenario.toml").is_file():
         raise ScenarioError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
+    _require_recorded_scenario(args.run_dir)
     problem = _post_problem(_post_and_print(args.run_dir, tuple(args.e_window) if args.e_window else None,
                                             args.json))
     return _fail(problem, EXIT_FAILURE) if problem else 0
@@ -523,6 +533,7 @@ def cmd_compare(args) -> int:
     for run_dir in (args.run_a, args.run_b):
         if not (run_dir / "scenario.toml").is_file():
             raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
+        _require_recorded_scenario(run_dir)
     out = args.output or args.run_a / f"compare-{args.run_b.name}"
     return compare.compare(args.run_a, args.run_b, out)
 
@@ -566,12 +577,12 @@ def cmd_sweep(args) -> int:
 def cmd_calibrate(args) -> int:
     from demspec.runner import study
 
-    key, lo, hi = study.parse_range(args.vary)
-    metric, target = study.parse_target(args.target)
+    keys = [study.parse_range(v) for v in args.vary]
+    targets = [study.parse_target(t) for t in args.target]
     if args.max_evaluations < 2:
         raise ScenarioError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
-    record = study.calibrate(args.scenario, key, lo, hi, metric, target, tol=args.tol, out=args.output,
-                             base_overrides=args.overrides, max_evaluations=args.max_evaluations)
+    record = study.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
+                                  base_overrides=args.overrides, max_evaluations=args.max_evaluations)
     print(study.calibration_answer(record))
     return 0 if record["converged"] else 1
 

@@ -526,6 +526,10 @@ def parse_target(text: str) -> tuple[str, float]:
     return metric, target
 
 
+class _Solved(Exception):
+    """Raised inside a one-key solve when that key's target is met (the other targets not yet)."""
+
+
 def calibrate(scenario_path: Path, key: str, lo: float, hi: float, metric: str, target: float, tol: float = 0.02,
               out: Path | None = None, base_overrides: list[str] = (), max_evaluations: int = 12,
               log: Callable[[str], None] = print) -> dict:
@@ -535,89 +539,162 @@ def calibrate(scenario_path: Path, key: str, lo: float, hi: float, metric: str, 
     DIR/calibration.json (key, value, metric, target, achieved, evaluations, converged, ...). Raises StudyError when
     [lo, hi] does not bracket the target (naming both end values).
     """
+    return calibrate_keys(scenario_path, [(key, lo, hi)], [(metric, target)], tol, out, base_overrides,
+                          max_evaluations, log)
+
+
+def calibrate_keys(scenario_path: Path, keys: list[tuple[str, float, float]], targets: list[tuple[str, float]],
+                   tol: float = 0.02, out: Path | None = None, base_overrides: list[str] = (),
+                   max_evaluations: int = 12, log: Callable[[str], None] = print, max_rounds: int = 4) -> dict:
+    """One target per key (the i-th target is met by the i-th key), one or two of them.
+
+    One key: brentq on [lo, hi]. Two keys (e.g. E from material.youngs_modulus and nu from
+    fragmentation.overlap_factor_alpha): block Gauss-Seidel: from the middle of both intervals, each key in turn is
+    solved for its own target by brentq with the other key fixed, until every target is within tol (at most
+    max_rounds rounds); this converges when each metric depends mostly on its own key. The record holds lists
+    (keys, values, metrics, targets, achieved) for two keys, scalars for one.
+    """
     import pandas as pd
     from scipy.optimize import brentq
 
     if not (0 < tol < 1):
         raise ScenarioError("--tol", tol, "must be in (0, 1) (relative to the target)")
-    if metric not in METRIC_STAGE:
-        raise ScenarioError("--target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
-    # validate both ends before anything is written
-    study_lo = make_study(scenario_path, [Vary(key, (rounded(lo), rounded(hi)))], base_overrides, out=out)
-    base = study_lo.base
+    if len(keys) != len(targets) or len(keys) not in (1, 2):
+        raise ScenarioError("--target", ", ".join(m for m, _ in targets),
+                            f"give one --target per --vary KEY=LO:HI (one or two of each; got {len(keys)} --vary)")
+    if len({k for k, _, _ in keys}) != len(keys) or len({m for m, _ in targets}) != len(targets):
+        raise ScenarioError("--vary", ", ".join(k for k, _, _ in keys), "two different keys and two different metrics")
+    for metric, _ in targets:
+        if metric not in METRIC_STAGE:
+            raise ScenarioError("--target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
+    # validate every corner of the intervals before anything is written
+    corners = make_study(scenario_path, [Vary(k, (rounded(lo), rounded(hi))) for k, lo, hi in keys], base_overrides,
+                         out=out)
+    base = corners.base
     out = Path(out) if out is not None else Path("runs") / f"{base['name']}-calibrate"
-    study_lo.out = out
-    check_out_dir(study_lo)
+    corners.out = out
+    check_out_dir(corners)
     out.mkdir(parents=True, exist_ok=True)
-    stages = STAGES[:STAGES.index(METRIC_STAGE[metric]) + 1]
+    last = max(STAGES.index(METRIC_STAGE[m]) for m, _ in targets)
+    stages = STAGES[:last + 1]
+    names = [k for k, _, _ in keys]
+    metrics = [m for m, _ in targets]
+    goals = [v for _, v in targets]
+    one = len(keys) == 1
     evaluations: list[dict] = []
-    cache: dict[float, float] = {}
+    cache: dict[tuple, tuple] = {}
+
+    def errors_of(achieved) -> list[float]:
+        return [(a - g) / abs(g) for a, g in zip(achieved, goals)]
 
     def write_outputs(extra: dict | None = None) -> dict:
         pd.DataFrame(evaluations).to_csv(out / "calibration.csv", index=False, float_format="%.10g")
+        fields = {"key": names, "interval": [[lo, hi] for _, lo, hi in keys], "metric": metrics, "target": goals}
+        if one:
+            fields = {k: v[0] for k, v in fields.items()}
         record = {"kind": "calibration", "scenario_path": str(scenario_path), "scenario_name": base["name"],
-                  "base_scenario_sha256": scenario_hash(base), "set": list(base_overrides), "key": key,
-                  "interval": [lo, hi], "metric": metric, "target": target, "tol": tol,
+                  "base_scenario_sha256": scenario_hash(base), "set": list(base_overrides), **fields, "tol": tol,
                   "stages_run": list(stages), "evaluations": len(evaluations), **(extra or {})}
         (out / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
         return record
 
-    def evaluate(x: float) -> float:
-        x = float(f"{x:.8g}")          # the value as named and run (8 significant digits)
-        if x in cache:
-            return cache[x]
+    def run_point(xs) -> tuple:
+        xs = tuple(float(f"{x:.8g}") for x in xs)          # the values as named and run (8 significant digits)
+        if xs in cache:
+            return cache[xs]
         if len(evaluations) >= max_evaluations:
             raise _Exhausted()
-        study = make_study(scenario_path, [Vary(key, (x,))], base_overrides, out=out)
-        v = study.variants[0]
+        v = make_study(scenario_path, [Vary(k, (x,)) for k, x in zip(names, xs)], base_overrides, out=out).variants[0]
         start = time.monotonic()
-        errors = run_variants([v], out / STORE, stages=stages, jobs=1, report=False, log=log)
-        if errors[v.name]:
-            raise StudyError(f"calibrate: the evaluation at {key} = {x:g} failed: {errors[v.name]}")
+        failed = run_variants([v], out / STORE, stages=stages, jobs=1, report=False, log=log)[v.name]
+        where = ", ".join(f"{k} = {x:g}" for k, x in zip(names, xs))
+        if failed:
+            raise StudyError(f"calibrate: the evaluation at {where} failed: {failed}")
         summary = json.loads((v.run_dir / "summary.json").read_text())
-        achieved = summary.get(metric)
-        if not isinstance(achieved, (int, float)) or not math.isfinite(achieved):
-            raise StudyError(f"calibrate: {metric} is missing from {v.run_dir / 'summary.json'} (got {achieved!r})")
-        evaluations.append({"evaluation": len(evaluations) + 1, key: x, metric: achieved, "target": target,
-                            "relative_error": (achieved - target) / abs(target), "run_dir": v.name,
-                            "wall_time_s": round(time.monotonic() - start, 3)})
+        achieved = tuple(summary.get(m) for m in metrics)
+        for m, a in zip(metrics, achieved):
+            if not isinstance(a, (int, float)) or not math.isfinite(a):
+                raise StudyError(f"calibrate: {m} is missing from {v.run_dir / 'summary.json'} (got {a!r})")
+        row = {"evaluation": len(evaluations) + 1, **dict(zip(names, xs)), **dict(zip(metrics, achieved))}
+        row.update({f"target_{m}" if not one else "target": g for m, g in zip(metrics, goals)})
+        row.update({f"relative_error_{m}" if not one else "relative_error": e
+                    for m, e in zip(metrics, errors_of(achieved))})
+        row.update({"run_dir": v.name, "wall_time_s": round(time.monotonic() - start, 3)})
+        evaluations.append(row)
         write_outputs()
-        log(f"calibrate: evaluation {len(evaluations)}: {key} = {x:.8g} -> {metric} = {achieved:.6g} "
-            f"(target {target:g}, {100 * (achieved - target) / abs(target):+.2f} %)")
-        cache[x] = achieved - target
-        if abs(achieved - target) <= tol * abs(target):
-            raise _Converged(x)
-        return achieved - target
+        log(f"calibrate: evaluation {len(evaluations)}: {where} -> "
+            + ", ".join(f"{m} = {a:.6g} (target {g:g}, {100 * e:+.2f} %)"
+                        for m, a, g, e in zip(metrics, achieved, goals, errors_of(achieved))))
+        cache[xs] = achieved
+        return achieved
 
-    value, converged = None, False
-    try:
-        f_lo, f_hi = evaluate(lo), evaluate(hi)
+    def within(achieved) -> bool:
+        return all(abs(e) <= tol for e in errors_of(achieved))
+
+    def solve_one(i: int, xs: list) -> float:
+        """brentq for key i's own target, the other keys fixed at xs."""
+        _, lo, hi = keys[i]
+
+        def f(x: float) -> float:
+            point = list(xs)
+            point[i] = x
+            achieved = run_point(point)
+            if within(achieved):
+                raise _Converged(point)
+            if abs(errors_of(achieved)[i]) <= tol:
+                raise _Solved(x)
+            return achieved[i] - goals[i]
+
+        f_lo, f_hi = f(lo), f(hi)
         if f_lo * f_hi > 0:
+            fixed = "".join(f" with {k} = {x:g}" for j, (k, x) in enumerate(zip(names, xs)) if j != i)
             write_outputs({"value": None, "achieved": None, "converged": False,
                            "reason": "interval does not bracket the target"})
-            raise StudyError(f"calibrate: [{lo:g}, {hi:g}] does not bracket {metric} = {target:g}: "
-                             f"{metric}({key} = {lo:g}) = {f_lo + target:.6g}, {metric}({key} = {hi:g}) = "
-                             f"{f_hi + target:.6g}; widen --vary {key}=LO:HI")
-        brentq(evaluate, lo, hi, xtol=1e-9 * (hi - lo), rtol=4 * np.finfo(float).eps, maxiter=max_evaluations)
+            raise StudyError(f"calibrate: [{lo:g}, {hi:g}] does not bracket {metrics[i]} = {goals[i]:g}{fixed}: "
+                             f"{metrics[i]}({names[i]} = {lo:g}) = {f_lo + goals[i]:.6g}, "
+                             f"{metrics[i]}({names[i]} = {hi:g}) = {f_hi + goals[i]:.6g}; widen --vary {names[i]}=LO:HI")
+        try:
+            return brentq(f, lo, hi, xtol=1e-9 * (hi - lo), rtol=4 * np.finfo(float).eps, maxiter=max_evaluations)
+        except _Solved as solved:
+            return solved.args[0]
+
+    xs = [(lo + hi) / 2 for _, lo, hi in keys]
+    converged = False
+    try:
+        for _ in range(1 if one else max_rounds):
+            for i in range(len(keys)):
+                xs[i] = solve_one(i, xs)
+            if within(run_point(xs)):
+                raise _Converged(xs)
     except _Converged as hit:
-        value, converged = hit.args[0], True
+        xs, converged = list(hit.args[0]), True
     except (_Exhausted, RuntimeError):      # budget spent / brentq's own maxiter: the best evaluation is reported
         pass
-    if value is None:     # not within tol: report the best evaluation
-        best = min(evaluations, key=lambda e: abs(e["relative_error"]))
-        value = best[key]
-    best = next(e for e in evaluations if e[key] == value)
-    record = write_outputs({"value": value, "achieved": best[metric], "relative_error": best["relative_error"],
-                            "converged": converged, "run_dir": str(out / best["run_dir"])})
-    return record
+    if not evaluations:
+        raise StudyError("calibrate: no evaluation ran")
+    if converged:
+        key_of = tuple(float(f"{x:.8g}") for x in xs)
+        best = next(e for e in evaluations if tuple(e[k] for k in names) == key_of)
+    else:
+        best = min(evaluations, key=lambda e: max(abs(x) for x in errors_of([e[m] for m in metrics])))
+    achieved = [best[m] for m in metrics]
+    result = {"value": [best[k] for k in names], "achieved": achieved, "relative_error": errors_of(achieved)}
+    if one:
+        result = {k: v[0] for k, v in result.items()}
+    return write_outputs({**result, "converged": converged, "run_dir": str(out / best["run_dir"])})
 
 
 def calibration_answer(record: dict) -> str:
     """The last line `demspec calibrate` prints."""
     if record.get("value") is None:
-        return f"calibrate: no answer for {record['metric']} = {record['target']:g}"
-    head = (f"{record['key']} = {record['value']:.8g}  ({record['metric']} = {record['achieved']:.6g}, target "
-            f"{record['target']:g}, {100 * record['relative_error']:+.2f} %, {record['evaluations']} evaluations")
+        return f"calibrate: no answer for {record['metric']} = {record['target']}"
+    as_list = (lambda v: v if isinstance(v, list) else [v])
+    keys, values, metrics = as_list(record["key"]), as_list(record["value"]), as_list(record["metric"])
+    targets, achieved, errors = as_list(record["target"]), as_list(record["achieved"]), as_list(record["relative_error"])
+    head = (", ".join(f"{k} = {v:.8g}" for k, v in zip(keys, values)) + "  ("
+            + ", ".join(f"{m} = {a:.6g}, target {t:g}, {100 * e:+.2f} %"
+                        for m, a, t, e in zip(metrics, achieved, targets, errors))
+            + f"; {record['evaluations']} evaluations")
     if record["converged"]:
         return head + f", within {100 * record['tol']:g} %)"
     return head + f"; NOT within {100 * record['tol']:g} %: the best evaluation)"

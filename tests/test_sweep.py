@@ -239,3 +239,22 @@ def test_two_variant_sweep_through_slurm(slurm_conf, tmp_path, liggghts):
         assert len(store_entries(sweep_dir, stage)) == (2 if stage == "compression" else 1), stage
     proc = demspec("status", sweep_dir)
     assert proc.returncode == 0 and proc.stdout.count(" done ") == 2, proc.stdout + proc.stderr
+
+
+def test_calibrate_two_targets_from_two_keys(tmp_path, liggghts):
+    """Second stage: Z after bonding from alpha and the final packing density from the compaction time, together
+    (block Gauss-Seidel of two brentq solves); both within 2 %."""
+    import demspec as api
+
+    random_box = [s for s in RANDOM_SET if not s.startswith("compaction.time")]
+    record = api.calibrate(DECKS / "tiny.toml",
+                           vary={"fragmentation.overlap_factor_alpha": (1.0, 1.3), "compaction.time": (0.0015, 0.003)},
+                           target={"Z_after_bonding": 6.0, "D_final": 0.56}, out=tmp_path / "cal2", set=random_box,
+                           max_evaluations=20, log=lambda m: None)
+    assert record["converged"], record
+    assert record["key"] == ["fragmentation.overlap_factor_alpha", "compaction.time"]
+    for achieved, goal in zip(record["achieved"], (6.0, 0.56)):
+        assert abs(achieved - goal) <= 0.02 * goal, record
+    summary = json.loads((Path(record["run_dir"]) / "summary.json").read_text())
+    assert [summary["Z_after_bonding"], summary["D_final"]] == record["achieved"]
+    assert len(pd.read_csv(tmp_path / "cal2" / "calibration.csv")) == record["evaluations"] <= 20
