@@ -125,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="variant stages run at a time (default: cores // engine.ranks)")
     p.add_argument("--stages", default="all", help="comma-separated stages to run in every variant (default all)")
     p.add_argument("--no-post", action="store_true", help="do not post-process the variants")
+    p.add_argument("--variant", type=int, default=None, metavar="I",
+                   help="with a sweep directory: only its I-th variant (0-based; what a Slurm array task runs)")
     p.add_argument("--submit", action="store_true", help="submit the sweep to Slurm instead of running it here")
     p.add_argument("--profile", type=Path, default=None, metavar="CLUSTER.toml", help="cluster profile (--submit)")
     p.add_argument("--dry-run", action="store_true", help="with --submit: print the job scripts only")
@@ -553,6 +555,10 @@ def cmd_sweep(args) -> int:
     for stage in stages:
         if stage not in study.STAGES:
             raise ScenarioError("--stages", stage, "must be among " + ", ".join(study.STAGES))
+    if args.variant is not None:
+        if not args.scenario.is_dir():
+            raise ScenarioError("--variant", args.variant, "needs a sweep directory as SCENARIO")
+        return study.run_variant_task(args.scenario, args.variant, stages, post=not args.no_post)
     if args.scenario.is_dir():
         if args.vary or args.overrides:
             raise ScenarioError("--vary", " ".join(args.vary + args.overrides),

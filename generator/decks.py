@@ -31,6 +31,15 @@ def _pair_table(n_types: int, particle_value: float, wall_value: float) -> list[
     return table.tolist()
 
 
+def processor_grid(box: dict) -> str:
+    """The engine's `processors` grid: slabs along z when z is the long axis by 2x or more (the paper's 1:1:4 box).
+
+    The walls move inwards symmetrically and the free body sits in the middle, so slabs cut at fixed planes stay
+    equally loaded (LIGGGHTS 3.8 has no fix balance). Slabs stay thicker than the ghost cutoff (2 R_max + skin)
+    up to box.z / cutoff ranks (~20 for the paper's poly); other boxes let the engine choose ("* * *")."""
+    return "1 1 *" if box["z"] >= 2.0 * max(box["x"], box["y"]) else "* * *"
+
+
 def dt_source(scenario: dict) -> str:
     """Where the stage's dt comes from, in words (deck headers, demspec info)."""
     if scenario["speed"]["preset"] == "fast":
@@ -83,6 +92,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "tangential": tangential_law(material),
         "gravity": {"magnitude": g_mag, "direction": (g / g_mag).tolist()} if g_mag > 0 else None,
         "skin": 0.25 * r_min,
+        "processors": processor_grid(scenario["box"]),
         "contact_skin": physics.contact_skin(r_max),   # the engine's contact count: physics.TOUCH_TOLERANCE
         "comm_cutoff": 2.0 * r_max + 0.25 * r_min,
         "atom_style": "granular",

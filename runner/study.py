@@ -744,25 +744,49 @@ def status(sweep_dir: Path) -> int:
         if state == "failed":
             failed.append(v.name)
     if jobs:
-        states = hpc.job_states([j["job_id"] for j in jobs["jobs"]]) or {}
-        print(f"  {'job':<8} {'wave':<14} state")
+        states = array_states([j["job_id"] for j in jobs["jobs"]]) or {}
+        print(f"  {'array':<8} {'stage':<14} tasks")
         for j in jobs["jobs"]:
-            fields = states.get(j["job_id"])
-            state = fields.get("JobState", "?").lower() if fields else "finished (not in the queue)"
-            line = hpc.last_error_line(Path(j["error"]), Path(j["output"]))
-            if fields and fields.get("JobState") in hpc.FAILED_STATES or (not fields and line):
-                failed.append(j["stage"])
-            print(f"  {j['job_id']:<8} {j['stage']:<14} {state}" + (f": {line}" if line else ""))
+            tasks = states.get(j["job_id"], {})
+            counts: dict[str, int] = {}
+            for fields in tasks.values():
+                counts[fields.get("JobState", "?").lower()] = counts.get(fields.get("JobState", "?").lower(), 0) + 1
+            line = _array_error(j)
+            bad = [i for i, f in tasks.items() if f.get("JobState") in hpc.FAILED_STATES]
+            if bad or (not tasks and line):
+                failed.append(f"{j['stage']} (array {j['job_id']}, task(s) {', '.join(map(str, bad)) or '?'})")
+            summary = ", ".join(f"{c} {s}" for s, c in sorted(counts.items())) or "finished (not in the queue)"
+            print(f"  {j['job_id']:<8} {j['stage']:<14} {summary}" + (f": {line}" if line and bad else ""))
     for name in failed:
         print(f"failed: {name}")
     return 1 if failed else 0
 
 
 def cancel(sweep_dir: Path) -> int:
-    """scancel the submitted sweep's jobs (SWEEP_DIR/jobs/jobs.json has the form of a run's chain)."""
+    """scancel every array of the submitted sweep that still has a pending or running task."""
+    from datetime import datetime, timezone
+
     from demspec.runner import hpc
 
-    return hpc.cancel(Path(sweep_dir))
+    sweep_dir = Path(sweep_dir)
+    record = hpc.read_jobs(sweep_dir)
+    if not record or not record.get("jobs"):
+        raise ScenarioError("SWEEP_DIR", str(sweep_dir), "has no submitted jobs (no jobs/jobs.json)")
+    if array_states([]) is None:
+        raise hpc.SchedulerError("cancel: scontrol not found or not answering (is the Slurm client installed?)")
+    active = _active_arrays(record)
+    if not active:
+        print(f"{sweep_dir}: no job of the sweep is pending or running; nothing to cancel")
+        return 0
+    ids = [j["job_id"] for j in active]
+    proc = hpc._run(["scancel", *ids], "cancel")
+    if proc.returncode != 0:
+        raise hpc.SchedulerError(f"cancel: scancel {' '.join(ids)} failed: {proc.stderr.strip()}")
+    record["cancelled_at"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    record["cancelled"] = ids
+    hpc._write_record(sweep_dir, record)
+    print("cancelled " + ", ".join(f"{j['job_id']} ({j['stage']})" for j in active))
+    return 0
 
 
 def compare(a: Path, b: Path | None, out: Path | None) -> int:
@@ -796,18 +820,87 @@ def compare(a: Path, b: Path | None, out: Path | None) -> int:
     return 0
 
 
-WAVES = STAGES + ("post",)
+# ---- on Slurm: one job array per stage, task i = variant i, chained task by task (aftercorr) ---------------------
+
+COLLECT = "collect"
+
+
+def run_variant_task(out: Path, index: int, stages: tuple = STAGES, post: bool = True,
+                     log: Callable[[str], None] = print) -> int:
+    """One variant of a recorded sweep (`demspec sweep SWEEP_DIR --variant I`, a Slurm array task): its stages with
+    the shared store (a stage another variant is running is waited for, then linked), then post. Writes nothing
+    outside the variant's run directory and the store."""
+    study = study_from_dir(out)
+    if not 0 <= index < len(study.variants):
+        raise ScenarioError("--variant", index, f"must be an index of SWEEP_DIR/sweep.json's variants, "
+                                                f"0..{len(study.variants) - 1}")
+    v = study.variants[index]
+    failed = run_variants([v], study.store, stages=stages, jobs=1, post=post, report=True, log=log)[v.name]
+    if failed:
+        raise StudyError(f"{v.name}: {failed}")
+    return 0
+
+
+def array_states(array_ids: list[str]) -> dict[str, dict[int, dict]] | None:
+    """{array job id: {task index: scontrol fields}} for the tasks the controller knows; None without scontrol."""
+    if shutil.which("scontrol") is None:
+        return None
+    import subprocess
+
+    proc = subprocess.run(["scontrol", "-o", "show", "job"], capture_output=True, text=True, timeout=60)
+    if proc.returncode != 0:
+        return None
+    wanted = set(map(str, array_ids))
+    out: dict[str, dict[int, dict]] = {a: {} for a in wanted}
+    for line in proc.stdout.splitlines():
+        fields = dict(m.groups() for m in re.finditer(r"(\w+)=(\S*)", line))
+        array = fields.get("ArrayJobId")
+        if array not in wanted:
+            continue
+        for part in fields.get("ArrayTaskId", "").split("%")[0].strip("[]").split(","):
+            if "-" in part:
+                lo, hi = part.split("-")
+                indices = range(int(lo), int(hi) + 1)
+            elif part.isdigit():
+                indices = [int(part)]
+            else:
+                indices = []
+            for i in indices:
+                out[array][i] = fields
+    return out
+
+
+def _active_arrays(record: dict | None) -> list[dict]:
+    from demspec.runner.hpc import ACTIVE_STATES
+
+    if not record or not record.get("jobs"):
+        return []
+    states = array_states([j["job_id"] for j in record["jobs"]]) or {}
+    return [j for j in record["jobs"]
+            if any(f.get("JobState") in ACTIVE_STATES for f in states.get(j["job_id"], {}).values())]
+
+
+def _array_error(job: dict) -> str | None:
+    from demspec.runner.hpc import last_error_line
+
+    folder = Path(job["script"]).parent
+    stem = Path(job["script"]).stem
+    files = sorted(folder.glob(f"{stem}.{job['job_id']}_*.err")) + sorted(folder.glob(f"{stem}.{job['job_id']}_*.out"))
+    return last_error_line(*files)
 
 
 def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = None, dry_run: bool = False,
                  force: bool = False) -> int:
-    """Submit a sweep to Slurm as one job per stage wave, chained afterok: the wave job of a stage runs
-    `demspec sweep SWEEP_DIR --stages <stage>` (every variant's stage, shared stages once, `jobs` at a time inside
-    the job's allocation of jobs x ranks tasks); the last job post-processes every variant and writes sweep.csv and
-    the report. SWEEP_DIR/jobs/jobs.json has the form of a run's chain (so `demspec cancel` reads it)."""
+    """Submit a sweep to Slurm: one job array per stage, task i running variant i's stage
+    (`demspec sweep SWEEP_DIR --variant i --stages <stage>`), each array `aftercorr` on the one before, so a
+    variant's next stage starts as soon as its own previous stage is done. A stage shared by several variants runs
+    once: the first task takes the store entry's lock and runs it, the others wait for it and link it. The
+    compression tasks also post-process their variant; a last job (afterany) writes sweep.csv, the plots and the
+    report. SWEEP_DIR/jobs/jobs.json records the arrays (`demspec status/cancel SWEEP_DIR`)."""
     from datetime import datetime, timezone
 
     from demspec.runner import hpc
+    from demspec.runner.engine import resolve_ranks
 
     prof = hpc.load_profile(profile)
     if prof["scheduler"] != "slurm":
@@ -821,58 +914,65 @@ def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = N
     check_out_dir(study, force)
     if not dry_run and shutil.which("sbatch") is None:
         raise hpc.SchedulerError("submit: sbatch not found (is the Slurm client installed and on PATH?)")
-    active = hpc._active_jobs(hpc.read_jobs(study.out)) if not dry_run else []
+    active = _active_arrays(hpc.read_jobs(study.out)) if not dry_run else []
     if active:
         raise hpc.SchedulerError(f"submit: {study.out} has jobs still in the queue ("
                                  + ", ".join(j["job_id"] for j in active) + f"); `demspec cancel {study.out}` first")
-    jobs = jobs or 1
-    first = study.variants[0]
+    first, n = study.variants[0], len(study.variants)
     if not dry_run:
-        write_record(study, {"profile": prof.get("path")})
+        write_record(study, {"profile": prof.get("path")})       # the study's variants first: task i = variant i
         for v in study.variants:
             ensure_generated(v.scenario, v.run_dir)
         physics = json.loads((first.run_dir / "generate.json").read_text())["physics"]
     else:
         physics = hpc._physics(first.scenario, first.run_dir, generated=False)
-    from demspec.runner.engine import resolve_ranks
-
     ranks = resolve_ranks(first.scenario["engine"]["ranks"])
     times = hpc.walltimes(prof, physics, ranks, first.run_dir)
-    rounds = math.ceil(len(study.variants) / jobs)
     template = hpc._environment().get_template(f"{prof['scheduler']}.sh.j2")
     demspec = hpc.demspec_command(prof)
     jobs_dir = study.out / "jobs"
     generated_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
     rendered = []
-    for i, wave in enumerate(WAVES):
+    for i, wave in enumerate(STAGES + (COLLECT,)):
         name = f"{i + 1:02d}-{wave}.sh"
-        if wave == "post":
-            command = f"{demspec} sweep {study.out} --jobs {jobs}"
-        else:
-            command = f"{demspec} sweep {study.out} --stages {wave} --no-post --jobs {jobs}"
         engine = wave in ("compaction", "stabilisation", "compression")
-        seconds = hpc.parse_walltime(times[wave][0]) * rounds
-        output, error = str(jobs_dir / f"{name[:-3]}.%j.out"), str(jobs_dir / f"{name[:-3]}.%j.err")
+        if wave == COLLECT:
+            command = f"{demspec} compare {study.out}"
+            seconds, reason = hpc.parse_walltime(times["post"][0]), times["post"][1]
+            what = "sweep.csv, plots and sweep report of every variant"
+        else:
+            post = "" if wave == "compression" else " --no-post"
+            command = f"{demspec} sweep {study.out} --variant $SLURM_ARRAY_TASK_ID --stages {wave}{post}"
+            # a task may first wait for another variant running the same (shared) stage: twice the estimate
+            seconds = 2 * hpc.parse_walltime(times[wave][0]) + (hpc.parse_walltime(times["post"][0])
+                                                                if wave == "compression" else 0)
+            reason = f"2 x ({times[wave][1]})" + (" + post" if wave == "compression" else "")
+            what = (f"variant $SLURM_ARRAY_TASK_ID's {wave} (a stage another variant shares runs once, through "
+                    "SWEEP_DIR/.stages)" + (", then its post" if wave == "compression" else ""))
+        output, error = str(jobs_dir / f"{name[:-3]}.%A_%a.out"), str(jobs_dir / f"{name[:-3]}.%A_%a.err")
         context = {
-            "scenario_name": f"{study.base['name']} sweep ({len(study.variants)} variants)", "stage": wave,
-            "index": i + 1, "count": len(WAVES),
-            "kind": (f"{jobs} variant stage(s) at a time x {ranks} MPI rank(s)" if engine else
-                     f"Python, {jobs} process(es)"),
-            "description": ("every variant's " + wave + " (stages with the same identity run once, "
-                            "shared through SWEEP_DIR/.stages)") if wave != "post" else
-                           "post-process every variant; sweep.csv, plots, sweep report",
-            "generated_at": generated_at, "profile_name": prof.get("path") or "(defaults)",
-            "walltime": hpc.format_walltime(seconds),
-            "walltime_reason": f"{rounds} round(s) of: {times[wave][1]}",
+            "scenario_name": f"{study.base['name']} sweep ({n} variants)", "stage": wave,
+            "index": i + 1, "count": len(STAGES) + 1,
+            "kind": f"array of {n if wave != COLLECT else 1}, " + (f"{ranks} MPI rank(s) each" if engine else "Python"),
+            "description": what, "generated_at": generated_at, "profile_name": prof.get("path") or "(defaults)",
+            "walltime": hpc.format_walltime(seconds), "walltime_reason": reason,
             "script": str(jobs_dir / name), "run_dir": str(study.out),
             "job_name": f"demspec-{study.base['name']}-sweep-{wave}", "output": output, "error": error,
-            "nodes": prof["nodes"] if engine else 1, "ntasks": jobs * ranks if engine else jobs,
+            "nodes": prof["nodes"] if engine else 1, "ntasks": ranks if engine else 1,
             "cpus_per_task": prof["cpus_per_task"] if engine else 1,
             "partition": prof["partition"], "account": prof["account"], "qos": prof["qos"],
             "sbatch_extra": prof["sbatch"], "modules": prof["modules"], "preamble": prof["preamble"],
             "command": command,
         }
         rendered.append(hpc.Job(i + 1, wave, jobs_dir / name, template.render(**context), output, error))
+
+    def sbatch(job, previous: str | None) -> list[str]:
+        command = ["sbatch", "--parsable", f"--array=0-{n - 1}" if job.stage != COLLECT else "--array=0"]
+        if previous:
+            kind = "afterany" if job.stage == COLLECT else "aftercorr"
+            command += [f"--dependency={kind}:{previous}", "--kill-on-invalid-dep=yes"]
+        return command + [str(job.script)]
+
     if dry_run:
         for job in rendered:
             print(f"# ---- {job.script} " + "-" * max(0, 90 - len(str(job.script))))
@@ -880,17 +980,17 @@ def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = N
         print("# ---- sbatch commands (dry run: nothing written, nothing submitted)")
         previous = None
         for job in rendered:
-            print(" ".join(hpc._sbatch_command(job, previous)))
+            print(" ".join(sbatch(job, previous)))
             previous = f"<job id of {job.script.name}>"
         return 0
     jobs_dir.mkdir(parents=True, exist_ok=True)
     record = {"scheduler": "slurm", "kind": "sweep", "scenario": study.base["name"], "run_dir": str(study.out),
-              "profile": prof.get("path"), "submitted_at": generated_at, "jobs": []}
+              "profile": prof.get("path"), "submitted_at": generated_at, "variants": n, "jobs": []}
     previous = None
     for job in rendered:
         job.script.write_text(job.text)
         job.script.chmod(0o755)
-        command = hpc._sbatch_command(job, previous)
+        command = sbatch(job, previous)
         proc = hpc._run(command, "submit")
         if proc.returncode != 0:
             submitted = [j["job_id"] for j in record["jobs"]]
@@ -900,10 +1000,11 @@ def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = N
             raise hpc.SchedulerError(f"submit: sbatch {job.script.name} failed (exit {proc.returncode}): "
                                      + ((proc.stderr or proc.stdout).strip().splitlines() or [""])[-1])
         job_id = proc.stdout.strip().split(";")[0]
-        record["jobs"].append({"stage": job.stage, "script": str(job.script), "job_id": job_id,
+        record["jobs"].append({"stage": job.stage, "script": str(job.script), "job_id": job_id, "array": True,
                                "dependency": previous, "command": command,
-                               "output": job.output.replace("%j", job_id), "error": job.error.replace("%j", job_id)})
-        print(f"submitted {job.script.name}: job {job_id}" + (f" (afterok:{previous})" if previous else ""))
+                               "output": job.output.replace("%A", job_id), "error": job.error.replace("%A", job_id)})
+        print(f"submitted {job.script.name}: array job {job_id}"
+              + (f" ({command[3].split('=')[1]})" if previous else ""))
         previous = job_id
     hpc._write_record(study.out, record)
     print(f"job ids in {jobs_dir / 'jobs.json'}; follow with `demspec status {study.out}`")

@@ -215,24 +215,28 @@ def slurm_conf():
 
 
 def test_two_variant_sweep_through_slurm(slurm_conf, tmp_path, liggghts):
-    from demspec.runner.hpc import ACTIVE_STATES, job_states
+    """A compression-speed sweep: one job array per stage (task i = variant i, aftercorr chaining); the three stages
+    before the compression are shared: one task runs each, the other waits for it and links it."""
+    from demspec.runner.hpc import ACTIVE_STATES
+    from demspec.runner.study import array_states
 
     sweep_dir = tmp_path / "speed"
     proc = demspec("sweep", DECKS / "tiny.toml", "--vary", "compression.wall_velocity=0.4,0.5", "-o", sweep_dir,
                    "--submit", "--profile", DECKS / "cluster-local.toml", check=True)
     jobs = json.loads((sweep_dir / "jobs" / "jobs.json").read_text())["jobs"]
-    assert [j["stage"] for j in jobs] == [*STAGE_NAMES, "post"], proc.stdout
-    for before, job in zip(jobs, jobs[1:]):
-        assert f"--dependency=afterok:{before['job_id']}" in job["command"]
-    deadline = time.monotonic() + 300
+    assert [j["stage"] for j in jobs] == [*STAGE_NAMES, "collect"], proc.stdout
+    for before, job in zip(jobs, jobs[1:-1]):
+        assert "--array=0-1" in job["command"] and f"--dependency=aftercorr:{before['job_id']}" in job["command"]
+    assert f"--dependency=afterany:{jobs[-2]['job_id']}" in jobs[-1]["command"]
+    deadline = time.monotonic() + 400
     while True:
-        states = job_states([j["job_id"] for j in jobs]) or {}
-        if not any(states.get(j["job_id"], {}).get("JobState") in ACTIVE_STATES for j in jobs):
+        states = array_states([j["job_id"] for j in jobs]) or {}
+        tasks = {(j["stage"], i): f["JobState"] for j in jobs for i, f in states.get(j["job_id"], {}).items()}
+        if len(tasks) == 9 and not any(s in ACTIVE_STATES for s in tasks.values()):
             break
-        assert time.monotonic() < deadline, f"sweep jobs not finished: {states}"
+        assert time.monotonic() < deadline, f"sweep jobs not finished: {tasks}"
         time.sleep(1)
-    assert all(states[j["job_id"]]["JobState"] == "COMPLETED" for j in jobs), \
-        {j["stage"]: (states[j["job_id"]]["JobState"], Path(j["error"]).read_text()[-500:]) for j in jobs}
+    assert all(s == "COMPLETED" for s in tasks.values()), tasks
     table = pd.read_csv(sweep_dir / "sweep.csv")
     assert len(table) == 2 and (table["status"] == "done").all(), table
     for stage in STAGE_NAMES:           # the speed of the end walls is read by the compression only
