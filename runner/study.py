@@ -14,7 +14,10 @@ kept by their markers); an unchanged rerun runs nothing.
 
 Calibration (`calibrate`) evaluates the metric with scipy.optimize.brentq over [LO, HI]; every evaluation is a
 variant in DIR/ sharing DIR/.stages/, and only the stages the metric needs are run (Z_after_bonding: compaction and
-fragmentation).
+fragmentation). Two targets from two keys: block Gauss-Seidel of brentq solves (calibrate_keys).
+
+On Slurm (submit_sweep): one job array per stage, task i = variant i, chained aftercorr; shared stages run once
+through the store entry's lock (the other tasks wait and link).
 """
 from __future__ import annotations
 
