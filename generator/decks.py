@@ -99,6 +99,9 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "bond_style": "",
         "exclude_contacts": False,
         "bounding_box": False,
+        "bond_model": "central",
+        "integrator": "nve/sphere",
+        "restart_file": "",
         # dumps at full precision: the next stage and the geometric contact count read them (default %g is 6 digits)
         "state_columns": "id type x y z radius vx vy vz omegax omegay omegaz",
         "state_format": '"%d %d' + " %.17g" * 10 + '"',
@@ -178,6 +181,10 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
         "n_bonds": n_bonds,
         "viscous": bond_damping(scenario, classes),
         "remove_rigid_motion": scenario["fragmentation"]["remove_rigid_motion"] == "yes",
+        # fragmentation.bond_model = "rotational" (LAMMPS only): bpm/rotational bonds turn the particles, whose
+        # orientations fix nve/bpm/sphere integrates
+        "bond_model": scenario["fragmentation"]["bond_model"],
+        "integrator": "nve/bpm/sphere" if scenario["fragmentation"]["bond_model"] == "rotational" else "nve/sphere",
         # bonds must survive on several MPI ranks: ghosts out to the longest bond (docs/engines.md)
         "comm_cutoff": max(ctx["comm_cutoff"], longest_bond * 1.05 + ctx["skin"]),
     })
@@ -236,6 +243,9 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         "wall_gap": gap,
         "specimen_length": length,
         "rest_state": rest_state,
+        # bpm/rotational keeps its reference state (and the particles their orientations) only in a restart:
+        # the rotational compression starts from the stabilisation's (specimen.data is then unused)
+        "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
         "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS,
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)

@@ -151,7 +151,18 @@ def fragmentation_parameters(scenario: dict) -> dict:
     return {"overlap_factor_alpha": f["overlap_factor_alpha"], "rest_length": f["rest_length"],
             "youngs_modulus": m["youngs_modulus"], "poisson_ratio": m["poisson_ratio"], "density": m["density"],
             "size_class_tolerance": scenario["timestep"]["size_class_tolerance"],
-            "box": {k: scenario["box"][k] for k in ("x", "y", "z")}, "engine": scenario["engine"]["name"]}
+            "box": {k: scenario["box"][k] for k in ("x", "y", "z")}, "engine": scenario["engine"]["name"],
+            "bond_model": f["bond_model"], "bond_material": bond_material(scenario)}
+
+
+def bond_material(scenario: dict) -> dict | None:
+    """The [material] values the bonds read: those of Eq. (7)-(10) for bond_model = "rotational" (LAMMPS
+    bpm/rotational, generator.datafile.rotational_bond_coefficients), none for central springs."""
+    if scenario["fragmentation"]["bond_model"] != "rotational":
+        return None
+    keys = ("youngs_modulus", "poisson_ratio", "density", "tangential_overlap_ratio", "damping_normal",
+            "damping_tangential")
+    return {k: scenario["material"][k] for k in keys}
 
 
 def fragmentation_code() -> str:
@@ -161,7 +172,8 @@ def fragmentation_code() -> str:
 
     return rundir.code_digest(bonds, datafile, physics.normal_stiffness, physics.reduced_radius,
                               physics.shear_modulus, physics.SizeClasses, physics.size_class_count,
-                              physics.size_classes, physics.classes_for_radii, fragmentation_parameters,
+                              physics.size_classes, physics.classes_for_radii, fragmentation_parameters, bond_material,
+                              physics.tangential_spring, physics.tangential_stiffness, physics.particle_mass,
                               run_fragmentation, final_state)
 
 
@@ -216,7 +228,8 @@ def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
     write_specimen_data(ctx.scenario["engine"]["name"], workdir / "specimen.data", positions, radii,
                         classes.assign(radii), m["density"], lo, hi, classes.count + 1, pairs,
                         bonds["stiffness_N_per_m"].to_numpy(), bonds["rest_length_m"].to_numpy(),
-                        velocities=velocities, title="demspec stabilised specimen")
+                        velocities=velocities, title="demspec stabilised specimen",
+                        bond_model=ctx.scenario["fragmentation"]["bond_model"], material=bond_material(ctx.scenario))
     rest_state = None
     if ctx.scenario["engine"]["name"] == "lammps":
         # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
@@ -299,7 +312,8 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     lo, hi = box_bounds({"box": p["box"]})
     write_specimen_data(p["engine"], out / "bonded.data", positions, radii, classes.assign(radii), p["density"],
                         lo, hi, classes.count + 1, bonds.pairs, bonds.stiffness, bonds.rest_length,
-                        velocities=velocities, title=f"demspec bonded specimen (alpha {p['overlap_factor_alpha']})")
+                        velocities=velocities, title=f"demspec bonded specimen (alpha {p['overlap_factor_alpha']})",
+                        bond_model=p["bond_model"], material=p["bond_material"])
     write_bonds_csv(bonds, out / "bonds.csv")
     (out / "fragmentation.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     return report
