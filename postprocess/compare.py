@@ -16,7 +16,7 @@ metrics/), then writes into out_dir:
                              and printed; the runs are labelled by their directory names
 
 Curves: packing density D(t), side- and end-wall pressure p(t) (compaction), coordination number Z(t) (compaction
-thermo), kinetic energies (compaction and stabilisation, translational and rotational), axial stress-strain
+thermo), the contacts acting in the bonded stages (thermo n_contacts), kinetic energies (compaction and stabilisation, translational and rotational), axial stress-strain
 (compression). Common grid: the overlap of both runs' ranges (time or axial strain), with as many points as the
 longer of the two series; linear interpolation (np.interp).
 """
@@ -43,6 +43,12 @@ CURVES = (
      "end-wall pressure (MPa)", 1e-6),
     ("coordination", "Z(t) compaction", "metrics/compaction.csv", "time_s", "coordination_number_thermo",
      "coordination number Z", 1.0),
+    # n_contacts: pairs that overlap and are not excluded from the contact model, i.e. the contacts that act
+    # (0 inside the bonded body with fragmentation.contacts = "exclude"), the same meaning in both engines
+    ("coordination", "contacts acting stabilisation", "stabilisation/thermo.csv", "time_s", "n_contacts",
+     "contacts acting, stabilisation", 1.0),
+    ("coordination", "contacts acting compression", "compression/thermo.csv", "time_s", "n_contacts",
+     "contacts acting, compression", 1.0),
     ("kinetic_energy", "KE translational compaction", "compaction/thermo.csv", "time_s", "ke_translational_J",
      "KE transl. compaction (J)", 1.0),
     ("kinetic_energy", "KE rotational compaction", "compaction/thermo.csv", "time_s", "ke_rotational_J",
