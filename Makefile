@@ -51,9 +51,18 @@ submit-mono:
 submit-poly:
 	$(DEMSPEC) submit decks/poly.toml --profile $(PROFILE)
 
+# every ratio of docs/speed.md in one run (ratios: the load of a shared machine cancels); the RATIO lines last.
+# BENCH_RUN: a poly run whose compaction, fragmentation and stabilisation are done (made here if missing).
+BENCH_RUN ?= bench/out/poly-fast
 bench:
-	$(PY) bench/bench_packing.py
-	$(PY) bench/bench_dump_reader.py
+	mkdir -p bench/out
+	$(DEMSPEC) run decks/poly.toml --set speed.preset=fast -o $(BENCH_RUN) --stages compaction,fragmentation,stabilisation --no-progress --no-post
+	$(PY) bench/bench_mpi.py $(BENCH_RUN) | tee bench/out/bench.log
+	$(PY) bench/bench_dense_overhead.py $(BENCH_RUN) | tee -a bench/out/bench.log
+	$(PY) bench/bench_deck_overhead.py decks/poly.toml | tee -a bench/out/bench.log
+	$(PY) bench/bench_packing.py | tee -a bench/out/bench.log
+	$(PY) bench/bench_dump_reader.py | tee -a bench/out/bench.log
+	@echo "---- ratios"; grep -h '^RATIO' bench/out/bench.log
 
 # every run the targets above made lives in runs/; a single run directory: demspec clean RUN_DIR [--dry-run]
 clean:
