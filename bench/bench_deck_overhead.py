@@ -74,6 +74,7 @@ def main() -> None:
     b2 = timed(bare, out / "compaction", s["engine"], args.steps, n, "bare")
     bare_rate = (b1 + b2) / 2
     print(f"ratio rendered / bare = {r / bare_rate:.3f} (bare runs differ by {abs(b1 - b2) / bare_rate:.1%})")
+    print(f"RATIO deck_rendered_over_bare gas phase ({s['name']}): {r / bare_rate:.3f}")
 
 
 if __name__ == "__main__":

@@ -73,6 +73,8 @@ def main(argv=None) -> int:
     print(f"iter_dump (numpy/pandas block parse): {best:7.3f} s  {mb_fast:8.1f} MB/s  (best of {a.repeat})")
     print(f"line-by-line Python reader:           {t_slow:7.3f} s  {mb_slow:8.1f} MB/s")
     print(f"ratio fast/slow: {mb_fast / mb_slow:.1f}x")
+    print(f"RATIO dump_reader_over_line_by_line: {mb_fast / mb_slow:.2f} (iter_dump {mb_fast:.0f} MB/s; targets >= 5x "
+          f"and >= 150 MB/s)")
     return 0
 
 

@@ -56,6 +56,8 @@ def main(argv=None) -> int:
         base = base or rate
         print(f"{n:>9} {a:>9.4f} {sec:>9.2f} {rate:>10.0f} {p.info['packing_density']:>8.4f} "
               f"{p.info['layer_density_spread']:>12.4f} {p.info['attempts']:>6} {rate / base:>10.2f}", flush=True)
+        if n >= 1_000_000:
+            print(f"RATIO jiang_1e6_seconds_over_60: {sec / 60:.2f} ({sec:.1f} s; target < 1)", flush=True)
     return 0
 
 
