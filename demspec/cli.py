@@ -548,6 +548,9 @@ COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit"
 def cmd_sweep(args) -> int:
     from demspec.runner import study
 
+    if args.output is not None:
+        check_output_dir(args.output, probe=not (args.submit and args.dry_run))
+
     jobs = args.jobs
     if jobs is not None and jobs < 1:
         raise ScenarioError("--jobs", jobs, "must be an integer >= 1")
@@ -582,6 +585,9 @@ def cmd_sweep(args) -> int:
 
 def cmd_calibrate(args) -> int:
     from demspec.runner import study
+
+    if args.output is not None:
+        check_output_dir(args.output)
 
     keys = [study.parse_range(v) for v in args.vary]
     targets = [study.parse_target(t) for t in args.target]
