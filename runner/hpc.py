@@ -349,7 +349,7 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
             command = f"{demspec} post {shlex.quote(str(run_dir))}"
         else:
             command = (f"{demspec} run {scenario_toml} -o {shlex.quote(str(run_dir))} --stages {stage} "
-                       f"--no-progress --no-post")
+                       f"--no-progress --no-post --wait-lock")       # submit may still hold the lock as the first job starts
         engine = stage in ENGINE_STAGES
         output, error = str(jobs_dir / f"{stem}.%j.out"), str(jobs_dir / f"{stem}.%j.err")
         context = {

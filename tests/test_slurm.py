@@ -162,7 +162,7 @@ def test_failed_stage_cancels_the_rest_and_status_names_it(slurm, tmp_path):
     proc = demspec("status", run_dir)
     assert proc.returncode == 1, proc.stdout
     assert "failed: compaction" in proc.stdout, proc.stdout
-    assert "executable not found: 'liggghts-not-installed'" in proc.stdout, proc.stdout
+    assert "engine.executable = 'liggghts-not-installed'" in proc.stdout, proc.stdout
     assert proc.stdout.count("never ran: an earlier stage failed") == 4, proc.stdout
 
 
@@ -205,6 +205,10 @@ def test_cancel_cancels_the_pending_chain(slurm, tmp_path):
     assert proc.returncode == 0 and proc.stdout.count(" pending ") == 5, proc.stdout
     again = demspec("submit", DECKS / "tiny.toml", "-o", run_dir, "--profile", tmp_path / "profile.toml", "--force")
     assert again.returncode == 1 and "still in the queue" in again.stderr, again.stderr
+    # nor does a local run write beside the queued chain (one writer per run directory, issue 9)
+    local = demspec("run", DECKS / "tiny.toml", "-o", run_dir, "--no-progress", "--no-post")
+    assert local.returncode == 1 and "belongs to a Slurm chain still in the queue" in local.stderr, local.stderr
+    assert not (run_dir / "compaction").exists()
     proc = demspec("cancel", run_dir, check=True)
     assert proc.stdout.startswith("cancelled ") and proc.stdout.count("(") == 5, proc.stdout
     for job in jobs_of(run_dir):
