@@ -88,7 +88,8 @@ def ws(tmp_path, monkeypatch):
     os.mkfifo(d / "fifo.toml")
     (d / "bom.toml").write_bytes(b"\xef\xbb\xbf" + TINY.read_bytes())
     (d / "file").write_text("a regular file\n")
-    (d / "no_engine").mkdir()
+    (d / "damaged").mkdir()
+    (d / "damaged" / "scenario.toml").write_bytes(b"\x00\x01\x02 not a scenario \xff")
     for kind in ("sc", "bcc", "fcc"):
         pos, box = lattice_positions(kind, 4, 0.001)
         write_packing_csv(Packing(pos, np.full(len(pos), 0.001)), d / f"{kind}.csv")
@@ -217,6 +218,15 @@ BAD_INPUT = [
     ("submit-out-through-file", lambda ws: ["submit", TINY, "--dry-run", "-o", ws / "file" / "run"],
      ["-o", "is a file"]),
     ("compare-out-empty", lambda ws: ["compare", ws, ws, "-o", ""], ["-o", "empty path"]),
+    ("sweep-out-proc", lambda ws: ["sweep", TINY, "--vary", "material.friction=0.1,0.2", "-o", "/proc/x"],
+     ["-o", "/proc/x", "cannot"]),
+    ("calibrate-out-through-file", lambda ws: ["calibrate", TINY, "--vary", "material.friction=0.1:0.3", "--target",
+                                               "Z_after_bonding=10", "-o", ws / "file" / "cal"], ["-o", "is a file"]),
+    # 2. (continued) a run directory's recorded scenario.toml
+    ("post-binary-recorded-scenario", lambda ws: ["post", ws / "damaged"], ["scenario.toml", "binary"]),
+    ("compare-binary-recorded-scenario", lambda ws: ["compare", ws / "damaged", ws / "damaged"],
+     ["scenario.toml", "binary"]),
+    ("status-binary-recorded-scenario", lambda ws: ["status", ws / "damaged"], ["scenario", "binary"]),
     # 6. engine command strings and launchers
     ("executable-unbalanced-quote", lambda ws: ["generate", TINY, "-o", "OUT", *S("engine.executable='liggghts \"'")],
      ["engine.executable", "balanced quotes"]),
