@@ -151,6 +151,21 @@ def test_store_shares_compaction_between_alpha_variants(tmp_path, liggghts):
                for s in STAGES)
 
 
+def test_two_runs_sharing_a_store_entry_run_it_once(tmp_path, liggghts):
+    """Two variants started at once need the same compaction: one runs it, the other waits on the entry's lock and
+    then links it."""
+    store = tmp_path / ".stages"
+    procs = [subprocess.Popen([str(DEMSPEC), "run", str(DECKS / "tiny.toml"), "-o", str(tmp_path / f"v{alpha}"),
+                               "--set", f"fragmentation.overlap_factor_alpha={alpha}", "--stage-store", str(store),
+                               *QUIET], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for alpha in (1.3, 1.4)]
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert len(list((store / "compaction").iterdir())) == 1, list((store / "compaction").iterdir())
+    assert sum("compaction: reused from the stage store" in out for out in outs) == 1, outs
+    assert sum("compaction: done in" in out for out in outs) == 1, outs
+
+
 # ---- one writer per run directory -----------------------------------------------------------------------------------
 
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 60) -> None:
