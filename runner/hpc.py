@@ -232,7 +232,7 @@ def launcher_command(launcher: str, args: str = "") -> str:
 
 # ---- which stages are done (the same identities as runner.stages) -------------------------------------------------
 
-def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:
+def done_stages(run_dir: Path, scenario: dict | None = None, states: dict | None = None) -> dict[str, bool]:
     """{stage: done} for compaction .. compression and post, from the run directory's own records.
 
     A stage is done when RUN_DIR/<stage>/stage.json holds the identity of its current inputs and its upstream
@@ -242,7 +242,7 @@ def done_stages(run_dir: Path, scenario: dict | None = None) -> dict[str, bool]:
     from demspec.runner.stages import stage_states
 
     run_dir = Path(run_dir)
-    states = stage_states(run_dir, scenario)
+    states = states or stage_states(run_dir, scenario)
     done = {stage: states[stage]["state"] == "done" for stage in rundir.STAGES}
     summary, marker = run_dir / rundir.SUMMARY_JSON, rundir.stage_json(run_dir, "compression")
     done["post"] = (done["compression"] and summary.is_file()
@@ -579,7 +579,10 @@ def stage_states(run_dir: Path) -> list[dict]:
     if not (run_dir / "scenario.toml").is_file():
         raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
     s = load_scenario(run_dir / "scenario.toml")
-    done = done_stages(run_dir, s)
+    from demspec.runner.stages import stage_states as runner_states
+
+    runner = runner_states(run_dir, s)
+    done = done_stages(run_dir, s, runner)
     record = read_jobs(run_dir) or {"jobs": []}
     by_stage = {j["stage"]: j for j in record["jobs"]}
     states = job_states([j["job_id"] for j in record["jobs"]])
@@ -594,6 +597,8 @@ def stage_states(run_dir: Path) -> list[dict]:
                              if "finished_at" in info else "summary.json written")
         elif job is None:
             row["state"] = "not submitted"
+            if stage in runner and runner[stage]["state"] == "changed":
+                row["detail"] = runner[stage]["detail"]       # e.g. "inputs changed: deck:in.compression"
         else:
             fields = (states or {}).get(job["job_id"])
             err, out = Path(job["error"]), Path(job["output"])
