@@ -456,7 +456,8 @@ def fast_speed(s: dict, specimen_length: float) -> dict:
       so the walls travel as far as in the scenario;
     - compression: the end-wall speed whose strain rate 2 v / L_specimen has inertial number
       speed.compression_inertial_number_max at p_ref; `specimen_length` [m] is the body's length before it;
-    - time step: speed.dt_fraction x critical_time_step of the smallest particle.
+    - time step: speed.dt_fraction x scenario_critical_time_step of the smallest particle (bonds and contacts in
+      parallel when fragmentation.contacts = "keep").
     Returns the scenario's and the resolved values and the inertial numbers of both.
     """
     sp, m, c, box = s["speed"], s["material"], s["compaction"], s["box"]
@@ -466,7 +467,7 @@ def fast_speed(s: dict, specimen_length: float) -> dict:
     factor = rate_max / max(rates)
     v_comp = 0.5 * specimen_length * strain_rate_for_inertial_number(sp["compression_inertial_number_max"], d, rho,
                                                                      p_ref)
-    dt = sp["dt_fraction"] * critical_time_step(rho, m["youngs_modulus"], m["poisson_ratio"], smallest_radius(s))
+    dt = sp["dt_fraction"] * scenario_critical_time_step(s, smallest_radius(s))   # 2 springs with contacts kept
     return {
         "reference_pressure_Pa": p_ref, "mean_diameter_m": d,
         "compaction_speed_factor": factor,

@@ -60,12 +60,19 @@ def test_fast_preset_meets_its_criteria_and_keeps_the_loading_path(deck):
     travel_fast = np.array(fast["compaction"]["wall_velocity"]) * fast["compaction"]["time"]
     assert np.allclose(travel_fast, travel_paper, rtol=1e-12)
     # dt is the chosen fraction of the critical step, and below it
-    crit = physics.critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], physics.smallest_radius(fast))
+    crit = physics.scenario_critical_time_step(fast, physics.smallest_radius(fast))
     assert physics.stage_time_step(fast) == pytest.approx(sp["dt_fraction"] * crit, rel=1e-12)
     assert physics.stage_time_step(fast) < crit
     # the paper preset changes nothing
     assert paper["speed_resolution"] == {"preset": "paper"}
     assert paper["timestep"]["dt"] == 0.0
+
+
+def test_fast_dt_halves_its_bound_when_contacts_are_kept():
+    # bonds and contacts in parallel: twice the spring on a pair, critical step / sqrt(2)
+    exclude = load_scenario(DECKS / "poly.toml", ["speed.preset=fast"])
+    keep = load_scenario(DECKS / "poly.toml", ["speed.preset=fast", "fragmentation.contacts='keep'"])
+    assert physics.stage_time_step(keep) == pytest.approx(physics.stage_time_step(exclude) / math.sqrt(2), rel=1e-12)
 
 
 def test_fast_preset_on_poly_is_about_walls_x10_and_beta_10():
