@@ -24,10 +24,10 @@ from demspec.generator import physics
 from demspec.generator.decks import tangential_law
 from demspec.generator.scenario import load_scenario
 
-# a small polydisperse specimen (~150 spheres, radius ratio 2.2) whose compaction leaves the particles spinning
-SMALL_POLY = ["name=poly-small", "box.x=0.012", "box.y=0.012", "box.z=0.024", "packing.radius_min=0.0009",
-              "packing.radius_max=0.002", "packing.n_layers=4", "compaction.wall_velocity=[0.2, 0.2, 0.2]",
-              "compaction.time=0.0025", "fragmentation.stabilisation_time=0.002",
+# a small polydisperse specimen (123 spheres of the paper's size law) whose compaction leaves the particles spinning
+SMALL_POLY = ["name=poly-small", "box.x=0.02", "box.y=0.02", "box.z=0.04", "packing.n_layers=5",
+              "compaction.wall_velocity=[0.2, 0.2, 0.2]",
+              "compaction.time=0.003", "fragmentation.stabilisation_time=0.002",
               "fragmentation.bond_damping_rate=2000.0", "fragmentation.trajectory_particles=10",
               "compression.wall_velocity=0.5", "compression.final_strain=0.01", "output.thermo_interval=100",
               "output.dump_interval=200", "engine.name=lammps", "engine.executable=lmp"]
