@@ -30,6 +30,8 @@ from typing import Iterable, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
+from demspec.runner.rundir import END_WALLS, SIDE_WALLS, WALLS   # the wall names' owner
+
 __all__ = [
     "DumpFormatError", "TruncatedFrameWarning", "NonFiniteWarning", "ThermoError", "MissingColumnsError",
     "Frame", "iter_dump", "read_last_frame", "read_thermo", "require_columns", "THERMO_REQUIREMENTS",
@@ -427,10 +429,10 @@ def read_last_frame(path: str | Path, required: Iterable[str] = ("id",)) -> Fram
 #: columns each metric needs in a stage's thermo.csv (``{w}`` = wall name)
 THERMO_REQUIREMENTS: dict[str, tuple[str, ...]] = {
     "time": ("step", "time_s"),
-    "packing_density": tuple(f"wall_{w}_position_m" for w in ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")),
-    "side_wall_pressure": tuple(f"wall_{w}_{q}" for w in ("xlo", "xhi", "ylo", "yhi") for q in ("position_m", "force_N"))
-    + ("wall_zlo_position_m", "wall_zhi_position_m"),
-    "end_wall_pressure": tuple(f"wall_{w}_{q}" for w in ("zlo", "zhi") for q in ("position_m", "force_N")),
+    "packing_density": tuple(f"wall_{w}_position_m" for w in WALLS),
+    "side_wall_pressure": tuple(f"wall_{w}_{q}" for w in SIDE_WALLS for q in ("position_m", "force_N"))
+    + tuple(f"wall_{w}_position_m" for w in END_WALLS),
+    "end_wall_pressure": tuple(f"wall_{w}_{q}" for w in END_WALLS for q in ("position_m", "force_N")),
     "coordination_thermo": ("n_contacts",),
     "kinetic_energy": ("ke_translational_J", "ke_rotational_J"),
     "shape": ("xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"),

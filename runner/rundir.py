@@ -62,9 +62,17 @@ import numpy as np
 import pandas as pd
 
 # the engine readers (dump, thermo) live in runner/readers.py; runner and postprocess import them from here
-from demspec.runner.readers import (THERMO_REQUIREMENTS, DumpFormatError, Frame, MissingColumnsError,  # noqa: F401
-                                    NonFiniteWarning, ThermoError, TruncatedFrameWarning, has_columns, iter_dump,
-                                    read_last_frame, read_thermo, require_columns)
+# (looked up on first use: readers.py takes the wall names from this module)
+READERS = ("THERMO_REQUIREMENTS", "DumpFormatError", "Frame", "MissingColumnsError", "NonFiniteWarning", "ThermoError",
+           "TruncatedFrameWarning", "has_columns", "iter_dump", "read_last_frame", "read_thermo", "require_columns")
+
+
+def __getattr__(name: str):
+    if name in READERS:
+        from demspec.runner import readers
+
+        return getattr(readers, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 # ---- stages and walls ---------------------------------------------------------------------------------------------
 
