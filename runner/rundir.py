@@ -490,7 +490,8 @@ class Lock:
                     continue
                 if not self.wait:
                     raise LockError(f"{self.what} is in use by {describe_holder(holder)}; lock {self.path}. "
-                                    "Wait for it (--wait-lock) or use another directory") from None
+                                    "Wait for it (--wait-lock) or use another directory (remove the lock only if "
+                                    "that writer is gone)") from None
                 if not waiting:
                     self.log(f"{self.what}: waiting for {describe_holder(holder)} (lock {self.path})")
                     waiting = True
