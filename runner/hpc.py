@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import copy
 import difflib
-import json
 import math
 import re
 import shlex
@@ -417,7 +416,7 @@ def _active_jobs(record: dict | None) -> list[dict]:
 def _physics(scenario: dict, run_dir: Path, generated: bool) -> dict:
     """physics of generate.json (after generating), or computed in memory (dry run of a new run dir)."""
     if generated:
-        return json.loads((run_dir / "generate.json").read_text())["physics"]
+        return rundir.read_generate(run_dir)["physics"]
     from demspec.generator.generate import derived_physics
     from demspec.generator.packing import build_packing
 
@@ -548,10 +547,7 @@ def _sbatch_command(job: Job, previous_id: str | None) -> list[str]:
 
 
 def _write_record(run_dir: Path, record: dict) -> None:
-    path = run_dir / "jobs" / "jobs.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.rename(path)
+    rundir.write_json(run_dir / rundir.JOBS / "jobs.json", record)
 
 
 # ---- status and cancel ---------------------------------------------------------------------------------------------

@@ -315,7 +315,7 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
                         velocities=velocities, title=f"demspec bonded specimen (alpha {p['overlap_factor_alpha']})",
                         bond_model=p["bond_model"], material=p["bond_material"])
     write_bonds_csv(bonds, out / "bonds.csv")
-    (out / "fragmentation.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    rundir.write_json(out / "fragmentation.json", report)
     return report
 
 
