@@ -354,7 +354,7 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
         context = {
             "scenario_name": scenario["name"], "stage": stage, "index": i + 1, "count": len(JOB_STAGES),
             "kind": (f"engine {scenario['engine']['name']}, {ranks} MPI rank(s): "
-                     + " ".join(_engine_preview(scenario["engine"], stage))) if engine else "Python, 1 task",
+                     + " ".join(_engine_preview(dict(scenario["engine"], ranks=ranks), stage))) if engine else "Python, 1 task",
             "description": DESCRIPTIONS[stage], "generated_at": generated_at,
             "profile_name": profile.get("path") or "(defaults)",
             "walltime": times[stage][0], "walltime_reason": times[stage][1],
