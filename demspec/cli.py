@@ -190,11 +190,17 @@ def cmd_info(args) -> int:
         print(line)
     if args.rate:
         rate = measure_rate(args.scenario, args.overrides, d["dt_s"])
-        print(f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {s['engine']['ranks']} rank(s), "
+        print(f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {resolve_ranks(s['engine']['ranks'])} rank(s), "
               f"first 2000 steps of compaction: the gas phase, dense stages run slower)")
         for stage, steps in d["stage_steps"].items():
             print(f"  {stage:<17} ~{steps * d['n_particles'] / rate / 60:.1f} min at that rate")
     return 0
+
+
+def resolve_ranks(ranks) -> int:
+    from demspec.runner.engine import resolve_ranks as resolve
+
+    return resolve(ranks)
 
 
 def speed_lines(speed: dict) -> list[str]:
@@ -223,7 +229,10 @@ def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: in
     from demspec.generator.generate import generate
     from demspec.runner.stages import RunContext, run_stages
 
-    s = load_scenario(scenario_path, list(overrides) + ["compaction.stop='time'", f"compaction.time={steps * dt!r}"])
+    # the paper preset: a fast preset would rescale compaction.time by its wall-speed factor (the rate per
+    # particle-step is the same); `steps` steps of the given dt are then >= `steps` steps of the scenario's own dt
+    s = load_scenario(scenario_path, list(overrides) + ["speed.preset='paper'", "compaction.stop='time'",
+                                                        f"compaction.time={steps * dt!r}"])
     with tempfile.TemporaryDirectory(prefix="demspec-rate-") as tmp:
         run_dir = Path(tmp) / "run"
         generate(s, run_dir)
