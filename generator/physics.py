@@ -175,8 +175,8 @@ def size_class_count(radius_min: float, radius_max: float, tolerance: float) -> 
     s = 1 + tolerance; 1 for equal radii."""
     if radius_max <= radius_min * (1.0 + 1e-12):
         return 1
-    s = 1.0 + tolerance
-    return max(1, math.ceil(math.log(radius_max / radius_min) / math.log(s * s) - 1e-12))
+    # ln(s^2) as 2 log1p(tolerance): exact also for tolerances below the float resolution of 1 + tolerance
+    return max(1, math.ceil(math.log(radius_max / radius_min) / (2.0 * math.log1p(tolerance)) - 1e-12))
 
 
 def size_classes(radius_min: float, radius_max: float, tolerance: float) -> SizeClasses:

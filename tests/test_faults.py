@@ -151,6 +151,8 @@ BAD_INPUT = [
      ["packing.target_density", "particles", "limit"]),
     ("size-class-tolerance-1e-6", lambda ws: ["info", POLY, *S("timestep.size_class_tolerance=1e-6")],
      ["timestep.size_class_tolerance", "size classes", "limit 500"]),
+    ("size-class-tolerance-1e-30", lambda ws: ["info", POLY, *S("timestep.size_class_tolerance=1e-30")],
+     ["timestep.size_class_tolerance", "size classes", "limit 500"]),
     ("stabilisation-time-1e30", lambda ws: ["run", TINY, "-o", "OUT", *S("fragmentation.stabilisation_time=1e30")],
      ["fragmentation.stabilisation_time", "steps", "2147483647"]),
     ("compaction-time-steps", lambda ws: ["generate", TINY, "-o", "OUT",
