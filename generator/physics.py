@@ -115,7 +115,7 @@ TOUCH_TOLERANCE = 1e-9
 """Relative tolerance of "touching": spheres i, j touch (or overlap) when |x_ij| <= (R_i + R_j)(1 + TOUCH_TOLERANCE),
 and overlap (are refused in a file packing) when |x_ij| < (R_i + R_j)(1 - TOUCH_TOLERANCE). An exactly touching
 lattice built with numpy lands its pairs ~1e-16 (R_i + R_j) either side of contact; 1e-9 absorbs that round-off
-by seven orders of magnitude and is still 1e6 times below the overlaps of a compacted packing (~1e-3 R).
+by seven orders of magnitude and is still ~5e5 times below the overlaps of a compacted packing (~1e-3 R).
 The engine's own count takes an absolute skin (LIGGGHTS 3.8 `compute contact/atom skin S`: |x_ij| <= R_i + R_j + S):
 contact_skin() gives S = TOUCH_TOLERANCE 2 R_max, the largest slack of the relative rule, so the engine counts every
 pair this rule counts (for equal spheres exactly the same pairs)."""
@@ -133,9 +133,10 @@ def contact_skin(radius_max: float) -> float:
 
 # ---- limits: keys that scale memory or time are bounded before anything is allocated or run ---------------------
 # The workstation this toolkit targets has 24 GB of RAM (2 cores); the limits keep one run inside ~16 GiB and
-# inside what the engines accept. Measured on it (2026-12-14, /tmp/h1/mem.py, ru_maxrss): the generator needs
+# inside what the engines accept. Measured on it (2026-12-14, bench/memory_per_particle.py): the generator needs
 # ~0.4 kB per lattice particle and ~1.1 kB per jiang particle (20 000 spheres); LIGGGHTS 3.8 ~0.9 kB per particle
-# in the gas phase (64 000 spheres: 79 MB vs 25 MB for 200), more in a dense packing (neighbour lists, contact
+# in the gas phase ("Memory usage per processor" of log.liggghts: 79 MB for a 40^3-cell tiny lattice of 64 000
+# spheres, 25 MB for tiny's 200), more in a dense packing (neighbour lists, contact
 # history). At 4 kB per particle, generator or engine, 16 GiB hold 4e6 particles.
 MAX_PARTICLES = 4_000_000
 # A lattice with fill_order = "centred" sorts all its cells (~12 eight-byte arrays per cell): 1e8 cells ~ 10 GB.
