@@ -39,6 +39,7 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
+from scipy.stats import trim_mean
 
 from demspec.generator.physics import TOUCH_TOLERANCE   # the one definition of touching
 from demspec.runner.rundir import END_WALLS, SIDE_WALLS, iter_dump, require_columns
@@ -130,49 +131,69 @@ def outer_layers(positions, radii, thickness: float | None = None) -> dict[str, 
     return out
 
 
-def layer_mean_positions(frame_ids, positions, layer_ids: dict[str, np.ndarray]) -> dict[str, float]:
-    """Mean centre coordinate (m) along each face's normal axis of the particles ``layer_ids[face]`` (atom ids)
-    in a frame (ids sorted ascending, as :func:`runner.readers.iter_dump` yields them); particles that left the
-    frame (lost atoms) are skipped. nan for an empty layer."""
+def _matching(frame_ids, want) -> tuple[np.ndarray, np.ndarray]:
+    """(rows in the frame, rows in ``want``) of the atom ids ``want`` present in a frame (ids sorted ascending,
+    as :func:`runner.readers.iter_dump` yields them); lost atoms are skipped."""
     ids = np.asarray(frame_ids)
-    x = np.asarray(positions, dtype=float)
-    out = {}
-    for f, want in layer_ids.items():
-        k = np.searchsorted(ids, want)
-        inside = k < len(ids)
-        k = k[inside][ids[k[inside]] == want[inside]]
-        out[f] = float(x[k, _FACE_AXIS[f]].mean()) if len(k) else math.nan
-    return out
+    k = np.searchsorted(ids, want)
+    inside = np.flatnonzero(k < len(ids))
+    hit = inside[ids[k[inside]] == want[inside]]
+    return k[hit], hit
+
+
+#: fraction of a layer's particle displacements cut at EACH end before averaging (scipy.stats.trim_mean)
+LAYER_TRIM = 0.1
+
+
+def layer_displacement(u, thickness: float, trim: float = LAYER_TRIM) -> tuple[float, int]:
+    """Displacement (m) of a face's outer layer from its particles' displacements ``u`` along the face normal: the
+    mean of the central 80 % of them (``trim`` = 10 % cut at each end, scipy.stats.trim_mean), so that up to a
+    tenth of the layer's particles can leave it in either direction (an unbonded particle drifting through the
+    body, one standing out of the surface) without moving the face. Also returns the number of particles that
+    left the layer, i.e. moved farther than ``thickness`` from the layer's median displacement (a diagnostic)."""
+    u = np.asarray(u, dtype=float)
+    u = u[np.isfinite(u)]
+    if not len(u):
+        return math.nan, 0
+    left = int(np.sum(np.abs(u - np.median(u)) > thickness))
+    return float(trim_mean(u, trim)), left
 
 
 def layer_table(frames: Iterable, thermo: pd.DataFrame | None = None, thickness: float | None = None
                 ) -> tuple[pd.DataFrame, dict]:
     """Mean position of the outer layer of each face per dump frame (the robust counterpart of the bounding
-    box). The layers are chosen once, in the FIRST frame (:func:`outer_layers`), and followed by atom id.
+    box). The layers are chosen once, in the FIRST frame (:func:`outer_layers`), and followed by atom id; a
+    layer's position is its mean centre in the first frame plus its displacement (:func:`layer_displacement`).
 
     frames : dump frames (:class:`runner.readers.Frame`, with a ``radius`` column), in time order.
-    Returns (table, info): table columns step, time_s (if thermo), layer_<face>_m (6 faces);
-    info = {n_<face>: particles in each layer, reference_step, thickness_m, body_length_<ax>_m (between the
-    opposite layers' mean surfaces in the first frame)}.
+    Returns (table, info): table columns step, time_s (if thermo), layer_<face>_m (6 faces), left_<face> (layer
+    particles not averaged in that frame); info = {n_<face>: particles in each layer, reference_step,
+    thickness_m, body_length_<ax>_m (between the opposite layers' mean surfaces in the first frame)}.
     """
-    rows, info, layers = [], {}, None
+    rows, info, layers, ref, t = [], {}, None, {}, 0.0
     for fr in frames:
         x = fr.positions()
         if layers is None:
             r = fr["radius"]
             idx = outer_layers(x, r, thickness)
             layers = {f: fr.ids[i] for f, i in idx.items()}
+            ref = {f: x[i, _FACE_AXIS[f]] for f, i in idx.items()}
+            t = float(r.mean()) if thickness is None else float(thickness)
             info = {f"n_{f}": int(len(i)) for f, i in idx.items()}
             info["reference_step"] = int(fr.timestep)
-            info["thickness_m"] = float(r.mean()) if thickness is None else float(thickness)
+            info["thickness_m"] = t
             for ax, a in (("x", 0), ("y", 1), ("z", 2)):
                 hi = float(np.mean(x[idx[f"{ax}max"], a] + r[idx[f"{ax}max"]]))
                 lo = float(np.mean(x[idx[f"{ax}min"], a] - r[idx[f"{ax}min"]]))
                 info[f"body_length_{ax}_m"] = hi - lo
         row = {"step": int(fr.timestep)}
-        row.update({f"layer_{f}_m": v for f, v in layer_mean_positions(fr.ids, x, layers).items()})
+        for f in FACES:
+            rows_now, rows_ref = _matching(fr.ids, layers[f])
+            u, left = layer_displacement(x[rows_now, _FACE_AXIS[f]] - ref[f][rows_ref], t)
+            row[f"layer_{f}_m"] = float(ref[f].mean()) + u if len(ref[f]) else math.nan
+            row[f"left_{f}"] = left + len(ref[f]) - len(rows_ref)
         rows.append(row)
-    df = pd.DataFrame(rows, columns=["step"] + [f"layer_{f}_m" for f in FACES])
+    df = pd.DataFrame(rows, columns=["step"] + [f"layer_{f}_m" for f in FACES] + [f"left_{f}" for f in FACES])
     df = df.drop_duplicates("step", keep="last").reset_index(drop=True)
     if thermo is not None and len(df):
         df.insert(1, "time_s", frame_times(df["step"], thermo))
@@ -183,7 +204,8 @@ def robust_distortion_table(layers: pd.DataFrame, info: dict) -> pd.DataFrame:
     """Robust shape distortion per dump frame, from :func:`layer_table`: for each face, the displacement of the
     mean position of its outer layer from the first frame (expansion_robust_<face>_m, > 0 outwards) and that in %
     of the body's length along the axis (distortion_robust_<face>_percent); distortion_robust_percent = the
-    largest of the six. One particle leaving a face of n_face moves it by 1/n_face of its excursion only."""
+    largest of the six. Single particles moving out of a face, or through it, do not move it
+    (:func:`layer_displacement`)."""
     out = layers[[c for c in ("step", "time_s") if c in layers]].copy()
     cols = []
     for f in FACES:
@@ -213,8 +235,9 @@ def lateral_strain_table(layers: pd.DataFrame) -> pd.DataFrame:
 
 #: how nu_macro is measured (summary.json["nu_method"], the report)
 NU_METHOD = ("nu = -d(lateral strain)/d(axial strain) by least squares over the dump frames inside the E window; "
-             "strains of the outer particle layers of the faces (layers chosen at the first compression frame, "
-             "the mean centre of each followed by atom id; lateral = mean of x and y), not of the bounding box")
+             "strains of the outer particle layers of the faces (layers chosen at the first compression frame and "
+             "followed by atom id, each moving by the 10 %-trimmed mean of its particles' displacements; lateral = "
+             "mean of x and y), not of the bounding box")
 
 
 def poisson_ratio(lateral: pd.DataFrame, compression: pd.DataFrame, step_window: tuple[int, int] | None,

@@ -4,8 +4,10 @@ A block of 10 x 10 x 20 conventional FCC cells of touching spheres (9041 spheres
 of the closed block), bonded to its 12 nearest neighbours only (alpha = 1.05 < sqrt(2)), contacts excluded inside
 the body, is a network of identical central springs. Its linear static response to a uniaxial shortening between
 frictionless end walls (friction_wall = 0 in decks/tiny.toml) is solved here with scipy (free lateral faces, end
-layers sliding freely): the mean displacement of the particles of the lateral faces gives nu = 0.3393 (the bulk
-value of the infinite lattice is 1/3; the faces' missing bonds add the rest). The engine run must give the same
+layers sliding freely): the displacement of the particles of the lateral faces gives nu = 0.3403 with the
+post-processor's 10 %-trimmed mean (0.3393 with a plain mean; the bulk value of the infinite lattice is 1/3, the
+faces' missing bonds add the rest). Measured in LIGGGHTS (2026-12-14, this machine): 0.3413 (plain mean 0.3398),
+bounding box 0.362. The engine run must give the same
 within 0.01 of 0.340 (the issue's target), and the robust measure must beat the bounding-box one, which follows
 the extreme particles (edges and corners) and reads ~0.36.
 
@@ -23,11 +25,12 @@ import scipy.sparse.linalg as spl
 from scipy.spatial import cKDTree
 
 from conftest import DECKS, demspec
+from demspec.postprocess.metrics import layer_displacement
 from demspec.postprocess.pipeline import post
 
 R = 0.0019
 CELLS = (10, 10, 20)
-NU_TARGET = 0.340   # the issue's value for this block (static solution 0.3398 there; 0.3393 from static_fcc_nu)
+NU_TARGET = 0.340   # the issue's value for this block (static solution 0.3398 there; 0.3403 from static_fcc_nu)
 
 
 def fcc_sites(cells, a):
@@ -39,7 +42,8 @@ def fcc_sites(cells, a):
 def static_fcc_nu(cells) -> float:
     """nu of the FCC nearest-neighbour spring block (unit springs, a = 1) shortened by 1e-3 between frictionless
     end planes: linear statics K u = f with the end layers' z displacements prescribed, their x, y free (three
-    rigid-body modes pinned), lateral faces free. nu = -(mean lateral strain of the face layers)/(axial strain)."""
+    rigid-body modes pinned), lateral faces free. nu = -(lateral strain of the face layers)/(axial strain), the
+    layers' displacements averaged by metrics.layer_displacement (10 %-trimmed mean)."""
     x = fcc_sites(cells, 1.0)
     n = len(x)
     pairs = cKDTree(x).query_pairs(1.001 / math.sqrt(2), output_type="ndarray")
@@ -70,9 +74,10 @@ def static_fcc_nu(cells) -> float:
     u[free] = spl.spsolve(K[free][:, free].tocsc(), -K[free][:, fixed] @ u[fixed])
     U = u.reshape(-1, 3)
     lateral = []
-    for ax in (0, 1):
+    for ax in (0, 1):      # the face layers' displacements, averaged as the post-processor does
         lo, hi = x[:, ax] == 0, x[:, ax] == cells[ax]
-        lateral.append((U[hi, ax].mean() - U[lo, ax].mean()) / cells[ax])
+        u_hi, u_lo = layer_displacement(U[hi, ax], 0.5)[0], layer_displacement(U[lo, ax], 0.5)[0]
+        lateral.append((u_hi - u_lo) / cells[ax])
     return float(np.mean(lateral) / strain)
 
 

@@ -211,24 +211,31 @@ def test_outer_layers_are_the_face_layers_even_with_a_particle_standing_out():
     assert len(layers["zmax"]) == 36 and len(layers["ymin"]) == 72
 
 
-def test_robust_distortion_is_not_driven_by_one_particle():
-    """One surface particle leaves the xmax face by 1 mm: the bounding box reads 1 mm of distortion, the mean of
-    the outer layer 1 mm / 72 (the face holds 6 x 12 particles)."""
+def test_robust_distortion_is_not_driven_by_single_particles():
+    """One surface particle leaves the xmax face by up to 1 mm, another drifts 5 mm into the body through xmin (an
+    unbonded particle, contacts excluded), while the body stretches along y by 1e-4: the bounding box reads 1 mm
+    (4 %) of distortion, the outer layers read the stretch only."""
     from demspec.postprocess.metrics import layer_table, robust_distortion_table
     x0, r = cubic_block()
     out = np.flatnonzero(np.isclose(x0[:, 0], x0[:, 0].max()))[17]
+    drifter = np.flatnonzero(np.isclose(x0[:, 0], x0[:, 0].min()))[30]
     frames = []
     for k, dx in enumerate((0.0, 0.5e-3, 1.0e-3)):
         x = x0.copy()
         x[out, 0] += dx
+        x[drifter, 0] += 5 * dx
+        x[:, 1] *= 1 + 1e-4 * k / 2
         frames.append(frame(k * 100, x, r))
     layers, info = layer_table(frames)
     rob = robust_distortion_table(layers, info)
-    L = 12 * 0.002
-    assert info["body_length_x_m"] == pytest.approx(L)
-    assert rob["expansion_robust_xmax_m"].iloc[-1] == pytest.approx(1e-3 / 72, rel=1e-9)
-    assert rob["distortion_robust_percent"].iloc[-1] == pytest.approx(100 * 1e-3 / 72 / L, rel=1e-9)
-    bbox = 100 * 1e-3 / L                     # what the bounding box reads for the same frames
+    Lx, Ly = 12 * 0.002, 12 * 0.002
+    assert info["body_length_x_m"] == pytest.approx(Lx) and info["n_xmax"] == 72
+    assert rob["expansion_robust_xmax_m"].iloc[-1] == pytest.approx(0.0, abs=1e-15)
+    assert rob["expansion_robust_xmin_m"].iloc[-1] == pytest.approx(0.0, abs=1e-15)
+    assert rob["expansion_robust_ymax_m"].iloc[-1] == pytest.approx(1e-4 * x0[:, 1].max(), rel=1e-9)
+    assert rob["distortion_robust_percent"].iloc[-1] == pytest.approx(100 * 1e-4 * x0[:, 1].max() / Ly, rel=1e-9)
+    assert layers["left_xmin"].tolist() == [0, 1, 1] and layers["left_xmax"].tolist() == [0, 0, 0]
+    bbox = 100 * 1e-3 / Lx                    # what the bounding box reads for the same frames
     assert rob["distortion_robust_percent"].iloc[-1] < bbox / 50
 
 
