@@ -453,8 +453,8 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
                 s["distortion_robust_method"] = (
                     "largest displacement of a face's outer particle layer (10 %-trimmed mean of its particles' "
                     "displacements; layers chosen in the first stabilisation frame, followed by atom id) from that "
-                    f"frame, in % of the body length between the opposite layers; dump frames steps {int(layers['step'].iloc[0])}-"
-                    f"{int(layers['step'].iloc[-1])} ({len(layers)} frames)")
+                    "frame, in % of the body length between the opposite layers; dump frames steps "
+                    f"{int(layers['step'].iloc[0])}-{int(layers['step'].iloc[-1])} ({len(layers)} frames)")
             else:
                 warnings.warn(f"{d}: {len(layers)} particle dump frame(s): no robust distortion")
     if (d / "trajectories.dump").exists():
