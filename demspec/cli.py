@@ -217,7 +217,7 @@ def speed_lines(speed: dict) -> list[str]:
         f"  compression walls {g['compression.wall_velocity']:g} -> {f['compression_wall_velocity']:.4g} m/s, "
         f"inertial number {f['compression_inertial_number']['scenario']:.3g} -> "
         f"{f['compression_inertial_number']['fast']:.3g}",
-        f"  time step         {c['dt_fraction']:g} x critical = {f['dt_s']:.5g} s; thermo every "
+        f"  time step         {c['dt_fraction']:g} x the critical step (dt above); thermo every "
         f"{f['thermo_interval']} steps (was {g['output.thermo_interval']})",
     ]
 

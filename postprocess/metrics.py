@@ -28,6 +28,12 @@ Rules (also in postprocess/README.md):
   and last thirds have slopes within 5 % of the run's slope; ties -> the larger slope. If no run of at
   least ``min_points`` qualifies, the run of at least a third of the points with the best R^2 is used and
   ``rule_satisfied`` is False. ``e_window=(lo, hi)`` fits the points with lo <= strain <= hi instead.
+* No E from an unloaded compression (:func:`loaded_rows`): fewer than 6 loaded rows (walls on the body, both
+  end walls carrying force, pressure > p_min_Pa) or a fitted pressure rise that is not positive or below 1 %
+  of the window's largest pressure -> E is None with a reason.
+* Outer layers (:func:`outer_layers`, :func:`layer_displacement`): the robust counterpart of the bounding box;
+  the robust shape distortion (:func:`robust_distortion_table`) and the Poisson ratio (:func:`poisson_ratio`,
+  over the dump frames inside the E window) are measured on them.
 """
 from __future__ import annotations
 
