@@ -60,8 +60,9 @@ CURVES = (
     ("stress_strain", "stress-strain compression", "metrics/compression.csv", "axial_strain", "end_wall_pressure_Pa",
      "axial stress (MPa)", 1e-6),
 )
-SCALARS = ("E_macro_Pa", "E_r2", "D_initial", "D_transition", "T_transition", "D_final", "Z_min", "Z_max",
-           "Z_before_bonding", "Z_after_bonding", "distortion_percent", "distortion_max_during_percent",
+SCALARS = ("E_macro_Pa", "E_r2", "nu_macro", "nu_bounding_box", "D_initial", "D_transition", "T_transition",
+           "D_final", "Z_min", "Z_max", "Z_before_bonding", "Z_after_bonding", "distortion_percent",
+           "distortion_max_during_percent", "distortion_robust_percent", "distortion_robust_max_during_percent",
            "ke_translational_final_J", "ke_rotational_final_J", "n_particles")
 
 

@@ -50,7 +50,8 @@ METRIC_STAGE = {
     "D_initial": "compaction", "D_transition": "compaction", "T_transition": "compaction", "D_final": "compaction",
     "Z_min": "compaction", "Z_max": "compaction", "Z_before_bonding": "fragmentation",
     "Z_after_bonding": "fragmentation", "distortion_percent": "stabilisation",
-    "distortion_max_during_percent": "stabilisation", "ke_translational_final_J": "stabilisation",
+    "distortion_max_during_percent": "stabilisation", "distortion_robust_percent": "stabilisation",
+    "ke_translational_final_J": "stabilisation",
     "ke_rotational_final_J": "stabilisation", "E_macro_Pa": "compression", "E_r2": "compression",
     "nu_macro": "compression",
 }
