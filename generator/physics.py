@@ -494,7 +494,7 @@ def apply_speed_preset(s: dict) -> None:
 
     "fast" sets the keys of SPEED_KEYS to the values of fast_speed. output.thermo_interval is divided by the
     compaction's step saving, so that the compaction keeps its thermo rows per unit wall travel (the resolution of
-    D_1). The scenario's own values are kept in s["speed_resolution"]["given"] (scenario.dumps_scenario writes
+    D_1), except with compaction.stop = "pressure" (the deck checks the pressure in runs of that many steps). The scenario's own values are kept in s["speed_resolution"]["given"] (scenario.dumps_scenario writes
     those, so a resolved scenario.toml resolves to the same numbers again) and the numbers in
     s["speed_resolution"]["fast"].
     """
@@ -505,7 +505,9 @@ def apply_speed_preset(s: dict) -> None:
     travel_z = s["compaction"]["wall_velocity"][2] * compaction_duration_upper_bound(s)
     fast = fast_speed(s, s["box"]["z"] - 2.0 * travel_z)
     step_saving = fast["compaction_speed_factor"] * fast["dt_s"] / stage_time_step(s)
-    fast["thermo_interval"] = max(1, int(round(s["output"]["thermo_interval"] / step_saving)))
+    # stop = "pressure" runs the deck in chunks of thermo_interval steps (one `run` each): kept as given there
+    fast["thermo_interval"] = (s["output"]["thermo_interval"] if s["compaction"]["stop"] == "pressure" else
+                               max(1, int(round(s["output"]["thermo_interval"] / step_saving))))
     s["compaction"]["wall_velocity"] = fast["compaction_wall_velocity"]
     s["compaction"]["time"] = fast["compaction_time"]
     s["compaction"]["max_time"] = fast["compaction_max_time"]
