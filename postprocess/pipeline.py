@@ -18,7 +18,7 @@ from . import fits, metrics, plots
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
 from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
-                                   read_packing, read_thermo, stage_folder)
+                                   ThermoError, read_packing, read_thermo, stage_folder)
 from .vtk import stage_wall_meshes, write_stage_series, write_vtk_points
 #: what a damaged run directory raises while it is read: DumpFormatError, ThermoError (ValueError subclasses),
 #: MissingColumnsError (a KeyError), pandas' parser errors (ValueError), UnicodeDecodeError (ValueError),
@@ -157,6 +157,14 @@ def missing_headlines(s: dict, why: dict[str, str], errors: _Errors) -> dict[str
         damaged = f"not computed: {errs[0].split(': ')[0]} is damaged" if errs else None
         out[key] = why.get(key) or damaged or f"not computed from {stage}/ (see the warnings)"
     return out
+
+
+def _stage_thermo(path: Path) -> pd.DataFrame:
+    """A stage's thermo.csv (runner.readers.read_thermo); one without a data row is damaged (ThermoError)."""
+    th = read_thermo(path)
+    if not len(th):
+        raise ThermoError(f"{path}: no data rows (header only)")
+    return th
 
 
 def _stage_frames(d: Path, required=("id", "x", "y", "z", "radius")):
@@ -316,7 +324,7 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
     s["compaction"] = None
     if d is not None and (d / "thermo.csv").exists():
         with errors.guard("compaction metrics"):
-            comp_thermo = read_thermo(d / "thermo.csv")
+            comp_thermo = _stage_thermo(d / "thermo.csv")
             if radii is not None:
                 try:
                     comp = metrics.compaction_table(comp_thermo, radii, len(radii), source=str(d / "thermo.csv"))
@@ -407,7 +415,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
         return stab, robust, traj
     if (d / "thermo.csv").exists():
         with errors.guard("stabilisation metrics"):
-            th = read_thermo(d / "thermo.csv")
+            th = _stage_thermo(d / "thermo.csv")
             # the reference shape is the compacted body as it is released (its bounding box at the first row):
             # the final wall positions would add the particle-wall overlaps of the compaction (0.2 mm at
             # 100 MPa) to it
@@ -478,7 +486,7 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
     th = None
     if (d / "thermo.csv").exists():
         with errors.guard("compression metrics"):
-            th = read_thermo(d / "thermo.csv")
+            th = _stage_thermo(d / "thermo.csv")
             try:
                 mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
                                                   p_min_Pa=p_min, source=str(d / "thermo.csv"))

@@ -275,7 +275,27 @@ def damage_trajectories(run):
     return p, "line 2"
 
 
-DAMAGES = [damage_dump_value, damage_dump_natoms, damage_dump_missing_lines, damage_dump_duplicate_ids,
+def damage_thermo_header_only(run):  # the compression started but wrote no row
+    p = run / "compression" / "thermo.csv"
+    p.write_text(_lines(p)[0] + "\n")
+    return p, "no data rows"
+
+
+def damage_compaction_thermo_header_only(run):
+    p = run / "compaction" / "thermo.csv"
+    p.write_text(_lines(p)[0] + "\n")
+    return p, "no data rows"
+
+
+def damage_thermo_is_a_directory(run):
+    p = run / "stabilisation" / "thermo.csv"
+    p.unlink()
+    p.mkdir()
+    return p, "stabilisation"
+
+
+DAMAGES = [damage_thermo_header_only, damage_compaction_thermo_header_only, damage_thermo_is_a_directory,
+           damage_dump_value, damage_dump_natoms, damage_dump_missing_lines, damage_dump_duplicate_ids,
            damage_dump_binary, damage_thermo_value, damage_thermo_empty, damage_thermo_extra_field,
            damage_thermo_binary, damage_thermo_no_time, damage_packing_radius, damage_packing_empty,
            damage_packing_header_only, damage_packing_no_radius, damage_compression_dump, damage_trajectories]
