@@ -58,14 +58,14 @@ def main(argv=None) -> int:
     size_mb = path.stat().st_size / 1e6
     print(f"wrote {path} ({a.frames} frames x {a.atoms} atoms, {size_mb:.1f} MB) in {time.perf_counter() - t0:.1f} s")
 
-    best = float("inf")
+    best = best_cpu = float("inf")
     for _ in range(a.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fast = [(fr.timestep, fr.columns["x"][-1]) for fr in iter_dump(path, required=DUMP_COLUMNS)]
-        best = min(best, time.perf_counter() - t0)
-    t0 = time.perf_counter()
+        best, best_cpu = min(best, time.perf_counter() - t0), min(best_cpu, time.process_time() - c0)
+    t0, c0 = time.perf_counter(), time.process_time()
     slow = [(ts, c["x"][-1]) for ts, c in naive_reader(path)]
-    t_slow = time.perf_counter() - t0
+    t_slow, cpu_slow = time.perf_counter() - t0, time.process_time() - c0
     assert len(fast) == len(slow) == a.frames, (len(fast), len(slow))
     assert all(f[0] == s[0] and f[1] == s[1] for f, s in zip(fast, slow)), "readers disagree"
 
@@ -73,6 +73,8 @@ def main(argv=None) -> int:
     print(f"iter_dump (numpy/pandas block parse): {best:7.3f} s  {mb_fast:8.1f} MB/s  (best of {a.repeat})")
     print(f"line-by-line Python reader:           {t_slow:7.3f} s  {mb_slow:8.1f} MB/s")
     print(f"ratio fast/slow: {mb_fast / mb_slow:.1f}x")
+    print(f"CPU time (this process only; a shared machine's load inflates wall time): iter_dump {size_mb / best_cpu:.1f} "
+          f"MB/s, line-by-line {size_mb / cpu_slow:.1f} MB/s, ratio {cpu_slow / best_cpu:.1f}x")
     print(f"RATIO dump_reader_over_line_by_line: {mb_fast / mb_slow:.2f} (iter_dump {mb_fast:.0f} MB/s; targets >= 5x "
           f"and >= 150 MB/s)")
     return 0
