@@ -162,53 +162,73 @@ class _Buf:
         return False
 
     def take_lines(self, n: int) -> tuple[bytes, bool, bool]:
-        """Next ``n`` lines as one bytes block. Returns (block, complete, newline_terminated)."""
+        """Next ``n`` lines as one bytes block. Returns (block, complete, newline_terminated).
+
+        Reads until the buffer probably holds the n lines (mean length of the first lines), then finds the n-th
+        newline counting each byte about once (``_find_nth_newline``); more is read only if the estimate fell short."""
         if n == 0:
             return b"", True, True
-        counted = 0
-        scanned = 0  # bytes after self.pos already counted
-        while True:
-            counted += self.buf.count(b"\n", self.pos + scanned)
-            scanned = len(self.buf) - self.pos
-            if counted >= n or not self._fill():
-                break
-        if counted >= n:
-            end = self._nth_newline(n) + 1
-            block = bytes(memoryview(self.buf)[self.pos:end])
-            self.pos = end
+        while len(self.buf) - self.pos < self._estimated_bytes(n) and self._fill():
+            pass
+        end = self._find_nth_newline(n)
+        while end is None and self._fill():
+            end = self._find_nth_newline(n)
+        if end is not None:
+            block = bytes(memoryview(self.buf)[self.pos:end + 1])
+            self.pos = end + 1
             return block, True, True
         # EOF before n newlines: everything that is left; a trailing unterminated line counts as a line
         block = bytes(memoryview(self.buf)[self.pos:])
         self.pos = len(self.buf)
+        counted = block.count(b"\n")
         has_tail = bool(block) and not block.endswith(b"\n")
         complete = counted + (1 if has_tail else 0) >= n
         return block, complete, not has_tail
 
-    def _nth_newline(self, n: int) -> int:
-        """Index in self.buf of the n-th newline after self.pos (the buffer is known to hold >= n)."""
+    def _estimated_bytes(self, n: int) -> int:
+        """Bytes that n lines probably take, from the mean length of the lines in the first 64 KiB after pos
+        (+2 % and 4 KiB of margin); 0 when the buffer holds no complete line yet (then: read on)."""
         buf, pos = self.buf, self.pos
-        # estimate the position from the mean length of the first lines, then correct by counting
         probe_end = min(len(buf), pos + 65536)
         k = buf.count(b"\n", pos, probe_end)
+        if k == 0:
+            return len(buf) - pos + 1 if not self.eof else 0
+        mean = (buf.rfind(b"\n", pos, probe_end) + 1 - pos) / k
+        return int(mean * n * 1.02) + 4096
+
+    def _find_nth_newline(self, n: int) -> int | None:
+        """Index in self.buf of the n-th newline after self.pos, or None when the buffer holds fewer than n."""
+        buf, pos = self.buf, self.pos
+        size = len(buf)
+        probe_end = min(size, pos + 65536)
+        k = buf.count(b"\n", pos, probe_end)
         if k >= n:
-            guess = pos
-        else:
-            mean = (buf.rfind(b"\n", pos, probe_end) + 1 - pos) / k if k else 0
-            guess = min(len(buf), pos + int(mean * n)) if mean else pos
-        c = buf.count(b"\n", pos, guess)  # newlines strictly before guess
-        if abs(c - n) > 2000:  # poor estimate: vectorised search
-            nl = np.flatnonzero(np.frombuffer(memoryview(buf)[pos:], dtype=np.uint8) == 10)
-            return pos + int(nl[n - 1])
-        i = guess - 1
-        if c < n:
-            i = guess - 1
-            for _ in range(n - c):
+            i = pos - 1
+            for _ in range(n):
                 i = buf.find(b"\n", i + 1)
             return i
-        # c >= n: the n-th newline is at or before the c-th one, which is the last before guess
-        i = buf.rfind(b"\n", pos, guess)
-        for _ in range(c - n):
-            i = buf.rfind(b"\n", pos, i)
+        if k == 0:
+            return None
+        mean = (buf.rfind(b"\n", pos, probe_end) + 1 - pos) / k
+        guess = min(size, pos + int(mean * n))
+        c = buf.count(b"\n", pos, guess)  # newlines strictly before guess
+        if c >= n:  # the n-th newline is at or before the c-th one, the last before guess
+            if c - n > 2000:
+                nl = np.flatnonzero(np.frombuffer(memoryview(buf)[pos:guess], dtype=np.uint8) == 10)
+                return pos + int(nl[n - 1])
+            i = buf.rfind(b"\n", pos, guess)
+            for _ in range(c - n):
+                i = buf.rfind(b"\n", pos, i)
+            return i
+        need = n - c
+        if need > 2000:
+            nl = np.flatnonzero(np.frombuffer(memoryview(buf)[guess:], dtype=np.uint8) == 10)
+            return guess + int(nl[need - 1]) if len(nl) >= need else None
+        i = guess - 1
+        for _ in range(need):
+            i = buf.find(b"\n", i + 1)
+            if i < 0:
+                return None
         return i
 
 
