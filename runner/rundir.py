@@ -42,6 +42,7 @@ resolve through the link. A stage store entry is written by one writer (a lock S
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import inspect
 import json
@@ -274,19 +275,28 @@ def deck_files(deck_text: str, run_dir: Path, stage: str, workdir: Path) -> dict
 
 
 def code_digest(*objects) -> str:
-    """Digest of the source of modules (their files) and functions (their source, else their byte code): the code
-    version of a Python stage."""
+    """Digest of the source of modules and functions/classes: the code version of a Python stage. Each is read from
+    its file on disk and compared as its syntax tree (ast.dump: comments, formatting and line numbers aside), so
+    every process, however long it has run, gives the digest of the code a fresh run would execute."""
     h = hashlib.sha256()
     for obj in objects:
         h.update(getattr(obj, "__qualname__", getattr(obj, "__name__", "")).encode())
-        if inspect.ismodule(obj):
-            h.update(Path(obj.__file__).read_bytes())
-            continue
-        try:
-            h.update(inspect.getsource(obj).encode())
-        except OSError:
-            h.update(marshal.dumps(obj.__code__))
+        h.update(_syntax_digest(obj).encode())
     return h.hexdigest()
+
+
+def _syntax_digest(obj) -> str:
+    path = Path(obj.__file__ if inspect.ismodule(obj) else inspect.getsourcefile(obj))
+    tree = ast.parse(path.read_text())
+    if inspect.ismodule(obj):
+        return ast.dump(tree)
+    node = tree
+    for name in obj.__qualname__.split("."):
+        node = next((n for n in getattr(node, "body", []) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef,
+                                                                          ast.ClassDef)) and n.name == name), None)
+        if node is None:                          # a nested function: its compiled code stands in
+            return hashlib.sha256(marshal.dumps(obj.__code__)).hexdigest()
+    return ast.dump(node)
 
 
 def identity(parts: dict[str, str]) -> str:

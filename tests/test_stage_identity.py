@@ -259,3 +259,19 @@ def test_one_holder_at_a_time_when_several_take_over_a_stale_lock(tmp_path):
     spans = sorted(tuple(map(float, (tmp_path / f"held{i}").read_text().split())) for i in range(4))
     assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), spans
     assert not lock.exists()
+
+
+def test_code_digest_follows_the_code_not_its_lines(tmp_path, monkeypatch):
+    """The code version of a Python stage: the same in a process that imported the module before an unrelated edit
+    moved its lines (a long sweep); different when the function's code changes."""
+    import importlib
+
+    module = tmp_path / "stagecode.py"
+    module.write_text("def bond(x):\n    return 2 * x  # Eq. (9)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    stagecode = importlib.import_module("stagecode")
+    before = rundir.code_digest(stagecode.bond)
+    module.write_text("import math\n\n\ndef other():\n    pass\n\n\ndef bond(x):\n    return 2 * x\n")
+    assert rundir.code_digest(stagecode.bond) == before          # lines moved, comment gone: same code
+    module.write_text("def bond(x):\n    return 3 * x\n")
+    assert rundir.code_digest(stagecode.bond) != before
