@@ -351,16 +351,15 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.size_std", p["size_std"],
                                 "must be 0 when both packing.n_particles and packing.target_density are given "
                                 "(the spread that honours both is solved for)")
-        if p["n_layers"] * 2 * p["radius_max"] > box["z"]:
-            raise ScenarioError("packing.n_layers", p["n_layers"],
-                                f"layers thinner than the largest sphere (box.z / n_layers < 2 radius_max = "
-                                f"{2 * p['radius_max']:g} m); at most {int(box['z'] / (2 * p['radius_max']))} layers")
         n_estimate = physics.estimated_particle_count(s)
         if n_estimate > physics.MAX_PARTICLES:
             key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
             raise ScenarioError(key, p["n_particles"] if p["n_particles"] > 0 else p["target_density"],
                                 f"~{n_estimate:.3g} particles in this box, more than the limit {physics.MAX_PARTICLES} "
                                 "(memory; generator/physics.py)")
+        if p["n_layers"] > max(n_estimate, 1):
+            raise ScenarioError("packing.n_layers", p["n_layers"],
+                                f"more layers than particles (~{n_estimate}): every layer must hold one")
         if p["n_particles"] > 0:
             smallest_volume = p["n_particles"] * 4.0 / 3.0 * math.pi * p["radius_min"] ** 3
             if smallest_volume > 0.74 * box["x"] * box["y"] * box["z"]:

@@ -169,7 +169,7 @@ BAD_INPUT = [
                                                                  "fragmentation.stabilisation_time=1")],
      ["output.dump_interval", "GiB"]),
     ("n-layers-1e9", lambda ws: ["generate", POLY, "-o", "OUT", *S("packing.n_layers=1000000000")],
-     ["packing.n_layers", "layers"]),
+     ["packing.n_layers", "more layers than particles"]),
     ("packing-csv-huge", lambda ws: ["generate", TINY, "-o", "OUT", *file_packing_args(ws, "huge.csv")],
      ["packing.path", "bytes, more than"]),
     # 2. encodings and file kinds of the scenario (and a run directory's recorded scenario.toml)
