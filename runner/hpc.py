@@ -448,6 +448,20 @@ def refuse_foreign_chain(run_dir: Path) -> None:
                                + f"); wait for it or `demspec cancel {run_dir}` first")
 
 
+
+def print_dry_run(jobs, sbatch_command) -> int:
+    """A dry run: each job script, then the sbatch commands that would chain them (nothing written or submitted).
+    sbatch_command(job, previous_job_id) gives one job's command line."""
+    for job in jobs:
+        print(f"# ---- {job.script} " + "-" * max(0, 90 - len(str(job.script))))
+        print(job.text)
+    print("# ---- sbatch commands (dry run: nothing written, nothing submitted)")
+    previous = None
+    for job in jobs:
+        print(" ".join(sbatch_command(job, previous)))
+        previous = f"<job id of {job.script.name}>"
+    return 0
+
 def submit(scenario: dict, run_dir: Path, profile: Path | None = None, dry_run: bool = False,
            scenario_path: Path | None = None, overrides: list[str] = (), force: bool = False,
            wait_lock: bool = False) -> int:
@@ -496,15 +510,7 @@ def _submit(scenario: dict, run_dir: Path, profile: Path | None, dry_run: bool, 
     if skipped:
         print(f"{run_dir}: already done: {', '.join(skipped)}; submitting {', '.join(j.stage for j in jobs)}")
     if dry_run:
-        for job in jobs:
-            print(f"# ---- {job.script} " + "-" * max(0, 90 - len(str(job.script))))
-            print(job.text)
-        print("# ---- sbatch commands (dry run: nothing written, nothing submitted)")
-        previous_id = None
-        for job in jobs:
-            print(" ".join(_sbatch_command(job, previous_id)))
-            previous_id = f"<job id of {job.script.name}>"
-        return 0
+        return print_dry_run(jobs, _sbatch_command)
     jobs_dir = run_dir / "jobs"
     jobs_dir.mkdir(parents=True, exist_ok=True)
     for job in render_jobs(s, run_dir, prof, physics):          # all five scripts, so any can be run by hand

@@ -978,15 +978,7 @@ def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = N
         return command + [str(job.script)]
 
     if dry_run:
-        for job in rendered:
-            print(f"# ---- {job.script} " + "-" * max(0, 90 - len(str(job.script))))
-            print(job.text)
-        print("# ---- sbatch commands (dry run: nothing written, nothing submitted)")
-        previous = None
-        for job in rendered:
-            print(" ".join(sbatch(job, previous)))
-            previous = f"<job id of {job.script.name}>"
-        return 0
+        return hpc.print_dry_run(rendered, sbatch)
     jobs_dir.mkdir(parents=True, exist_ok=True)
     record = {"scheduler": "slurm", "kind": "sweep", "scenario": study.base["name"], "run_dir": str(study.out),
               "profile": prof.get("path"), "submitted_at": generated_at, "variants": n, "jobs": []}
