@@ -611,7 +611,15 @@ def cmd_calibrate(args) -> int:
 COMMANDS.update({"sweep": cmd_sweep, "calibrate": cmd_calibrate})
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python warnings (e.g. post's "nu from 2 dump frames only") as one line each, without source lines."""
+    text = " ".join(str(message).split())
+    print(f"demspec: warning: {text}", file=file if file is not None else sys.stderr)
+
+
 def main(argv=None) -> int:
+    import warnings
+
     from demspec.generator.packing import PackingError
     from demspec.runner.engine import EngineError
     from demspec.runner.stages import StageError
@@ -620,6 +628,7 @@ def main(argv=None) -> int:
     import contextlib
 
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _one_line_warning
     try:
         with contextlib.ExitStack() as args.exit_stack:     # locks a command takes are released on return
             return COMMANDS[args.command](args)
