@@ -360,11 +360,7 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
             "walltime": times[stage][0], "walltime_reason": times[stage][1],
             "script": str(jobs_dir / name), "run_dir": str(run_dir),
             "job_name": f"demspec-{scenario['name']}-{stage}", "output": output, "error": error,
-            "nodes": profile["nodes"] if engine else 1, "ntasks": ranks if engine else 1,
-            "cpus_per_task": profile["cpus_per_task"] if engine else 1,
-            "partition": profile["partition"], "account": profile["account"], "qos": profile["qos"],
-            "sbatch_extra": profile["sbatch"], "modules": profile["modules"], "preamble": profile["preamble"],
-            "command": command,
+            **allocation_context(profile, engine, ranks), "command": command,
         }
         jobs.append(Job(i + 1, stage, jobs_dir / name, template.render(**context), output, error))
     return jobs
@@ -448,6 +444,15 @@ def refuse_foreign_chain(run_dir: Path) -> None:
                                + f"); wait for it or `demspec cancel {run_dir}` first")
 
 
+
+
+def allocation_context(profile: dict, engine: bool, ranks: int) -> dict:
+    """The job template's allocation values from a cluster profile: an engine job gets the profile's nodes and
+    cpus per task and `ranks` tasks; a Python job one task on one node."""
+    return {"nodes": profile["nodes"] if engine else 1, "ntasks": ranks if engine else 1,
+            "cpus_per_task": profile["cpus_per_task"] if engine else 1,
+            "partition": profile["partition"], "account": profile["account"], "qos": profile["qos"],
+            "sbatch_extra": profile["sbatch"], "modules": profile["modules"], "preamble": profile["preamble"]}
 
 def print_dry_run(jobs, sbatch_command) -> int:
     """A dry run: each job script, then the sbatch commands that would chain them (nothing written or submitted).

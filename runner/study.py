@@ -962,11 +962,7 @@ def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = N
             "walltime": hpc.format_walltime(seconds), "walltime_reason": reason,
             "script": str(jobs_dir / name), "run_dir": str(study.out),
             "job_name": f"demspec-{study.base['name']}-sweep-{wave}", "output": output, "error": error,
-            "nodes": prof["nodes"] if engine else 1, "ntasks": ranks if engine else 1,
-            "cpus_per_task": prof["cpus_per_task"] if engine else 1,
-            "partition": prof["partition"], "account": prof["account"], "qos": prof["qos"],
-            "sbatch_extra": prof["sbatch"], "modules": prof["modules"], "preamble": prof["preamble"],
-            "command": command,
+            **hpc.allocation_context(prof, engine, ranks), "command": command,
         }
         rendered.append(hpc.Job(i + 1, wave, jobs_dir / name, template.render(**context), output, error))
 
