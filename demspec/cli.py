@@ -129,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with a sweep directory: only its I-th variant (0-based; what a Slurm array task runs)")
     p.add_argument("--submit", action="store_true", help="submit the sweep to Slurm instead of running it here")
     p.add_argument("--profile", type=Path, default=None, metavar="CLUSTER.toml", help="cluster profile (--submit)")
-    p.add_argument("--dry-run", action="store_true", help="with --submit: print the job scripts only")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the variants and their overrides, run nothing (with --submit: print the job scripts)")
     p = sub.add_parser("calibrate", help="find the value of a key that gives a target metric (scipy brentq)",
                        description="Solve METRIC(KEY) = VALUE on [LO, HI]; every evaluation is a variant run "
                                    "(DIR/<key=value>/, stages shared). Writes DIR/calibration.csv and "
@@ -579,15 +580,18 @@ def cmd_sweep(args) -> int:
         args.force = True            # its variants are checked against their own scenario.toml
     elif study.is_sweep_file(args.scenario):
         spec = study.load_sweep_file(args.scenario)
-        varies = spec["varies"] + [study.parse_vary(v) for v in args.vary]
+        varies = spec["varies"] + [study.parse_vary(v, repeats=spec["zip"] or args.zip) for v in args.vary]
         st = study.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
                               zipped=spec["zip"] or args.zip, out=args.output or spec["output"])
         jobs = jobs or spec["jobs"]
     else:
-        st = study.make_study(args.scenario, [study.parse_vary(v) for v in args.vary], args.overrides,
+        st = study.make_study(args.scenario, [study.parse_vary(v, repeats=args.zip) for v in args.vary], args.overrides,
                               zipped=args.zip, out=args.output)
     if args.submit:
         return study.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
+    if args.dry_run:             # a local sweep: list the variants, run and write nothing
+        print(study.plan_text(st))
+        return 0
     study.run_sweep(st, jobs=jobs, force=args.force, stages=stages, post=not args.no_post)
     return 0
 

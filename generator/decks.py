@@ -243,6 +243,7 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         "wall_gap": gap,
         "specimen_length": length,
         "rest_state": rest_state,
+        "dump_interval": physics.compression_dump_interval(scenario, length, ctx["dt"]),
         # bpm/rotational keeps its reference state (and the particles their orientations) only in a restart:
         # the rotational compression starts from the stabilisation's (specimen.data is then unused)
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",

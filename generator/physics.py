@@ -346,6 +346,17 @@ def compression_duration(s: dict, specimen_length: float, wall_gap: float) -> fl
     return (wall_gap + c["final_strain"] * specimen_length / 2.0) / c["wall_velocity"]
 
 
+def compression_dump_interval(s: dict, specimen_length: float, dt: float) -> int:
+    """Steps between particle dumps in the compression: the two end walls, each at v [m/s], shorten the body of
+    length L [m] by compression.strain_per_dump between dumps, dt_dump = strain_per_dump L / (2 v) [s]; or
+    output.dump_interval when that is more often. nu (postprocess.metrics.poisson_ratio) is fitted to the dump
+    frames inside the E window, so their number must not depend on the wall speed or dt (decks/poly.toml:
+    strain_per_dump 5e-4 gives ~33 frames in a window of strain 0.0035-0.02)."""
+    c = s["compression"]
+    by_strain = steps(c["strain_per_dump"] * specimen_length / (2.0 * c["wall_velocity"]), dt)
+    return max(1, min(by_strain, s["output"]["dump_interval"]))
+
+
 def estimated_specimen_length(s: dict, positions, radii, compaction_time: float) -> float:
     """Length [m] along z of the body before compression, estimated from the packing before the run.
 

@@ -165,6 +165,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "compression": {
         "wall_velocity": Key("float", 0.1, **POS),
         "final_strain": Key("float", 0.005, lambda v: 0 < v < 0.5, "must be in (0, 0.5)"),
+        # axial strain between particle dumps (nu's fit frames), or output.dump_interval steps if more often
+        "strain_per_dump": Key("float", 5e-4, lambda v: 1e-6 <= v < 0.5, "must be in [1e-6, 0.5)"),
     },
     "speed": {
         # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (physics.fast_speed)
@@ -486,9 +488,15 @@ def _check_stage_sizes(s: dict) -> None:
                                 f"gives {rows:.3g} thermo rows in the {stage} ({n_steps:.3g} steps), more than the "
                                 f"limit {physics.MAX_THERMO_ROWS}; must be >= "
                                 f"{math.ceil(n_steps / physics.MAX_THERMO_ROWS)}")
-        dump_bytes = (n_steps / s["output"]["dump_interval"] + 1) * n * physics.DUMP_BYTES_PER_PARTICLE
+        dumps = n_steps / s["output"]["dump_interval"]
+        dump_key = ("output.dump_interval", s["output"]["dump_interval"])
+        if stage == "compression":
+            dumps = max(dumps, s["compression"]["final_strain"] / s["compression"]["strain_per_dump"])
+            if dumps > n_steps / s["output"]["dump_interval"]:
+                dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])
+        dump_bytes = (dumps + 1) * n * physics.DUMP_BYTES_PER_PARTICLE
         if dump_bytes > physics.MAX_DUMP_BYTES:
-            raise ScenarioError("output.dump_interval", s["output"]["dump_interval"],
+            raise ScenarioError(*dump_key,
                                 f"the {stage} would dump ~{dump_bytes / 2**30:.3g} GiB ({n} particles, "
                                 f"{n_steps:.3g} steps), more than the limit {physics.MAX_DUMP_BYTES / 2**30:.0f} GiB")
 

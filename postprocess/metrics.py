@@ -268,7 +268,7 @@ def poisson_ratio(lateral: pd.DataFrame, compression: pd.DataFrame, step_window:
     result["n_frames"], result["window_step"] = int(len(sel)), [int(lo), int(hi)]
     if len(sel) < min_frames:
         return result | {"reason": f"{len(sel)} dump frame(s) inside the E window (steps {lo}-{hi}), at least "
-                                   f"{min_frames} needed: lower output.dump_interval", "table": table}
+                                   f"{min_frames} needed: lower compression.strain_per_dump", "table": table}
     ea = table["axial_strain_layers"].to_numpy()[sel]
     el = table["lateral_strain"].to_numpy()[sel]
     if np.ptp(ea) <= 0:

@@ -531,6 +531,6 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
                 why["nu_macro"] = nu["reason"]
                 warnings.warn(f"{d}: no nu: {nu['reason']}")
             elif nu["n_frames"] < 3:
-                warnings.warn(f"{d}: nu from {nu['n_frames']} dump frames only (lower output.dump_interval for "
+                warnings.warn(f"{d}: nu from {nu['n_frames']} dump frames only (lower compression.strain_per_dump for "
                               f"a fit)")
     return mod, nu

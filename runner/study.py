@@ -113,8 +113,9 @@ def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
     return key.strip(), lo, hi
 
 
-def parse_vary(text: str, option: str = "--vary") -> Vary:
-    """'KEY=V1,V2,...' or 'KEY=LO:HI:N' -> Vary (values read as TOML, like --set)."""
+def parse_vary(text: str, option: str = "--vary", repeats: bool = False) -> Vary:
+    """'KEY=V1,V2,...' or 'KEY=LO:HI:N' -> Vary (values read as TOML, like --set). A value may repeat only with
+    ``repeats`` (zipped lists: one factor at a time; :func:`combinations` then refuses repeated rows)."""
     key, sep, rest = text.partition("=")
     key, rest = key.strip(), rest.strip()
     if not sep or not key or not rest:
@@ -137,7 +138,7 @@ def parse_vary(text: str, option: str = "--vary") -> Vary:
         values = tuple(parse_override(f"{key}={piece}")[2] for piece in _split_top_level(rest))
         if any(piece == "" for piece in _split_top_level(rest)):
             raise ScenarioError(option, text, f"has an empty value; {VARY_FORMS}")
-    if len(set(map(repr, values))) != len(values):
+    if not repeats and len(set(map(repr, values))) != len(values):
         raise ScenarioError(option, text, "lists a value twice")
     return Vary(key, values)
 
@@ -211,7 +212,12 @@ def combinations(varies: list[Vary], zipped: bool) -> list[dict]:
         if len(set(lengths.values())) > 1:
             raise ScenarioError("--zip", ", ".join(f"{k}: {n}" for k, n in lengths.items()),
                                 "pairs the --vary lists element by element: they need the same length")
-        rows = zip(*(v.values for v in varies))
+        rows = list(zip(*(v.values for v in varies)))
+        seen = [repr(r) for r in rows]
+        twice = next((r for r, t in zip(rows, seen) if seen.count(t) > 1), None)
+        if twice is not None:
+            raise ScenarioError("--zip", ", ".join(f"{v.key}={value_text(x)}" for v, x in zip(varies, twice)),
+                                "appears twice among the zipped rows (each row is one variant)")
     else:
         rows = itertools.product(*(v.values for v in varies))
     return [dict(zip([v.key for v in varies], row)) for row in rows]
@@ -254,11 +260,13 @@ def load_sweep_file(path: Path) -> dict:
     if not isinstance(vary, dict) or not vary:
         raise ScenarioError(f"{path.name}: [vary]", vary, 'a table of KEY = [V1, V2, ...] or KEY = "LO:HI:N"')
     varies = []
+    zipped = bool(raw.get("zip", False))
     for key, spec in vary.items():
         if isinstance(spec, list):
-            varies.append(parse_vary(f"{key}=" + ",".join(value_text(v) for v in spec), f"{path.name}: [vary]"))
+            varies.append(parse_vary(f"{key}=" + ",".join(value_text(v) for v in spec), f"{path.name}: [vary]",
+                                     repeats=zipped))
         elif isinstance(spec, str):
-            varies.append(parse_vary(f"{key}={spec}", f"{path.name}: [vary]"))
+            varies.append(parse_vary(f"{key}={spec}", f"{path.name}: [vary]", repeats=zipped))
         else:
             raise ScenarioError(f"{path.name}: vary.{key}", spec, 'a list of values or "LO:HI:N"')
     sets = raw.get("set", {})
@@ -272,6 +280,16 @@ def load_sweep_file(path: Path) -> dict:
             "overrides": [f"{k}={value_text(v)}" for k, v in sets.items()], "varies": varies,
             "zip": bool(raw.get("zip", False)), "jobs": jobs,
             "output": Path(raw["output"]) if raw.get("output") else None}
+
+
+def plan_text(study: Study) -> str:
+    """What `demspec sweep --dry-run` prints: the sweep directory and each variant's run directory and overrides."""
+    lines = [f"sweep {study.out}: {len(study.variants)} variant(s) of {study.scenario_path} (nothing run)"]
+    if study.base_overrides:
+        lines.append("  --set " + " ".join(study.base_overrides))
+    for i, v in enumerate(study.variants):
+        lines.append(f"  [{i}] {v.name}: " + " ".join(v.overrides))
+    return "\n".join(lines)
 
 
 def is_sweep_file(path: Path) -> bool:

@@ -257,5 +257,5 @@ def test_poisson_ratio_of_an_affine_deformation_over_the_e_window():
     assert res["nu"] == pytest.approx(0.27, rel=1e-9) and res["n_frames"] == 3
     assert res["table"]["in_fit"].tolist() == [False, False, True, True, True]
     res = poisson_ratio(lat, comp, (3500, 4000))
-    assert res["nu"] is None and "dump_interval" in res["reason"]
+    assert res["nu"] is None and "strain_per_dump" in res["reason"]
     assert poisson_ratio(lat, comp, None)["nu"] is None

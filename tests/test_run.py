@@ -69,6 +69,22 @@ def test_stabilisation_is_free_and_settles(full_run):
     assert abs((last["zmax_m"] - last["zmin_m"]) / height - 1) < 0.3
 
 
+def test_compression_dumps_every_strain_per_dump(full_run):
+    """nu is fitted to the compression's dump frames, so they come at fixed axial strain, whatever the wall speed
+    and dt: one frame per compression.strain_per_dump of strain (decks/tiny.toml: 0.01 / 5e-4 = 20), plus the
+    first frame and those while the walls close their start gap (1 % of the smallest radius)."""
+    run_dir, _ = full_run
+    text = (run_dir / "compression" / "particles.dump").read_text()
+    steps = [int(b.split("\n", 2)[1]) for b in text.split("ITEM: TIMESTEP")[1:]]
+    assert 20 + 1 <= len(steps) <= 20 + 4, len(steps)
+    assert len(set(np.diff(steps))) == 1                      # evenly spaced
+    thermo = pd.read_csv(run_dir / "compression" / "thermo.csv")
+    length0 = thermo["zmax_m"].iloc[0] - thermo["zmin_m"].iloc[0]
+    dt = json.loads((run_dir / "compression" / "stage.json").read_text())["dt_s"]
+    expected = 5e-4 * length0 / (2 * 0.5) / dt                 # strain_per_dump L / (2 v) / dt, v = 0.5 m/s
+    assert abs(np.diff(steps)[0] - expected) <= 0.01 * expected + 1
+
+
 def test_compression_elastic_at_small_strain(full_run):
     run_dir, _ = full_run
     thermo = pd.read_csv(run_dir / "compression" / "thermo.csv")

@@ -119,6 +119,25 @@ def test_bad_vary_is_one_line_exit_2_and_writes_nothing(tmp_path, vary):
     assert not (tmp_path / "s").exists()
 
 
+def test_zipped_vary_may_repeat_a_value_one_factor_at_a_time_and_dry_run_writes_nothing(tmp_path):
+    """--zip pairs lists element by element, so a value may repeat (one factor at a time); a repeated row is refused;
+    a local --dry-run lists the variants and writes nothing."""
+    args = ["sweep", DECKS / "tiny.toml", "--zip", "-o", tmp_path / "s",
+            "--vary", "fragmentation.overlap_factor_alpha=1.4,1.4,1.2",
+            "--vary", "compression.wall_velocity=0.5,0.25,0.5"]
+    proc = demspec(*args, "--dry-run", check=True)
+    assert "3 variant(s)" in proc.stdout and "nothing run" in proc.stdout
+    assert "overlap_factor_alpha=1.4,wall_velocity=0.25" in proc.stdout
+    assert not (tmp_path / "s").exists()
+    bad = demspec(*args[:-1], "compression.wall_velocity=0.5,0.5,0.5", "--dry-run")
+    lines = bad.stderr.strip().splitlines()
+    assert bad.returncode == 2 and len(lines) == 1 and "appears twice" in lines[0], bad.stderr
+    unzipped = demspec("sweep", DECKS / "tiny.toml", "-o", tmp_path / "s", "--dry-run",
+                       "--vary", "fragmentation.overlap_factor_alpha=1.4,1.4")
+    assert unzipped.returncode == 2 and "lists a value twice" in unzipped.stderr
+    assert not (tmp_path / "s").exists()
+
+
 def test_kill_9_mid_sweep_then_rerun_redoes_no_finished_stage(tmp_path, liggghts):
     sweep_dir = tmp_path / "killed"
     args = [str(DEMSPEC), "sweep", str(DECKS / "tiny.toml"), "--vary", "fragmentation.overlap_factor_alpha=1.3,1.5",
