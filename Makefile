@@ -4,7 +4,7 @@ PY      := $(VENV)/bin/python
 DEMSPEC := $(VENV)/bin/demspec
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: help install install-system install-python test specimen-tiny specimen-mono specimen-poly submit-mono submit-poly bench clean
+.PHONY: help install install-system install-python test specimen-tiny specimen-mono specimen-poly submit-mono submit-poly bench convergence reproduce clean
 PROFILE ?= decks/cluster-local.toml
 
 # `make` alone lists the targets (it installs nothing)
@@ -15,6 +15,8 @@ help:
 	@echo "make specimen-mono  the paper's monosized specimen;  make specimen-poly: the polydisperse one"
 	@echo "make submit-mono    the same as chained Slurm jobs (PROFILE=$(PROFILE)); also submit-poly"
 	@echo "make bench          the benchmark scripts in bench/"
+	@echo "make convergence    the speed convergence study, both specimens (bench/convergence.py; hours on 2 cores)"
+	@echo "make reproduce      the paper-reproduction study, both specimens (bench/reproduce.py; hours on 2 cores)"
 	@echo "make clean          delete runs/, bench/out/, .pytest_cache and build leftovers (build/, *.egg-info)"
 
 install: install-system install-python
@@ -63,6 +65,16 @@ bench:
 	$(PY) bench/bench_packing.py | tee -a bench/out/bench.log
 	$(PY) bench/bench_dump_reader.py | tee -a bench/out/bench.log
 	@echo "---- ratios"; grep -h '^RATIO' bench/out/bench.log
+
+# the long studies (resumable: a rerun runs only what is missing); tables in OUT/*.md, see docs/speed.md and
+# docs/reproduction.md
+CONVERGENCE_OUT ?= bench/out/convergence
+REPRODUCE_OUT ?= bench/out/reproduce
+convergence:
+	$(PY) bench/convergence.py --out $(CONVERGENCE_OUT)
+
+reproduce:
+	$(PY) bench/reproduce.py --out $(REPRODUCE_OUT)
 
 # every run the targets above made lives in runs/; a single run directory: demspec clean RUN_DIR [--dry-run]
 clean:

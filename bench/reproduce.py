@@ -1,0 +1,331 @@
+#!/usr/bin/env python3
+"""The paper-reproduction study of issue 13 (docs/reproduction.md): `make reproduce`.
+
+    bench/reproduce.py [--out DIR] [--specimens poly,mono] [--seeds 5] [--reading-seeds 3] [--lammps-seeds 3]
+                       [--lammps-reading-seeds 2] [--preset fast] [--no-lammps] [--no-friction] [--no-run] [--jobs N]
+
+For each specimen (decks/<specimen>.toml) one sweep, DIR/<specimen>/, holds every variant of the study, so that
+variants share what they have in common through its stage store (every LIGGGHTS bonded-stage reading of a seed reuses
+that seed's compaction; LAMMPS rotational bonds reuse the LAMMPS compaction):
+
+  - the readings (READINGS), each over the first seeds of its group (--seeds, --reading-seeds, --lammps-seeds,
+    --lammps-reading-seeds):
+    default; mass-basis grading with N = 3499 (poly); literal Eq. (19) (rest length R_i + R_j); contacts kept;
+    the LAMMPS backend; exact Eq. (8) (LAMMPS tangential mindlin); rotational bonds (LAMMPS bpm/rotational);
+    and alpha matched to the paper's Z after bonding (found from the alpha sweep below, then run over the seeds);
+  - the alpha sweep 1.1 .. 1.6 in steps of 0.05 on the first seed;
+  - a friction sweep of the compaction (mu 0 .. 1, first seed, compaction only) for the jamming anchor.
+
+Then DIR/<specimen>/readings.json maps each variant to its reading, and DIR/reproduction.md holds the tables
+(postprocess/reproduction.py): readings x paper numbers (mean +- seed std), the closest reading per paper number,
+the alpha sweep, the engines' agreement against the seed scatter, and the friction sweep. Rerunning resumes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from demspec.generator.scenario import load_scenario
+from demspec.postprocess import reproduction
+from demspec.postprocess.report import PAPER_VALUES
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SEEDS = (10007, 10009, 10037, 10039, 10061, 10067, 10069)         # primes > 10000 (scenario rule)
+ALPHAS = [round(1.1 + 0.05 * i, 2) for i in range(11)]             # Eq. (5): the paper's range, step 0.05
+FRICTIONS = [0.0, 0.1, 0.3, 0.6, 1.0]                              # particle-particle mu of the friction sweep
+
+#: reading label -> (scenario overrides, seed group, specimens it applies to). The seed groups are the first
+#: --seeds (default), --reading-seeds (the other LIGGGHTS readings), --lammps-seeds and --lammps-reading-seeds seeds.
+READINGS = {
+    "default": ({}, "seeds", ("poly", "mono")),
+    "mass basis, N = 3499": ({"packing.size_basis": "mass", "packing.n_particles": 3499}, "reading_seeds", ("poly",)),
+    "literal Eq. (19)": ({"fragmentation.rest_length": "contact"}, "reading_seeds", ("poly", "mono")),
+    "contacts kept": ({"fragmentation.contacts": "keep"}, "reading_seeds", ("poly", "mono")),
+    "alpha matched to Z": ({"fragmentation.overlap_factor_alpha": None}, "reading_seeds", ("poly", "mono")),
+    "LAMMPS": ({"engine.name": "lammps"}, "lammps_seeds", ("poly", "mono")),
+    "exact Eq. (8), LAMMPS mindlin": ({"engine.name": "lammps", "material.tangential_model": "mindlin"},
+                                      "lammps_reading_seeds", ("poly", "mono")),
+    "rotational bonds, LAMMPS": ({"engine.name": "lammps", "fragmentation.bond_model": "rotational"},
+                                 "lammps_reading_seeds", ("poly", "mono")),
+}
+ORDER = list(READINGS)
+
+
+def base_value(base: dict, key: str):
+    if "." not in key:
+        return base[key]
+    section, name = key.split(".", 1)
+    return base[section][name]
+
+
+def toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+def sweep_rows(specimen: str, counts: dict[str, int], alpha_star: float | None) -> list[tuple[str, dict]]:
+    """(reading label, overrides) per variant; the alpha-sweep rows are labelled 'alpha sweep'. counts: seeds per
+    seed group (READINGS); a group of 0 seeds is left out."""
+    rows = []
+    for label, (overrides, group, specimens) in READINGS.items():
+        if specimen not in specimens:
+            continue
+        if "fragmentation.overlap_factor_alpha" in overrides:
+            if alpha_star is None:
+                continue
+            overrides = {"fragmentation.overlap_factor_alpha": alpha_star}
+        for seed in SEEDS[:counts[group]]:
+            rows.append((label, {"seed": seed, **overrides}))
+    for alpha in ALPHAS:
+        rows.append(("alpha sweep", {"seed": SEEDS[0], "fragmentation.overlap_factor_alpha": alpha}))
+    return rows
+
+
+def columns(rows: list[tuple[str, dict]]) -> list[str]:
+    keys = []
+    for _, o in rows:
+        keys += [k for k in o if k not in keys]
+    return keys
+
+
+def write_sweep_file(path: Path, specimen: str, rows: list[tuple[str, dict]], preset: str, description: str,
+                     extra_set: dict | None = None, keys: list[str] | None = None) -> list[dict]:
+    """A zipped sweep file: one [vary] column per key (``keys``, default: every key a row sets), the cells a row
+    does not set at the scenario's value. The same columns for a subset of the rows keep the variants' names (and
+    run directories) those of the whole study. Rows that come out equal (the alpha sweep's default alpha) are kept
+    once. Returns the unique rows' values."""
+    scenario = ROOT / "decks" / f"{specimen}.toml"
+    sets = {"speed.preset": preset, **(extra_set or {})}
+    base = load_scenario(scenario, [f"{k}={toml_value(v)}" for k, v in sets.items()])
+    keys = keys or columns(rows)
+    table, seen = [], set()
+    for _, o in rows:
+        full = {k: o.get(k, base_value(base, k)) for k in keys}
+        marker = json.dumps(full, sort_keys=True)
+        if marker not in seen:
+            seen.add(marker)
+            table.append(full)
+    lines = [f"# written by bench/reproduce.py: {description}", f'scenario = "{scenario}"',
+             f'description = "{description}"', "zip = true", "", "[set]"]
+    lines += [f'"{k}" = {toml_value(v)}' for k, v in sets.items()]
+    lines += ["", "[vary]"]
+    lines += [f'"{k}" = [{", ".join(toml_value(r[k]) for r in table)}]' for k in keys]
+    path.write_text("\n".join(lines) + "\n")
+    return table
+
+
+def run_sweep(sweep_file: Path, out: Path, jobs: int | None, stages: str | None = None) -> None:
+    cmd = [str(Path(sys.executable).with_name("demspec")), "sweep", str(sweep_file), "-o", str(out)]
+    if jobs:
+        cmd += ["--jobs", str(jobs)]
+    if stages:
+        cmd += ["--stages", stages]
+    print("$", " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=False)
+
+
+def variant_names(out: Path) -> dict[str, dict]:
+    record = json.loads((out / "sweep.json").read_text())
+    return {v["name"]: v["values"] for v in record["variants"]}
+
+
+def label_of(values: dict, rows: list[tuple[str, dict]], base: dict) -> list[str]:
+    """The reading labels (one variant can be several: the default of seed 1 is also the alpha sweep's 1.4)."""
+    labels = []
+    for label, o in rows:
+        if all(values.get(k, base_value(base, k)) == v for k, v in o.items()) and \
+                all(values[k] == base_value(base, k) for k in values if k not in o):
+            labels.append(label)
+    return labels
+
+
+def alpha_match(sweep_dir: Path, alpha_rows: dict[str, float], target: float) -> float | None:
+    """alpha where Z after bonding (linear interpolation over the alpha sweep) equals the paper's."""
+    pts = []
+    for name, alpha in alpha_rows.items():
+        path = sweep_dir / name / "summary.json"
+        if path.is_file():
+            z = json.loads(path.read_text()).get("Z_after_bonding")
+            if z is not None:
+                pts.append((alpha, z))
+    pts.sort()
+    if len(pts) < 2:
+        return None
+    a, z = np.array(pts).T
+    if not (z.min() <= target <= z.max()):
+        return None
+    return round(float(np.interp(target, z, a)), 4)
+
+
+def specimen_study(args, specimen: str) -> dict:
+    out = args.out / specimen
+    out.mkdir(parents=True, exist_ok=True)
+    counts = {"seeds": args.seeds, "reading_seeds": args.reading_seeds, "lammps_seeds": args.lammps_seeds,
+              "lammps_reading_seeds": args.lammps_reading_seeds}
+    base = load_scenario(ROOT / "decks" / f"{specimen}.toml", [f"speed.preset={args.preset}"])
+    target_z = PAPER_VALUES[specimen]["Z_after_bonding"]
+    wanted = lambda rows: [r for r in rows if args.readings is None or r[0] in args.readings]  # noqa: E731
+    # phase 1: everything but alpha matched to Z (which needs the alpha sweep)
+    rows = sweep_rows(specimen, counts, None)
+    sweep_file = out.parent / f"reproduce-{specimen}.sweep.toml"
+    if not args.no_run and wanted(rows):
+        write_sweep_file(sweep_file, specimen, wanted(rows), args.preset,
+                         f"{specimen}: the paper-reproduction study (issue 13)", keys=columns(rows))
+        run_sweep(sweep_file, out, args.jobs)
+    names = variant_names(out) if (out / "sweep.json").is_file() else {}
+    alpha_rows = {n: v.get("fragmentation.overlap_factor_alpha", base["fragmentation"]["overlap_factor_alpha"])
+                  for n, v in names.items() if "alpha sweep" in label_of(v, rows, base)}
+    alpha_star = alpha_match(out, alpha_rows, target_z)
+    # phase 2: the same sweep file with the alpha-matched reading added (earlier variants are reused)
+    if alpha_star is not None:
+        rows = sweep_rows(specimen, counts, alpha_star)
+        if not args.no_run and any(r[0] == "alpha matched to Z" for r in wanted(rows)):
+            write_sweep_file(sweep_file, specimen, wanted(rows), args.preset,
+                             f"{specimen}: the paper-reproduction study (issue 13)", keys=columns(rows))
+            run_sweep(sweep_file, out, args.jobs)
+        names = variant_names(out)
+    readings = {}
+    for name, values in names.items():
+        for label in label_of(values, rows, base):
+            readings.setdefault(label, []).append(name)
+    (out / "readings.json").write_text(json.dumps(readings, indent=1) + "\n")
+    friction = None
+    if not args.no_friction and (args.readings is None or "friction" in args.readings):
+        fout = args.out / f"{specimen}-friction"
+        frows = [("friction", {"material.friction": mu}) for mu in FRICTIONS]
+        ffile = args.out / f"friction-{specimen}.sweep.toml"
+        write_sweep_file(ffile, specimen, frows, args.preset, f"{specimen}: compaction against friction (jamming anchor)",
+                         extra_set={"seed": SEEDS[0]})
+        if not args.no_run:
+            run_sweep(ffile, fout, args.jobs, stages="compaction")
+        friction = friction_table(fout) if (fout / "sweep.json").is_file() else None
+    return {"readings": readings, "alpha_star": alpha_star, "alpha_rows": alpha_rows, "friction": friction,
+            "target_z": target_z}
+
+
+def friction_table(fout: Path) -> pd.DataFrame:
+    rows = []
+    for name, values in variant_names(fout).items():
+        path = fout / name / "summary.json"
+        s = json.loads(path.read_text()) if path.is_file() else {}
+        rows.append({"mu": values["material.friction"], "D_1": s.get("D_transition"), "Z_min": s.get("Z_min"),
+                     "T_1": s.get("T_transition"), "Z_max": s.get("Z_max"), "D_final": s.get("D_final")})
+    return pd.DataFrame(rows).sort_values("mu")
+
+
+def grouped(readings: dict[str, list[str]]) -> dict[str, str]:
+    """{variant: reading} for reproduction.reading_table (a variant in two readings: the reading, not 'alpha sweep')."""
+    out = {}
+    for label, names in readings.items():
+        if label == "alpha sweep":
+            continue
+        for n in names:
+            out.setdefault(n, label)
+    return out
+
+
+def engine_agreement(table: pd.DataFrame) -> str:
+    """LIGGGHTS (default) against LAMMPS: difference of the means over the combined standard error."""
+    lines = ["| quantity | LIGGGHTS | LAMMPS | difference | difference / combined seed scatter |", "|---|---|---|---|---|"]
+    scales = {k: (label, s) for k, label, s in reproduction.QUANTITIES}
+    for key in ("D_transition", "Z_min", "Z_after_bonding", "E_macro_Pa", "nu_macro", "distortion_robust_percent"):
+        a = table[(table["reading"] == "default") & (table["quantity"] == key)]
+        b = table[(table["reading"] == "LAMMPS") & (table["quantity"] == key)]
+        if a.empty or b.empty or not np.isfinite(a["mean"].iloc[0]) or not np.isfinite(b["mean"].iloc[0]):
+            continue
+        ma, sa, na = a["mean"].iloc[0], a["std"].iloc[0], a["n"].iloc[0]
+        mb, sb, nb = b["mean"].iloc[0], b["std"].iloc[0], b["n"].iloc[0]
+        se = np.sqrt((sa ** 2 / na if np.isfinite(sa) else 0) + (sb ** 2 / nb if np.isfinite(sb) else 0))
+        label, s = scales[key]
+        ratio = f"{abs(ma - mb) / se:.1f}" if se > 0 else "-"
+        lines.append(f"| {label} | {ma * s:.4g} ± {sa * s:.2g} ({na}) | {mb * s:.4g} ± {sb * s:.2g} ({nb}) "
+                     f"| {100 * (mb - ma) / ma:+.2f} % | {ratio} |")
+    return "\n".join(lines)
+
+
+def alpha_markdown(sweep_dir: Path, alpha_rows: dict[str, float]) -> str:
+    lines = ["| alpha | Z after bonding | E [GPa] | nu | distortion bbox / layers [%] |", "|---|---|---|---|---|"]
+    for name, alpha in sorted(alpha_rows.items(), key=lambda x: x[1]):
+        v = reproduction.variant_values(sweep_dir / name)
+        f = lambda x, d=4, s=1.0: "-" if x is None else f"{x * s:.{d}g}"     # noqa: E731
+        lines.append(f"| {alpha:g} | {f(v['Z_after_bonding'])} | {f(v['E_macro_Pa'], 4, 1e-9)} | {f(v['nu_macro'], 3)} "
+                     f"| {f(v['distortion_percent'], 2)} / {f(v['distortion_robust_percent'], 2)} |")
+    return "\n".join(lines)
+
+
+def markdown_frame(df: pd.DataFrame) -> str:
+    cell = lambda v: "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.4g}"  # noqa: E731
+    lines = ["| " + " | ".join(df.columns) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "reproduce")
+    ap.add_argument("--specimens", default="poly,mono")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--reading-seeds", type=int, default=3, help="seeds of the other LIGGGHTS readings")
+    ap.add_argument("--lammps-seeds", type=int, default=3, help="seeds of the LAMMPS default reading")
+    ap.add_argument("--lammps-reading-seeds", type=int, default=2, help="seeds of the LAMMPS mindlin and rotational")
+    ap.add_argument("--preset", default="fast", choices=("fast", "paper"))
+    ap.add_argument("--no-lammps", action="store_true")
+    ap.add_argument("--no-friction", action="store_true")
+    ap.add_argument("--no-run", action="store_true", help="tabulate the existing sweeps only")
+    ap.add_argument("--readings", default=None,
+                    help="run only these (comma-separated labels of READINGS, 'alpha sweep', 'friction'); the "
+                         "tables still show every variant run so far")
+    ap.add_argument("--jobs", type=int, default=None)
+    args = ap.parse_args(argv)
+    if not 2 <= args.seeds <= len(SEEDS) or not all(0 <= n <= len(SEEDS) for n in (
+            args.reading_seeds, args.lammps_seeds, args.lammps_reading_seeds)):
+        ap.error(f"--seeds must be in 2..{len(SEEDS)}, the other seed counts in 0..{len(SEEDS)}")
+    if args.no_lammps:
+        args.lammps_seeds = args.lammps_reading_seeds = 0
+    args.no_lammps = args.lammps_seeds == 0
+    if args.readings is not None:
+        args.readings = [r.strip() for r in args.readings.split(",") if r.strip()]
+        unknown = [r for r in args.readings if r not in READINGS and r not in ("alpha sweep", "friction")]
+        if unknown:
+            ap.error(f"--readings: {unknown[0]!r} is not one of: " + ", ".join([*READINGS, "alpha sweep", "friction"]))
+    args.out.mkdir(parents=True, exist_ok=True)
+    doc = [f"# Paper reproduction (bench/reproduce.py, preset {args.preset}; seeds: default {args.seeds}, other "
+           f"readings {args.reading_seeds}, LAMMPS {args.lammps_seeds}, LAMMPS readings {args.lammps_reading_seeds})",
+           ""]
+    for specimen in [s.strip() for s in args.specimens.split(",") if s.strip()]:
+        result = specimen_study(args, specimen)
+        sweep_dir = args.out / specimen
+        table = reproduction.reading_table(sweep_dir, grouped(result["readings"]))
+        table.to_csv(args.out / f"{specimen}-readings.csv", index=False)
+        doc += [f"## {specimen}", "", "mean ± sample std over seeds (number of seeds)", "",
+                reproduction.markdown_table(table, specimen, ORDER), "",
+                "### Closest reading", "", reproduction.closest_markdown(reproduction.closest_readings(table, specimen)),
+                "", f"### Alpha sweep (seed {SEEDS[0]}); paper Z after bonding {result['target_z']}: "
+                    f"alpha = {result['alpha_star']}", "", alpha_markdown(sweep_dir, result["alpha_rows"]), ""]
+        if not args.no_lammps:
+            doc += ["### LIGGGHTS against LAMMPS", "", engine_agreement(table), ""]
+        if result["friction"] is not None:
+            doc += [f"### Compaction against friction (seed {SEEDS[0]})", "",
+                    markdown_frame(result["friction"]), ""]
+    (args.out / "reproduction.md").write_text("\n".join(doc) + "\n")
+    print("\n".join(doc))
+    print(f"wrote {args.out / 'reproduction.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

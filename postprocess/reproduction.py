@@ -1,0 +1,155 @@
+"""The paper-reproduction study (issue 13, docs/reproduction.md, `make reproduce`): the headline numbers of a
+sweep's variants grouped by reading (a set of scenario keys), as mean +- sample standard deviation over the seeds,
+beside the paper's values, and the reading closest to each paper number.
+
+    readings      {variant name: reading label}, written by bench/reproduce.py as SWEEP_DIR/readings.json
+    table         reading_table(): one row per quantity, per reading the mean, std and number of seeds
+    closest       closest_readings(): per paper number, the reading whose mean is nearest, the deviation in % and
+                  in units of that reading's seed scatter
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .report import PAPER_VALUES, ours_flat
+
+#: (key, label, display scale). Keys are those of report.ours_flat(summary) plus the derived ones of
+#: variant_values (n_particles, ke_rotational_decay).
+QUANTITIES = [
+    ("n_particles", "N", 1.0),
+    ("T_transition", "T_1 [s]", 1.0),
+    ("D_transition", "D_1", 1.0),
+    ("Z_min", "Z_min (at the transition)", 1.0),
+    ("eq15_Z_0", "Eq. (15) Z_0", 1.0),
+    ("eq15_C", "Eq. (15) C", 1.0),
+    ("D_c", "Eq. (16) D_c (Table 2)", 1.0),
+    ("f", "Eq. (17)-(18) f (Table 2; ours with p in Pa)", 1.0),
+    ("Z_before_bonding", "Z before bonding", 1.0),
+    ("Z_after_bonding", "Z after bonding", 1.0),
+    ("distortion_percent", "distortion, bounding box [%]", 1.0),
+    ("distortion_robust_percent", "distortion, outer layers [%]", 1.0),
+    ("ke_rotational_decay", "Fig. 7: rotational KE, end / start of stabilisation", 1.0),
+    ("E_macro_Pa", "E [GPa]", 1e-9),
+    ("nu_macro", "nu", 1.0),
+]
+
+#: the paper's particle counts (Section 3) and its Fig. 7 behaviour, beside report.PAPER_VALUES
+PAPER_EXTRA = {"poly": {"n_particles": 3499, "ke_rotational_decay": "decays with the translational KE"},
+               "mono": {"n_particles": 3500, "ke_rotational_decay": "decays with the translational KE"}}
+
+
+def paper_values(material: str) -> dict:
+    return {**PAPER_VALUES.get(material, {}), **PAPER_EXTRA.get(material, {})}
+
+
+def rotational_decay(run_dir: Path) -> float | None:
+    """Fig. 7: the rotational kinetic energy at the end of the stabilisation over its value at the release
+    (stabilisation/thermo.csv, ke_rotational_J, last row / first row). ~1: spins inert (central bonds); << 1: decays."""
+    path = Path(run_dir) / "stabilisation" / "thermo.csv"
+    if not path.is_file():
+        return None
+    ke = pd.read_csv(path, usecols=["ke_rotational_J"])["ke_rotational_J"].to_numpy(float)
+    if len(ke) < 2 or not np.isfinite(ke[0]) or ke[0] <= 0:
+        return None
+    return float(ke[-1] / ke[0])
+
+
+def variant_values(run_dir: Path) -> dict:
+    """The quantities of QUANTITIES for one run directory (None where it has no value)."""
+    run_dir = Path(run_dir)
+    path = run_dir / "summary.json"
+    summary = json.loads(path.read_text()) if path.is_file() else {}
+    flat = ours_flat(summary)
+    values = {key: flat.get(key) for key, _, _ in QUANTITIES}
+    values["ke_rotational_decay"] = rotational_decay(run_dir)
+    return values
+
+
+def reading_table(sweep_dir: Path, readings: dict[str, str]) -> pd.DataFrame:
+    """Per (reading, quantity): mean, std (sample, ddof=1; NaN for one seed), n (seeds with a value) and the
+    variants' values, over the sweep's variants labelled with that reading."""
+    rows = []
+    for name, reading in readings.items():
+        values = variant_values(Path(sweep_dir) / name)
+        for key, _, _ in QUANTITIES:
+            v = values.get(key)
+            rows.append({"reading": reading, "quantity": key, "variant": name,
+                         "value": float(v) if isinstance(v, (int, float)) and v is not None else np.nan})
+    long = pd.DataFrame(rows)
+    stats = long.groupby(["reading", "quantity"], sort=False)["value"].agg(
+        mean="mean", std=lambda x: x.std(ddof=1) if x.notna().sum() > 1 else np.nan, n="count")
+    return stats.reset_index()
+
+
+def closest_readings(table: pd.DataFrame, material: str) -> list[dict]:
+    """For each numeric paper value: the reading whose mean is nearest, its deviation in % of the paper's value and
+    in units of that reading's seed scatter (|mean - paper| / std). Fig. 7 (a behaviour): the reading with the
+    smallest end/start rotational energy."""
+    paper = paper_values(material)
+    out = []
+    for key, label, scale in QUANTITIES:
+        sub = table[(table["quantity"] == key) & table["mean"].notna()]
+        if sub.empty or key not in paper or paper[key] is None:
+            continue
+        target = paper[key]
+        if isinstance(target, str):
+            best = sub.loc[sub["mean"].idxmin()]
+            out.append({"quantity": key, "label": label, "paper": target, "reading": best["reading"],
+                        "mean": best["mean"], "std": best["std"], "n": int(best["n"]), "deviation_percent": None,
+                        "deviation_sigma": None})
+            continue
+        dev = (sub["mean"] - target).abs()
+        best = sub.loc[dev.idxmin()]
+        sigma = abs(best["mean"] - target) / best["std"] if best["std"] and np.isfinite(best["std"]) \
+            and best["std"] > 0 else None
+        out.append({"quantity": key, "label": label, "paper": target, "reading": best["reading"],
+                    "mean": best["mean"], "std": best["std"], "n": int(best["n"]),
+                    "deviation_percent": 100.0 * (best["mean"] - target) / target if target else None,
+                    "deviation_sigma": sigma})
+    return out
+
+
+def _cell(mean: float, std: float, n: int, scale: float) -> str:
+    if not np.isfinite(mean):
+        return "-"
+    text = f"{mean * scale:.4g}"
+    if np.isfinite(std):
+        text += f" ± {std * scale:.2g}"
+    return text + f" ({n})"
+
+
+def markdown_table(table: pd.DataFrame, material: str, readings_order: list[str]) -> str:
+    """One row per quantity, a column for the paper and one per reading: mean ± std (seeds)."""
+    paper = paper_values(material)
+    readings_order = [r for r in readings_order if r in set(table["reading"])]
+    head = "| quantity | paper | " + " | ".join(readings_order) + " |"
+    lines = [head, "|" + "---|" * (2 + len(readings_order))]
+    for key, label, scale in QUANTITIES:
+        p = paper.get(key)
+        ptext = "-" if p is None else (p if isinstance(p, str) else f"{p * scale:.4g}")
+        cells = []
+        for r in readings_order:
+            row = table[(table["reading"] == r) & (table["quantity"] == key)]
+            cells.append(_cell(row["mean"].iloc[0], row["std"].iloc[0], int(row["n"].iloc[0]), scale)
+                         if len(row) else "-")
+        lines.append(f"| {label} | {ptext} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def closest_markdown(closest: list[dict]) -> str:
+    """The report's "closest reading" section: per paper number, the nearest reading and how far it is."""
+    lines = ["| quantity | paper | closest reading | its value (seeds) | deviation | in seed scatters |",
+             "|---|---|---|---|---|---|"]
+    scales = {k: s for k, _, s in QUANTITIES}
+    for c in closest:
+        s = scales[c["quantity"]]
+        paper = c["paper"] if isinstance(c["paper"], str) else f"{c['paper'] * s:.4g}"
+        dev = "-" if c["deviation_percent"] is None else f"{c['deviation_percent']:+.1f} %"
+        sig = "-" if c["deviation_sigma"] is None else f"{c['deviation_sigma']:.1f}"
+        lines.append(f"| {c['label']} | {paper} | {c['reading']} | {_cell(c['mean'], c['std'], c['n'], s)} "
+                     f"| {dev} | {sig} |")
+    return "\n".join(lines)
