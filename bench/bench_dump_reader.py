@@ -1,15 +1,15 @@
 """Benchmark of runner.readers.iter_dump against a plain line-by-line Python reader.
 
-Writes a synthetic multi-frame LIGGGHTS-style dump (default 20 frames x 50 000 atoms, the 13 columns of
-docs/ARCHITECTURE.md, shuffled ids), reads it with both readers in the same run, checks they agree and
-prints MB/s of both and the speed ratio.
+Writes a synthetic multi-frame LIGGGHTS-style dump (default 8 frames x 50 000 atoms, 65 MB, the 13 columns of
+docs/ARCHITECTURE.md, shuffled ids), reads it with both readers in the same run (alternated, best of --repeat),
+checks they agree and prints MB/s of both in wall and CPU time, the ratios and the load average.
 
-    .venv/bin/python bench/bench_dump_reader.py [--frames 20] [--atoms 50000] [--out bench/out]
+    .venv/bin/python bench/bench_dump_reader.py [--frames 8] [--atoms 50000] [--out bench/out] [--repeat 3]
 """
 from __future__ import annotations
 
 import argparse
-import sys
+import os
 import time
 from pathlib import Path
 
@@ -44,10 +44,10 @@ def naive_reader(path):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--atoms", type=int, default=50_000)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
-    ap.add_argument("--repeat", type=int, default=3, help="timed reads of the fast reader (best is reported)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed reads of each reader, alternated (best is reported)")
     a = ap.parse_args(argv)
     rng = np.random.default_rng(12345)
     path = a.out / f"bench_{a.frames}x{a.atoms}.dump"
@@ -58,25 +58,30 @@ def main(argv=None) -> int:
     size_mb = path.stat().st_size / 1e6
     print(f"wrote {path} ({a.frames} frames x {a.atoms} atoms, {size_mb:.1f} MB) in {time.perf_counter() - t0:.1f} s")
 
-    best = best_cpu = float("inf")
-    for _ in range(a.repeat):
+    load_before = os.getloadavg()
+    fast_wall = fast_cpu = slow_wall = slow_cpu = float("inf")
+    for _ in range(a.repeat):   # alternated, best of each: a changing load hits both readers alike
         t0, c0 = time.perf_counter(), time.process_time()
         fast = [(fr.timestep, fr.columns["x"][-1]) for fr in iter_dump(path, required=DUMP_COLUMNS)]
-        best, best_cpu = min(best, time.perf_counter() - t0), min(best_cpu, time.process_time() - c0)
-    t0, c0 = time.perf_counter(), time.process_time()
-    slow = [(ts, c["x"][-1]) for ts, c in naive_reader(path)]
-    t_slow, cpu_slow = time.perf_counter() - t0, time.process_time() - c0
+        fast_wall, fast_cpu = min(fast_wall, time.perf_counter() - t0), min(fast_cpu, time.process_time() - c0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        slow = [(ts, c["x"][-1]) for ts, c in naive_reader(path)]
+        slow_wall, slow_cpu = min(slow_wall, time.perf_counter() - t0), min(slow_cpu, time.process_time() - c0)
+    load_after = os.getloadavg()
     assert len(fast) == len(slow) == a.frames, (len(fast), len(slow))
     assert all(f[0] == s[0] and f[1] == s[1] for f, s in zip(fast, slow)), "readers disagree"
 
-    mb_fast, mb_slow = size_mb / best, size_mb / t_slow
-    print(f"iter_dump (numpy/pandas block parse): {best:7.3f} s  {mb_fast:8.1f} MB/s  (best of {a.repeat})")
-    print(f"line-by-line Python reader:           {t_slow:7.3f} s  {mb_slow:8.1f} MB/s")
-    print(f"ratio fast/slow: {mb_fast / mb_slow:.1f}x")
-    print(f"CPU time (this process only; a shared machine's load inflates wall time): iter_dump {size_mb / best_cpu:.1f} "
-          f"MB/s, line-by-line {size_mb / cpu_slow:.1f} MB/s, ratio {cpu_slow / best_cpu:.1f}x")
-    print(f"RATIO dump_reader_over_line_by_line: {mb_fast / mb_slow:.2f} (iter_dump {mb_fast:.0f} MB/s; targets >= 5x "
-          f"and >= 150 MB/s)")
+    load = f"load average {load_before[0]:.1f} -> {load_after[0]:.1f} on {os.cpu_count()} cores"
+    print(f"best of {a.repeat} alternated reads, {load}; CPU time is this process's only (a loaded machine inflates "
+          f"wall time more)")
+    print(f"iter_dump (pyarrow block parse):  wall {fast_wall:6.3f} s {size_mb / fast_wall:6.1f} MB/s   "
+          f"CPU {fast_cpu:6.3f} s {size_mb / fast_cpu:6.1f} MB/s")
+    print(f"line-by-line Python reader:       wall {slow_wall:6.3f} s {size_mb / slow_wall:6.1f} MB/s   "
+          f"CPU {slow_cpu:6.3f} s {size_mb / slow_cpu:6.1f} MB/s")
+    print(f"ratio iter_dump / line-by-line: wall {slow_wall / fast_wall:.2f}x, CPU {slow_cpu / fast_cpu:.2f}x")
+    print(f"RATIO dump_reader_over_line_by_line: {slow_wall / fast_wall:.2f} (CPU {slow_cpu / fast_cpu:.2f}; "
+          f"iter_dump {size_mb / fast_wall:.0f} MB/s wall, {size_mb / fast_cpu:.0f} MB/s CPU, {load}; "
+          f"targets >= 5x and >= 150 MB/s)")
     return 0
 
 

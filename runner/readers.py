@@ -6,11 +6,15 @@ Dump reader
 :func:`iter_dump` is a generator over the frames of a LAMMPS/LIGGGHTS text dump
 (``ITEM: TIMESTEP / ITEM: NUMBER OF ATOMS / ITEM: BOX BOUNDS ... / ITEM: ATOMS id type x y z ...``).
 Columns are found by name (any order); every frame is returned with its columns sorted by atom id.
-Memory is one frame plus one read chunk, whatever the number of frames.
+Memory is one frame (the one being parsed, while the caller holds the last) plus at most ``chunk_size`` bytes of
+mapped file, whatever the number of frames (tests/test_post_readers.py measures it).
 
-Speed: the file is read in large binary chunks; the end of a frame's atom block is found by a vectorised
-newline search and the whole block is parsed in one call (pandas' C parser, single-space fast path;
-``numpy.loadtxt`` as the robust whitespace fallback). No Python code runs per atom line.
+Speed: the file is memory-mapped; the end of a frame's atom block is found by one substring search for the
+next ``ITEM:`` line (starting 3/4 of the expected block in) and the whole block, without a copy, is parsed in one
+call of pyarrow's CSV parser (single spaces, LIGGGHTS' trailing space; values correctly rounded, as ``float()``).
+A block it refuses (runs of blanks or tabs in a hand-edited file) is parsed again with its whitespace made single;
+a block that still does not parse is an error, named by a line-by-line scan that runs only then. No Python code
+runs per atom line. Atom ids that are a permutation of a range are put in order by one scatter, not a sort.
 
 Errors: anything that would give a wrong number raises :class:`DumpFormatError` naming the file, the frame
 index, its timestep and the line. A truncated LAST frame (the engine was killed or is still writing) is
@@ -19,16 +23,18 @@ which an exploding simulation writes) are kept and reported with a :class:`NonFi
 """
 from __future__ import annotations
 
-import io
-import math
+import mmap
+import os
 import re
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pacsv
 
 from demspec.runner.rundir import END_WALLS, SIDE_WALLS, WALLS   # the wall names' owner
 
@@ -117,142 +123,144 @@ class Frame:
             f"columns present: {' '.join(self.columns)}", ["x", "y", "z"])
 
 
-class _Buf:
-    """Binary read buffer with line-oriented and block-oriented access."""
+class _MappedFile:
+    """The dump file mapped read-only: header lines one by one, atom blocks as zero-copy views.
 
-    def __init__(self, fh, chunk: int = _CHUNK):
-        self.fh = fh
-        self.chunk = chunk
-        self.buf = bytearray()
+    The pages already consumed are released from the process every ``release_every`` bytes (``madvise``), so the
+    mapping holds at most about that much plus one frame, whatever the file's size."""
+
+    def __init__(self, fh, release_every: int = _CHUNK):
+        size = os.fstat(fh.fileno()).st_size
+        self.mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) if size else None
+        self.size = len(self.mm) if size else 0
         self.pos = 0
-        self.eof = False
+        self.released = 0
+        self.release_every = max(mmap.PAGESIZE, release_every)
 
-    def _fill(self) -> bool:
-        if self.eof:
-            return False
-        data = self.fh.read(self.chunk)
-        if not data:
-            self.eof = True
-            return False
-        if self.pos:
-            del self.buf[: self.pos]
-            self.pos = 0
-        self.buf += data
-        return True
+    def close(self) -> None:
+        if self.mm is not None:
+            try:
+                self.mm.close()
+            except BufferError:   # a view is still held by an exception's traceback: unmapped when it goes
+                pass
 
     def readline(self) -> bytes | None:
         """Next line without its newline; None at EOF. A final line without newline is returned as is."""
-        while True:
-            i = self.buf.find(b"\n", self.pos)
-            if i >= 0:
-                line = bytes(self.buf[self.pos:i])
-                self.pos = i + 1
-                return line.rstrip(b"\r")
-            if not self._fill():
-                if self.pos < len(self.buf):
-                    line = bytes(self.buf[self.pos:])
-                    self.pos = len(self.buf)
-                    return line.rstrip(b"\r")
-                return None
-
-    def at_eof(self) -> bool:
-        while self.pos >= len(self.buf):
-            if not self._fill():
-                return True
-        return False
-
-    def take_lines(self, n: int) -> tuple[bytes, bool, bool]:
-        """Next ``n`` lines as one bytes block. Returns (block, complete, newline_terminated).
-
-        Reads until the buffer probably holds the n lines (mean length of the first lines), then finds the n-th
-        newline counting each byte about once (``_find_nth_newline``); more is read only if the estimate fell short."""
-        if n == 0:
-            return b"", True, True
-        while len(self.buf) - self.pos < self._estimated_bytes(n) and self._fill():
-            pass
-        end = self._find_nth_newline(n)
-        while end is None and self._fill():
-            end = self._find_nth_newline(n)
-        if end is not None:
-            block = bytes(memoryview(self.buf)[self.pos:end + 1])
-            self.pos = end + 1
-            return block, True, True
-        # EOF before n newlines: everything that is left; a trailing unterminated line counts as a line
-        block = bytes(memoryview(self.buf)[self.pos:])
-        self.pos = len(self.buf)
-        counted = block.count(b"\n")
-        has_tail = bool(block) and not block.endswith(b"\n")
-        complete = counted + (1 if has_tail else 0) >= n
-        return block, complete, not has_tail
-
-    def _estimated_bytes(self, n: int) -> int:
-        """Bytes that n lines probably take, from the mean length of the lines in the first 64 KiB after pos
-        (+2 % and 4 KiB of margin); 0 when the buffer holds no complete line yet (then: read on)."""
-        buf, pos = self.buf, self.pos
-        probe_end = min(len(buf), pos + 65536)
-        k = buf.count(b"\n", pos, probe_end)
-        if k == 0:
-            return len(buf) - pos + 1 if not self.eof else 0
-        mean = (buf.rfind(b"\n", pos, probe_end) + 1 - pos) / k
-        return int(mean * n * 1.02) + 4096
-
-    def _find_nth_newline(self, n: int) -> int | None:
-        """Index in self.buf of the n-th newline after self.pos, or None when the buffer holds fewer than n."""
-        buf, pos = self.buf, self.pos
-        size = len(buf)
-        probe_end = min(size, pos + 65536)
-        k = buf.count(b"\n", pos, probe_end)
-        if k >= n:
-            i = pos - 1
-            for _ in range(n):
-                i = buf.find(b"\n", i + 1)
-            return i
-        if k == 0:
+        if self.pos >= self.size:
             return None
-        mean = (buf.rfind(b"\n", pos, probe_end) + 1 - pos) / k
-        guess = min(size, pos + int(mean * n))
-        c = buf.count(b"\n", pos, guess)  # newlines strictly before guess
-        if c >= n:  # the n-th newline is at or before the c-th one, the last before guess
-            if c - n > 2000:
-                nl = np.flatnonzero(np.frombuffer(memoryview(buf)[pos:guess], dtype=np.uint8) == 10)
-                return pos + int(nl[n - 1])
-            i = buf.rfind(b"\n", pos, guess)
-            for _ in range(c - n):
-                i = buf.rfind(b"\n", pos, i)
-            return i
-        need = n - c
-        if need > 2000:
-            nl = np.flatnonzero(np.frombuffer(memoryview(buf)[guess:], dtype=np.uint8) == 10)
-            return guess + int(nl[need - 1]) if len(nl) >= need else None
-        i = guess - 1
-        for _ in range(need):
-            i = buf.find(b"\n", i + 1)
+        i = self.mm.find(b"\n", self.pos)
+        end = self.size if i < 0 else i
+        line = self.mm[self.pos:end]
+        self.pos = end + 1
+        return line.rstrip(b"\r")
+
+    def take_block(self, skip: int = 0) -> tuple[int, int, int, bool]:
+        """The atom block from ``pos``: up to the next line that starts with ``ITEM:`` (or EOF), without the blank
+        lines after the atom lines. Returns (start, end, blank lines after it, whether an ITEM: line follows).
+
+        One substring search per frame (no line counting), from ``skip`` bytes on: the caller skips most of the
+        atom lines it expects and must take the block again with ``skip=0`` (after ``pos = start``) if the parser
+        refuses it (an ``ITEM:`` line in the skipped part, or a skip past the block's end, cannot parse)."""
+        mm, start = self.mm, self.pos
+        i = start + skip
+        while True:
+            i = mm.find(b"ITEM:", i) if mm is not None else -1
             if i < 0:
-                return None
-        return i
+                stop, found = self.size, False
+                break
+            if i == start or mm[i - 1] == 10:
+                stop, found = i, True
+                break
+            i += 1
+        j = stop   # back over the blank lines that end the block (a few bytes)
+        while j > start and mm[j - 1] in b" \t\r\n":
+            j -= 1
+        k = mm.find(b"\n", j, stop) if j < stop else -1
+        end = stop if k < 0 else k + 1
+        self.pos = stop
+        return start, end, (mm.count(b"\n", end, stop) if end < stop else 0), found
+
+    def first_line(self, start: int, end: int) -> bytes:
+        """The line that starts at ``start`` (not consumed)."""
+        k = self.mm.find(b"\n", start, end)
+        return self.mm[start:end if k < 0 else k].rstrip(b"\r")
+
+    def view(self, start: int, end: int) -> memoryview:
+        return memoryview(self.mm)[start:end]
+
+    def release(self) -> None:
+        """Drop the consumed pages from this process's memory (the page cache keeps them)."""
+        upto = self.pos // mmap.PAGESIZE * mmap.PAGESIZE
+        if upto - self.released >= self.release_every and hasattr(self.mm, "madvise"):
+            self.mm.madvise(mmap.MADV_DONTNEED, self.released, upto - self.released)
+            self.released = upto
 
 
-def _parse_block(block: bytes, n: int, ncol: int) -> np.ndarray:
-    """Parse ``n`` whitespace-separated lines of ``ncol`` numbers into a (ncol, n) C-contiguous array
-    (one row per dump column). Raises ValueError with a reason."""
-    if n == 0:
-        return np.empty((ncol, 0))
-    try:  # fast path: single spaces, optional trailing space (what LAMMPS/LIGGGHTS write)
-        df = pd.read_csv(io.BytesIO(block), sep=" ", header=None, dtype=np.float64, engine="c",
-                         skip_blank_lines=False)
-        if df.shape[1] > ncol and df.iloc[:, ncol:].isna().all().all():
-            df = df.iloc[:, :ncol]
-        if df.shape == (n, ncol):
-            cols = np.ascontiguousarray(df.to_numpy().T)
-            if not np.isnan(cols).any():
-                return cols
-    except (ValueError, pd.errors.ParserError):
-        pass
-    # robust path: any whitespace, nan/inf accepted; gives a precise message on junk
-    arr = np.loadtxt(io.BytesIO(block), dtype=np.float64, ndmin=2, comments=None)
-    if arr.shape != (n, ncol):
-        raise ValueError(f"expected {n} lines of {ncol} values, parsed an array of shape {arr.shape}")
-    return np.ascontiguousarray(arr.T)
+_ARROW_PARSE = pacsv.ParseOptions(delimiter=" ", quote_char=False, double_quote=False, escape_char=False,
+                                  newlines_in_values=False, ignore_empty_lines=False)
+
+
+def _arrow_columns(block, ncol: int, trailing_space: bool, wanted: Sequence[int]) -> list[np.ndarray] | None:
+    """Parse single-space separated lines of ``ncol`` numbers (with ``trailing_space``: every line ends with a
+    space, as LIGGGHTS writes) with pyarrow's CSV parser, one call per block; the ``wanted`` columns are converted
+    to float64 ("nan"/"inf" kept), the others only counted. ``block`` is any bytes-like object (not copied).
+    Returns one read-only array per wanted column, or None when the block does not parse so (irregular
+    whitespace, junk, wrong counts of values)."""
+    names = [str(j) for j in range(ncol)]
+    include = [names[j] for j in wanted]
+    buffer = pa.py_buffer(block)
+    try:
+        table = pacsv.read_csv(
+            buffer,
+            read_options=pacsv.ReadOptions(column_names=names + ["trailing"] if trailing_space else names,
+                                           use_threads=False, block_size=len(buffer) + 1),
+            parse_options=_ARROW_PARSE,
+            convert_options=pacsv.ConvertOptions(column_types=dict.fromkeys(include, pa.float64()),
+                                                 include_columns=include, null_values=[], strings_can_be_null=False))
+    except pa.ArrowInvalid:
+        return None
+    finally:
+        del buffer   # releases the view of the mapping
+    return [table.column(j).to_numpy() for j in range(len(include))]
+
+
+def _single_spaced(block: bytes) -> bytes:
+    """The block with any run of blanks/tabs as one space and no blanks at line ends (hand-edited dumps)."""
+    return re.sub(rb"(?m)^ | $", b"", re.sub(rb"[ \t\r\f\v]+", b" ", block))
+
+
+def _first_bad_line(block: bytes, ncol: int) -> tuple[int, str] | None:
+    """(0-based line, reason) of the first line that is not ``ncol`` numbers; None if every line is. Only runs
+    after the parser refused the block, to name the line."""
+    for k, line in enumerate(block.split(b"\n")):
+        words = line.split()
+        if not words and k == block.count(b"\n") and block.endswith(b"\n"):
+            break   # the empty string after the last newline
+        if len(words) != ncol:
+            return k, f"expected {ncol} values, found {len(words)}"
+        for c, w in enumerate(words):
+            try:
+                float(w)
+            except ValueError:
+                return k, f"column {c + 1}: could not convert {w.decode('ascii', 'replace')[:30]!r} to a number"
+    return None
+
+
+def _id_order(ids: np.ndarray) -> np.ndarray | None:
+    """The permutation that sorts a frame by atom id (float64 ids as parsed); None when it is sorted already.
+    Ids that are a permutation of a range, as the engine writes them, are placed by one scatter (O(n)); any
+    others are argsorted (stable, so repeated ids stay in file order and are reported by the caller)."""
+    n = len(ids)
+    if n < 2 or np.all(ids[1:] > ids[:-1]):
+        return None
+    lo, hi = ids.min(), ids.max()
+    if hi - lo == n - 1:   # false for nan
+        slot = (ids - lo).astype(np.int64)
+        order = np.full(n, -1, dtype=np.int64)
+        order[slot] = np.arange(n)
+        if np.array_equal(slot, ids - lo) and (order >= 0).all():   # integers, each slot once: no repeats
+            return order
+    return np.argsort(ids, kind="stable")
 
 
 def _fmt_where(path: Path, index: int, timestep, line: int | None = None) -> str:
@@ -271,7 +279,7 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
     required : column names every frame must have; a frame without one raises :class:`DumpFormatError`
         naming the file, frame and timestep. ``id`` is always required (frames are sorted by it).
     columns : keep only these columns (plus ``id``) in the returned frames; None keeps all.
-    chunk_size : bytes per read.
+    chunk_size : the file is mapped, not read; the pages already parsed are released every ``chunk_size`` bytes.
 
     Truncated last frame -> :class:`TruncatedFrameWarning` and the frame is not yielded. Any other
     inconsistency (bad header, wrong number of atom lines, non-numeric value, missing column, duplicate
@@ -281,155 +289,189 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
     required = set(required) | {"id"}
     keep = None if columns is None else set(columns) | {"id"}
     with open(path, "rb") as fh:
-        buf = _Buf(fh, chunk_size)
-        index = 0
-        lineno = 0  # lines consumed so far
+        buf = _MappedFile(fh, chunk_size)
+        try:
+            yield from _frames(buf, path, required, keep)
+        finally:
+            buf.close()
 
-        def where():   # the current frame, for error messages (index, timestep, frame_line as parsed so far)
-            return _fmt_where(path, index, timestep, frame_line)
 
-        def truncated(ts, what):
-            warnings.warn(f"{_fmt_where(path, index, ts)}: truncated last frame ({what}); frame skipped",
-                          TruncatedFrameWarning, stacklevel=3)
+def _frames(buf: _MappedFile, path: Path, required: set[str], keep: set[str] | None) -> Iterator[Frame]:
+    """The frames of an open dump (:func:`iter_dump`)."""
+    index = 0
+    lineno = 0  # lines consumed so far
 
-        while True:
-            # skip blank lines between frames
+    def where():   # the current frame, for error messages (index, timestep, frame_line as parsed so far)
+        return _fmt_where(path, index, timestep, frame_line)
+
+    def truncated(ts, what):
+        warnings.warn(f"{_fmt_where(path, index, ts)}: truncated last frame ({what}); frame skipped",
+                      TruncatedFrameWarning, stacklevel=4)
+
+    while True:
+        # skip blank lines between frames
+        line = buf.readline()
+        while line is not None and not line.strip():
+            lineno += 1
             line = buf.readline()
-            while line is not None and not line.strip():
-                lineno += 1
-                line = buf.readline()
+        if line is None:
+            return
+        lineno += 1
+        frame_line = lineno
+        if line.strip() != b"ITEM: TIMESTEP":
+            prev = f"after frame {index - 1}" if index else "at the start"
+            raise DumpFormatError(
+                f"{path}: line {lineno}: expected 'ITEM: TIMESTEP' {prev}, found {line[:60]!r} "
+                f"(more atom lines than NUMBER OF ATOMS, or not a dump file)")
+        timestep = None
+        natoms = None
+        box = None
+        tilt = None
+        boundary: tuple[str, ...] = ()
+        time = None
+        names = None
+        while names is None:
+            line = buf.readline()
             if line is None:
+                truncated(timestep, "header incomplete")
                 return
             lineno += 1
-            frame_line = lineno
-            if line.strip() != b"ITEM: TIMESTEP":
-                prev = f"after frame {index - 1}" if index else "at the start"
-                raise DumpFormatError(
-                    f"{path}: line {lineno}: expected 'ITEM: TIMESTEP' {prev}, found {line[:60]!r} "
-                    f"(more atom lines than NUMBER OF ATOMS, or not a dump file)")
-            timestep = None
-            natoms = None
-            box = None
-            tilt = None
-            boundary: tuple[str, ...] = ()
-            time = None
-            names = None
-            while names is None:
-                line = buf.readline()
-                if line is None:
-                    truncated(timestep, "header incomplete")
-                    return
-                lineno += 1
-                text = line.decode("ascii", "replace").strip()
-                try:
-                    if timestep is None:
-                        timestep = int(text)
-                        continue
-                    if not text.startswith("ITEM:"):
-                        raise ValueError(f"expected an ITEM: line, found {text[:60]!r}")
-                    item = text[5:].strip()
-                    if item == "NUMBER OF ATOMS":
-                        v = buf.readline()
-                        if v is None:
-                            truncated(timestep, "header incomplete")
-                            return
-                        lineno += 1
-                        natoms = int(v)
-                    elif item.startswith("BOX BOUNDS"):
-                        words = item.split()[2:]
-                        triclinic = words[:3] == ["xy", "xz", "yz"]
-                        boundary = tuple(words[3:] if triclinic else words)
-                        rows = []
-                        for _ in range(3):
-                            v = buf.readline()
-                            if v is None:
-                                truncated(timestep, "header incomplete")
-                                return
-                            lineno += 1
-                            rows.append([float(w) for w in v.split()])
-                        if any(len(r) != (3 if triclinic else 2) for r in rows):
-                            raise ValueError("malformed BOX BOUNDS lines")
-                        box = np.array([r[:2] for r in rows], dtype=float)
-                        if triclinic:
-                            tilt = np.array([r[2] for r in rows], dtype=float)
-                    elif item == "TIME":
-                        v = buf.readline()
-                        if v is None:
-                            truncated(timestep, "header incomplete")
-                            return
-                        lineno += 1
-                        time = float(v)
-                    elif item.startswith("ATOMS"):
-                        names = item.split()[1:]
-                    else:  # e.g. ITEM: UNITS <style>: value on the next line
-                        v = buf.readline()
-                        if v is None:
-                            truncated(timestep, "header incomplete")
-                            return
-                        lineno += 1
-                except ValueError as exc:
-                    raise DumpFormatError(f"{where()}: line {lineno}: bad header: {exc}") \
-                        from None
-            if natoms is None or box is None:
-                raise DumpFormatError(f"{where()}: header lacks NUMBER OF ATOMS or "
-                                      f"BOX BOUNDS")
-            if len(set(names)) != len(names):
-                raise DumpFormatError(f"{where()}: duplicate column names {names}")
-            missing = [c for c in sorted(required) if c not in names]
-            if missing:
-                raise DumpFormatError(
-                    f"{where()}: missing required column(s) {', '.join(missing)}; "
-                    f"columns present: {' '.join(names)}")
-            block, complete, terminated = buf.take_lines(natoms)
-            first_data_line = lineno + 1
-            lineno += natoms
-            if not complete:
-                got = block.count(b"\n") + (0 if terminated else 1)
-                truncated(timestep, f"{got} of {natoms} atom lines")
-                return
+            text = line.decode("ascii", "replace").strip()
             try:
-                data = _parse_block(block, natoms, len(names))
-            except ValueError as exc:
-                if not terminated and buf.at_eof():  # half-written last line
-                    truncated(timestep, "last atom line incomplete")
-                    return
-                bad = block.find(b"ITEM:")
-                if bad >= 0:
-                    at = first_data_line + block.count(b"\n", 0, bad)
-                    raise DumpFormatError(f"{where()}: fewer than {natoms} atom "
-                                          f"lines (found 'ITEM:' at line {at})") from None
-                at = re.search(r"at row (\d+)(, column \d+)?", str(exc))   # numpy: row from 0, column from 1
-                if at:
-                    raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: line "
-                                          f"{first_data_line + int(at.group(1))}{at.group(2) or ''}: "
-                                          f"{str(exc)[:at.start()].strip()}") from None
-                raise DumpFormatError(f"{where()}: atom lines {first_data_line}-"
-                                      f"{first_data_line + natoms - 1}: {exc}") from None
-            del block
-            ids = data[names.index("id")]
-            if natoms > 1 and not np.all(ids[1:] > ids[:-1]):
-                data = data[:, np.argsort(ids, kind="stable")]
-            cols: dict[str, np.ndarray] = {}
-            for j, name in enumerate(names):
-                if keep is not None and name not in keep:
+                if timestep is None:
+                    timestep = int(text)
                     continue
-                col = data[j]
-                if name in _INT_COLUMNS:
-                    if not np.all(np.isfinite(col)) or np.any(col != np.round(col)):
-                        raise DumpFormatError(f"{where()}: non-integer values in "
-                                              f"column {name!r}")
-                    col = col.astype(np.int64)
-                cols[name] = col
-            if natoms > 1 and np.any(np.diff(cols["id"]) == 0):
-                dup = cols["id"][1:][np.diff(cols["id"]) == 0][:5]
-                raise DumpFormatError(f"{where()}: duplicate atom ids {dup.tolist()}")
-            if not np.isfinite(data).all():
-                badcols = [names[j] for j in range(len(names)) if not np.isfinite(data[j]).all()]
-                warnings.warn(f"{where()}: non-finite values in column(s) "
-                              f"{', '.join(badcols)}", NonFiniteWarning, stacklevel=2)
-            yield Frame(timestep=timestep, natoms=natoms, box=box, columns=cols, source=path, index=index,
-                        boundary=boundary, box_tilt=tilt, time=time, line=frame_line)
-            index += 1
+                if not text.startswith("ITEM:"):
+                    raise ValueError(f"expected an ITEM: line, found {text[:60]!r}")
+                item = text[5:].strip()
+                if item == "NUMBER OF ATOMS":
+                    v = buf.readline()
+                    if v is None:
+                        truncated(timestep, "header incomplete")
+                        return
+                    lineno += 1
+                    natoms = int(v)
+                elif item.startswith("BOX BOUNDS"):
+                    words = item.split()[2:]
+                    triclinic = words[:3] == ["xy", "xz", "yz"]
+                    boundary = tuple(words[3:] if triclinic else words)
+                    rows = []
+                    for _ in range(3):
+                        v = buf.readline()
+                        if v is None:
+                            truncated(timestep, "header incomplete")
+                            return
+                        lineno += 1
+                        rows.append([float(w) for w in v.split()])
+                    if any(len(r) != (3 if triclinic else 2) for r in rows):
+                        raise ValueError("malformed BOX BOUNDS lines")
+                    box = np.array([r[:2] for r in rows], dtype=float)
+                    if triclinic:
+                        tilt = np.array([r[2] for r in rows], dtype=float)
+                elif item == "TIME":
+                    v = buf.readline()
+                    if v is None:
+                        truncated(timestep, "header incomplete")
+                        return
+                    lineno += 1
+                    time = float(v)
+                elif item.startswith("ATOMS"):
+                    names = item.split()[1:]
+                else:  # e.g. ITEM: UNITS <style>: value on the next line
+                    v = buf.readline()
+                    if v is None:
+                        truncated(timestep, "header incomplete")
+                        return
+                    lineno += 1
+            except ValueError as exc:
+                raise DumpFormatError(f"{where()}: line {lineno}: bad header: {exc}") \
+                    from None
+        if natoms is None or box is None:
+            raise DumpFormatError(f"{where()}: header lacks NUMBER OF ATOMS or "
+                                  f"BOX BOUNDS")
+        if len(set(names)) != len(names):
+            raise DumpFormatError(f"{where()}: duplicate column names {names}")
+        missing = [c for c in sorted(required) if c not in names]
+        if missing:
+            raise DumpFormatError(
+                f"{where()}: missing required column(s) {', '.join(missing)}; "
+                f"columns present: {' '.join(names)}")
+        first = buf.first_line(buf.pos, buf.size)
+        trailing_space = first.endswith(b" ")   # LIGGGHTS
+        skip = max(0, int(0.75 * natoms * (len(first) + 1)))   # bytes of atom lines not searched for ITEM:
+        start, end, blank_after, item_follows = buf.take_block(skip)
+        first_data_line = lineno + 1
+        wanted = [j for j, name in enumerate(names) if keep is None or name in keep]
+        kept = [names[j] for j in wanted]
+        no_atoms = [np.empty(0) for _ in wanted]
+        arrays = _arrow_columns(buf.view(start, end), len(names), trailing_space, wanted) if end > start \
+            else no_atoms
+        if arrays is None and skip:   # an ITEM: line in the skipped part, or the skip went past the block
+            buf.pos = start
+            start, end, blank_after, item_follows = buf.take_block()
+            arrays = _arrow_columns(buf.view(start, end), len(names), trailing_space, wanted) if end > start \
+                else no_atoms
+        block = None   # the atom lines as bytes: only when the fast parse fails
+        if arrays is None:   # irregular whitespace (hand-edited), or junk
+            block = _single_spaced(buf.mm[start:end])
+            arrays = _arrow_columns(block, len(names), False, wanted)
+        terminated = end == start or buf.mm[end - 1] == 10
+        if arrays is None:
+            if not terminated and not item_follows:  # half-written last line
+                truncated(timestep, "last atom line incomplete")
+                return
+            bad = _first_bad_line(block, len(names))
+            if bad is not None and bad[0] >= natoms:
+                arrays = None    # reported below as more lines than NUMBER OF ATOMS
+            elif bad is not None:
+                raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: line {first_data_line + bad[0]}: "
+                                      f"{bad[1]}")
+            else:
+                raise DumpFormatError(f"{where()}: atom lines {first_data_line}-"
+                                      f"{first_data_line + natoms - 1} do not parse")
+        nlines = block.count(b"\n") + (0 if terminated else 1) if arrays is None else len(arrays[0])
+        if nlines > natoms:
+            block = block if block is not None else buf.mm[start:end]
+            extra = block.split(b"\n", natoms + 1)[natoms]
+            raise DumpFormatError(
+                f"{path}: line {first_data_line + natoms}: expected 'ITEM: TIMESTEP' after frame {index}, found "
+                f"{extra[:60]!r} (more atom lines than NUMBER OF ATOMS {natoms} of frame {index}, "
+                f"timestep {timestep})")
+        if nlines < natoms:
+            if not item_follows:
+                truncated(timestep, f"{nlines} of {natoms} atom lines")
+                return
+            raise DumpFormatError(f"{where()}: fewer than {natoms} atom lines (found 'ITEM:' at line "
+                                  f"{first_data_line + nlines + blank_after})")
+        lineno += natoms + blank_after
+        del block
+        buf.release()
+        ids = arrays[kept.index("id")]
+        order = _id_order(ids)
+        cols: dict[str, np.ndarray] = {}
+        finite = []
+        for name, col in zip(kept, arrays):
+            finite.append(bool(np.isfinite(col).all()))
+            col = col[order] if order is not None else np.array(col)   # owned by numpy, writable
+            if name in _INT_COLUMNS:
+                with np.errstate(invalid="ignore"):
+                    as_int = col.astype(np.int64)
+                if not np.array_equal(as_int, col):   # fractions, nan, inf, out of range
+                    raise DumpFormatError(f"{where()}: non-integer values in "
+                                          f"column {name!r}")
+                col = as_int
+            cols[name] = col
+        del arrays, ids
+        if order is not None and np.any(np.diff(cols["id"]) == 0):
+            dup = cols["id"][1:][np.diff(cols["id"]) == 0][:5]
+            raise DumpFormatError(f"{where()}: duplicate atom ids {dup.tolist()}")
+        if not all(finite):
+            badcols = [name for name, ok in zip(kept, finite) if not ok]
+            warnings.warn(f"{where()}: non-finite values in column(s) "
+                          f"{', '.join(badcols)}", NonFiniteWarning, stacklevel=3)
+        yield Frame(timestep=timestep, natoms=natoms, box=box, columns=cols, source=path, index=index,
+                    boundary=boundary, box_tilt=tilt, time=time, line=frame_line)
+        index += 1
 
 
 def read_last_frame(path: str | Path, required: Iterable[str] = ("id",)) -> Frame | None:

@@ -215,3 +215,85 @@ def test_liggghts_trailing_spaces(tmp_path):
     np.testing.assert_array_equal(fr.ids, [1, 2, 3])
     np.testing.assert_array_equal(fr["x"], [0.0, 0.0037, 0.0074])
     np.testing.assert_array_equal(fr["c_contacts"], [3, 4, 4])
+
+
+def _liggghts_text(frames):
+    """Frames (timestep, rows of words) as LIGGGHTS 3.8.0 writes them (a space after every value)."""
+    out = []
+    for ts, rows in frames:
+        out.append(f"ITEM: TIMESTEP\n{ts}\nITEM: NUMBER OF ATOMS\n{len(rows)}\nITEM: BOX BOUNDS ff ff ff\n"
+                   "0 0.02\n0 0.02\n0 0.04\nITEM: ATOMS id type x y z \n")
+        out += ["".join(f"{w} " for w in row) + "\n" for row in rows]
+    return "".join(out)
+
+
+def test_values_are_the_correctly_rounded_doubles(tmp_path):
+    """17 significant digits (what LIGGGHTS writes) give back the very double that was written, as float() does:
+    the parser rounds correctly (checked bit for bit, with subnormal, huge and negative values)."""
+    rng = np.random.default_rng(11)
+    values = np.concatenate([rng.uniform(-0.05, 0.05, 3000), rng.lognormal(0, 30, 600), [5e-324, 2.2250738585072014e-308,
+                             1.7976931348623157e308, -0.0, 0.1, 1 / 3]])
+    n = len(values) // 3
+    rows = [[i + 1, 1] + [repr(float(v)) for v in values[3 * i:3 * i + 3]] for i in range(n)]
+    path = tmp_path / "r.dump"
+    path.write_text(_liggghts_text([(0, rows)]))
+    fr = next(iter_dump(path))
+    for j, c in enumerate("xyz"):
+        expected = np.array([float(r[2 + j]) for r in rows])
+        np.testing.assert_array_equal(fr[c].view(np.int64), expected.view(np.int64))
+
+
+def test_block_end_search_recovers_when_its_skip_overshoots(tmp_path):
+    """The search for the next ITEM: line skips ~3/4 of the atom lines, estimated from the first line's length. A
+    long first line and short others (the skip lands in the next frame) still give every frame right; so does a
+    frame that announces more atoms than it has (the skip passes its end: an error naming the frame)."""
+    long_first = [1, 1, "0.0012345678901234567", "0.0012345678901234567", "0.0012345678901234567"]
+    frames = [(ts, [long_first] + [[i, 2, 0, 0, 0] for i in range(2, 41)]) for ts in (0, 10, 20)]
+    path = tmp_path / "o.dump"
+    path.write_text(_liggghts_text(frames))
+    got = list(iter_dump(path))
+    assert [f.timestep for f in got] == [0, 10, 20] and all(f.natoms == 40 for f in got)
+    np.testing.assert_array_equal(got[1]["type"], [1] + [2] * 39)
+    assert [f.line for f in got] == [1, 50, 99]
+    short = _liggghts_text(frames).replace("NUMBER OF ATOMS\n40\n", "NUMBER OF ATOMS\n400\n", 1)
+    path.write_text(short)
+    with pytest.raises(DumpFormatError, match=r"frame 0 \(timestep 0\).*fewer than 400 atom lines.*line 50"):
+        list(iter_dump(path))
+
+
+def test_columns_subset_equals_the_full_read(tmp_path):
+    frames = _frames(3, 500, seed=4)
+    path = write_dump(tmp_path / "s.dump", frames)
+    for full, part in zip(iter_dump(path), iter_dump(path, columns=("z", "type")), strict=True):
+        assert list(part.columns) == ["id", "type", "z"]
+        for c in part.columns:
+            np.testing.assert_array_equal(part[c], full[c])
+            assert part[c].dtype == full[c].dtype and part[c].flags.writeable
+
+
+def test_memory_is_independent_of_the_number_of_frames(tmp_path):
+    """Reading 20 frames takes no more memory than reading 2: peak of the Python and numpy allocations
+    (tracemalloc) plus the most pyarrow held at any frame, against one frame's arrays (20 000 atoms x 13 columns
+    x 8 bytes = 2.1 MB; the text is 2.6 MB a frame). The consumer keeps only the frame at hand."""
+    import tracemalloc
+    import pyarrow as pa
+    one = format_frame(0, BOX, random_frame_columns(20_000, np.random.default_rng(5)), DUMP_COLUMNS)
+    frame_bytes = 20_000 * len(DUMP_COLUMNS) * 8
+
+    def peak(n_frames):
+        path = tmp_path / f"{n_frames}.dump"
+        path.write_text("".join(one.replace("ITEM: TIMESTEP\n0\n", f"ITEM: TIMESTEP\n{i}\n", 1)
+                                for i in range(n_frames)))
+        tracemalloc.start()
+        arrow, n = 0, 0
+        for fr in iter_dump(path):
+            arrow = max(arrow, pa.total_allocated_bytes())
+            n += 1
+        python = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert n == n_frames
+        return python + arrow
+
+    two, twenty = peak(2), peak(20)
+    assert twenty < 1.25 * two, (two, twenty)
+    assert twenty < 3 * frame_bytes, (twenty, frame_bytes)   # the frame at hand and the one being parsed
