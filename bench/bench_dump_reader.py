@@ -47,22 +47,31 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--atoms", type=int, default=50_000)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
+    ap.add_argument("--dump", type=Path, help="time an existing dump instead (read only; e.g. a run's particles.dump)")
     ap.add_argument("--repeat", type=int, default=3, help="timed reads of each reader, alternated (best is reported)")
     a = ap.parse_args(argv)
-    rng = np.random.default_rng(12345)
-    path = a.out / f"bench_{a.frames}x{a.atoms}.dump"
-    t0 = time.perf_counter()
-    box = ((0, 0.04), (0, 0.04), (0, 0.16))
-    write_dump(path, ((i * 50_000, box, random_frame_columns(a.atoms, rng)) for i in range(a.frames)),
-               order=DUMP_COLUMNS)
-    size_mb = path.stat().st_size / 1e6
-    print(f"wrote {path} ({a.frames} frames x {a.atoms} atoms, {size_mb:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    if a.dump:
+        path = a.dump
+        required = ("id",)
+        a.frames = sum(1 for _ in iter_dump(path, columns=("id",)))
+        size_mb = path.stat().st_size / 1e6
+        print(f"reading {path} ({a.frames} frames, {size_mb:.1f} MB)")
+    else:
+        rng = np.random.default_rng(12345)
+        path = a.out / f"bench_{a.frames}x{a.atoms}.dump"
+        required = DUMP_COLUMNS
+        t0 = time.perf_counter()
+        box = ((0, 0.04), (0, 0.04), (0, 0.16))
+        write_dump(path, ((i * 50_000, box, random_frame_columns(a.atoms, rng)) for i in range(a.frames)),
+                   order=DUMP_COLUMNS)
+        size_mb = path.stat().st_size / 1e6
+        print(f"wrote {path} ({a.frames} frames x {a.atoms} atoms, {size_mb:.1f} MB) in {time.perf_counter() - t0:.1f} s")
 
     load_before = os.getloadavg()
     fast_wall = fast_cpu = slow_wall = slow_cpu = float("inf")
     for _ in range(a.repeat):   # alternated, best of each: a changing load hits both readers alike
         t0, c0 = time.perf_counter(), time.process_time()
-        fast = [(fr.timestep, fr.columns["x"][-1]) for fr in iter_dump(path, required=DUMP_COLUMNS)]
+        fast = [(fr.timestep, fr.columns["x"][-1]) for fr in iter_dump(path, required=required)]
         fast_wall, fast_cpu = min(fast_wall, time.perf_counter() - t0), min(fast_cpu, time.process_time() - c0)
         t0, c0 = time.perf_counter(), time.process_time()
         slow = [(ts, c["x"][-1]) for ts, c in naive_reader(path)]

@@ -296,182 +296,250 @@ def iter_dump(path: str | Path, required: Iterable[str] = ("id",), columns: Iter
             buf.close()
 
 
-def _frames(buf: _MappedFile, path: Path, required: set[str], keep: set[str] | None) -> Iterator[Frame]:
-    """The frames of an open dump (:func:`iter_dump`)."""
-    index = 0
-    lineno = 0  # lines consumed so far
+_BATCH_BYTES = 1 << 20   # atom blocks smaller than this are parsed together, up to this many bytes per parser call
 
-    def where():   # the current frame, for error messages (index, timestep, frame_line as parsed so far)
-        return _fmt_where(path, index, timestep, frame_line)
 
-    def truncated(ts, what):
-        warnings.warn(f"{_fmt_where(path, index, ts)}: truncated last frame ({what}); frame skipped",
-                      TruncatedFrameWarning, stacklevel=4)
+class _Truncated(Exception):
+    """The last frame is incomplete: warned about, not yielded, the end of the frames."""
 
-    while True:
-        # skip blank lines between frames
-        line = buf.readline()
-        while line is not None and not line.strip():
-            lineno += 1
-            line = buf.readline()
-        if line is None:
-            return
+
+@dataclass
+class _Header:
+    """One frame's header, and where its atom block is once located."""
+    source: Path
+    index: int
+    frame_line: int   # 1-based line of ITEM: TIMESTEP
+    timestep: int
+    natoms: int
+    box: np.ndarray
+    tilt: np.ndarray | None
+    boundary: tuple[str, ...]
+    time: float | None
+    names: list[str]
+    first_data_line: int = 0
+    block: tuple[int, int, int, bool] = (0, 0, 0, False)   # located atom block (start, end, blank lines, ITEM: follows)
+
+    def where(self, line: int | None = None) -> str:
+        return _fmt_where(self.source, self.index, self.timestep, self.frame_line if line is None else line)
+
+
+def _truncated(path: Path, index: int, timestep, what: str) -> _Truncated:
+    warnings.warn(f"{_fmt_where(path, index, timestep)}: truncated last frame ({what}); frame skipped",
+                  TruncatedFrameWarning, stacklevel=5)
+    return _Truncated()
+
+
+def _read_header(buf: _MappedFile, path: Path, index: int, lineno: int, required: set[str]) -> tuple[_Header, int] | None:
+    """The next frame's header lines (None at the end of the file), and the lines consumed so far."""
+    line = buf.readline()
+    while line is not None and not line.strip():   # blank lines between frames
         lineno += 1
-        frame_line = lineno
-        if line.strip() != b"ITEM: TIMESTEP":
-            prev = f"after frame {index - 1}" if index else "at the start"
-            raise DumpFormatError(
-                f"{path}: line {lineno}: expected 'ITEM: TIMESTEP' {prev}, found {line[:60]!r} "
-                f"(more atom lines than NUMBER OF ATOMS, or not a dump file)")
-        timestep = None
-        natoms = None
-        box = None
-        tilt = None
-        boundary: tuple[str, ...] = ()
-        time = None
-        names = None
-        while names is None:
-            line = buf.readline()
-            if line is None:
-                truncated(timestep, "header incomplete")
-                return
-            lineno += 1
-            text = line.decode("ascii", "replace").strip()
-            try:
-                if timestep is None:
-                    timestep = int(text)
-                    continue
-                if not text.startswith("ITEM:"):
-                    raise ValueError(f"expected an ITEM: line, found {text[:60]!r}")
-                item = text[5:].strip()
-                if item == "NUMBER OF ATOMS":
-                    v = buf.readline()
-                    if v is None:
-                        truncated(timestep, "header incomplete")
-                        return
-                    lineno += 1
-                    natoms = int(v)
-                elif item.startswith("BOX BOUNDS"):
-                    words = item.split()[2:]
-                    triclinic = words[:3] == ["xy", "xz", "yz"]
-                    boundary = tuple(words[3:] if triclinic else words)
-                    rows = []
-                    for _ in range(3):
-                        v = buf.readline()
-                        if v is None:
-                            truncated(timestep, "header incomplete")
-                            return
-                        lineno += 1
-                        rows.append([float(w) for w in v.split()])
-                    if any(len(r) != (3 if triclinic else 2) for r in rows):
-                        raise ValueError("malformed BOX BOUNDS lines")
-                    box = np.array([r[:2] for r in rows], dtype=float)
-                    if triclinic:
-                        tilt = np.array([r[2] for r in rows], dtype=float)
-                elif item == "TIME":
-                    v = buf.readline()
-                    if v is None:
-                        truncated(timestep, "header incomplete")
-                        return
-                    lineno += 1
-                    time = float(v)
-                elif item.startswith("ATOMS"):
-                    names = item.split()[1:]
-                else:  # e.g. ITEM: UNITS <style>: value on the next line
-                    v = buf.readline()
-                    if v is None:
-                        truncated(timestep, "header incomplete")
-                        return
-                    lineno += 1
-            except ValueError as exc:
-                raise DumpFormatError(f"{where()}: line {lineno}: bad header: {exc}") \
-                    from None
-        if natoms is None or box is None:
-            raise DumpFormatError(f"{where()}: header lacks NUMBER OF ATOMS or "
-                                  f"BOX BOUNDS")
-        if len(set(names)) != len(names):
-            raise DumpFormatError(f"{where()}: duplicate column names {names}")
-        missing = [c for c in sorted(required) if c not in names]
-        if missing:
-            raise DumpFormatError(
-                f"{where()}: missing required column(s) {', '.join(missing)}; "
-                f"columns present: {' '.join(names)}")
-        first = buf.first_line(buf.pos, buf.size)
-        trailing_space = first.endswith(b" ")   # LIGGGHTS
-        skip = max(0, int(0.75 * natoms * (len(first) + 1)))   # bytes of atom lines not searched for ITEM:
-        start, end, blank_after, item_follows = buf.take_block(skip)
-        first_data_line = lineno + 1
+        line = buf.readline()
+    if line is None:
+        return None
+    lineno += 1
+    frame_line = lineno
+    if line.strip() != b"ITEM: TIMESTEP":
+        prev = f"after frame {index - 1}" if index else "at the start"
+        raise DumpFormatError(
+            f"{path}: line {lineno}: expected 'ITEM: TIMESTEP' {prev}, found {line[:60]!r} "
+            f"(more atom lines than NUMBER OF ATOMS, or not a dump file)")
+    timestep = natoms = box = tilt = time = names = None
+    boundary: tuple[str, ...] = ()
+
+    def value_line():
+        nonlocal lineno
+        v = buf.readline()
+        if v is None:
+            raise _truncated(path, index, timestep, "header incomplete")
+        lineno += 1
+        return v
+
+    while names is None:
+        text = value_line().decode("ascii", "replace").strip()
+        try:
+            if timestep is None:
+                timestep = int(text)
+                continue
+            if not text.startswith("ITEM:"):
+                raise ValueError(f"expected an ITEM: line, found {text[:60]!r}")
+            item = text[5:].strip()
+            if item == "NUMBER OF ATOMS":
+                natoms = int(value_line())
+            elif item.startswith("BOX BOUNDS"):
+                words = item.split()[2:]
+                triclinic = words[:3] == ["xy", "xz", "yz"]
+                boundary = tuple(words[3:] if triclinic else words)
+                rows = [[float(w) for w in value_line().split()] for _ in range(3)]
+                if any(len(r) != (3 if triclinic else 2) for r in rows):
+                    raise ValueError("malformed BOX BOUNDS lines")
+                box = np.array([r[:2] for r in rows], dtype=float)
+                if triclinic:
+                    tilt = np.array([r[2] for r in rows], dtype=float)
+            elif item == "TIME":
+                time = float(value_line())
+            elif item.startswith("ATOMS"):
+                names = item.split()[1:]
+            else:  # e.g. ITEM: UNITS <style>: value on the next line
+                value_line()
+        except ValueError as exc:
+            raise DumpFormatError(f"{_fmt_where(path, index, timestep, frame_line)}: line {lineno}: bad header: "
+                                  f"{exc}") from None
+    where = _fmt_where(path, index, timestep, frame_line)
+    if natoms is None or box is None:
+        raise DumpFormatError(f"{where}: header lacks NUMBER OF ATOMS or BOX BOUNDS")
+    if len(set(names)) != len(names):
+        raise DumpFormatError(f"{where}: duplicate column names {names}")
+    missing = [c for c in sorted(required) if c not in names]
+    if missing:
+        raise DumpFormatError(f"{where}: missing required column(s) {', '.join(missing)}; "
+                              f"columns present: {' '.join(names)}")
+    return _Header(path, index, frame_line, timestep, natoms, box, tilt, boundary, time, names, lineno + 1), lineno
+
+
+def _block_arrays(buf: _MappedFile, h: _Header, wanted: list[int], trailing_space: bool,
+                  parsed: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """The wanted columns of one frame's located atom block (``parsed``: its fast parse, if already tried), or
+    :class:`DumpFormatError` naming the line, or :class:`_Truncated` for an incomplete last frame."""
+    start, end, blank_after, item_follows = h.block
+    path, natoms, first = h.source, h.natoms, h.first_data_line
+    if end == start:
+        arrays = [np.empty(0) for _ in wanted]
+    else:
+        arrays = parsed if parsed is not None else _arrow_columns(buf.view(start, end), len(h.names),
+                                                                  trailing_space, wanted)
+    block = None   # the atom lines as bytes: only when the fast parse fails
+    if arrays is None:   # irregular whitespace (hand-edited), or junk
+        block = _single_spaced(buf.mm[start:end])
+        arrays = _arrow_columns(block, len(h.names), False, wanted)
+    terminated = end == start or buf.mm[end - 1] == 10
+    if arrays is None:
+        if not terminated and not item_follows:  # half-written last line
+            raise _truncated(path, h.index, h.timestep, "last atom line incomplete")
+        bad = _first_bad_line(block, len(h.names))
+        if bad is None:
+            raise DumpFormatError(f"{h.where()}: atom lines {first}-{first + natoms - 1} do not parse")
+        if bad[0] < natoms:
+            raise DumpFormatError(f"{_fmt_where(path, h.index, h.timestep)}: line {first + bad[0]}: {bad[1]}")
+    nlines = block.count(b"\n") + (0 if terminated else 1) if arrays is None else len(arrays[0])
+    if nlines > natoms:
+        extra = (block if block is not None else buf.mm[start:end]).split(b"\n", natoms + 1)[natoms]
+        raise DumpFormatError(
+            f"{path}: line {first + natoms}: expected 'ITEM: TIMESTEP' after frame {h.index}, found "
+            f"{extra[:60]!r} (more atom lines than NUMBER OF ATOMS {natoms} of frame {h.index}, "
+            f"timestep {h.timestep})")
+    if nlines < natoms:
+        if not item_follows:
+            raise _truncated(path, h.index, h.timestep, f"{nlines} of {natoms} atom lines")
+        raise DumpFormatError(f"{h.where()}: fewer than {natoms} atom lines (found 'ITEM:' at line "
+                              f"{first + nlines + blank_after})")
+    return arrays
+
+
+def _frame(h: _Header, names: list[str], arrays: list[np.ndarray]) -> Frame:
+    """A frame from its parsed columns (``names``): sorted by id, integer columns as int64, checked."""
+    ids = arrays[names.index("id")]
+    order = _id_order(ids)
+    cols: dict[str, np.ndarray] = {}
+    finite = []
+    for name, col in zip(names, arrays):
+        finite.append(bool(np.isfinite(col).all()))
+        col = col[order] if order is not None else np.array(col)   # owned by numpy, writable
+        if name in _INT_COLUMNS:
+            with np.errstate(invalid="ignore"):
+                as_int = col.astype(np.int64)
+            if not np.array_equal(as_int, col):   # fractions, nan, inf, out of range
+                raise DumpFormatError(f"{h.where()}: non-integer values in column {name!r}")
+            col = as_int
+        cols[name] = col
+    if order is not None and np.any(np.diff(cols["id"]) == 0):
+        dup = cols["id"][1:][np.diff(cols["id"]) == 0][:5]
+        raise DumpFormatError(f"{h.where()}: duplicate atom ids {dup.tolist()}")
+    if not all(finite):
+        badcols = [name for name, ok in zip(names, finite) if not ok]
+        warnings.warn(f"{h.where()}: non-finite values in column(s) {', '.join(badcols)}", NonFiniteWarning,
+                      stacklevel=4)
+    return Frame(timestep=h.timestep, natoms=h.natoms, box=h.box, columns=cols, source=h.source, index=h.index,
+                 boundary=h.boundary, box_tilt=h.tilt, time=h.time, line=h.frame_line)
+
+
+def _batch_arrays(buf: _MappedFile, batch: list[_Header], wanted: list[int],
+                  trailing_space: bool) -> list[list[np.ndarray]] | None:
+    """The wanted columns of each frame of a batch of small frames (same columns), from ONE parser call on their
+    atom blocks joined; None if that does not parse or a block's line count differs from its NUMBER OF ATOMS
+    (then each frame is read alone, for the precise error)."""
+    blocks = [buf.mm[h.block[0]:h.block[1]] for h in batch]
+    if not all(b.endswith(b"\n") for b in blocks) or any(b.count(b"\n") != h.natoms for b, h in zip(blocks, batch)):
+        return None
+    arrays = _arrow_columns(b"".join(blocks), len(batch[0].names), trailing_space, wanted)
+    if arrays is None:
+        return None
+    ends = np.cumsum([h.natoms for h in batch]).tolist()
+    return [[a[lo:hi] for a in arrays] for lo, hi in zip([0] + ends[:-1], ends)]
+
+
+def _frames(buf: _MappedFile, path: Path, required: set[str], keep: set[str] | None) -> Iterator[Frame]:
+    """The frames of an open dump (:func:`iter_dump`): small frames (atom blocks < 1 MiB) are parsed in batches of
+    up to 1 MiB (one parser call per batch, so the parser's fixed cost is paid once per MiB), larger ones alone.
+    Memory: one batch or one frame, whatever the number of frames."""
+    index, lineno = 0, 0
+    batch: list[_Header] = []
+    batch_bytes = 0
+    failure: BaseException | None = None   # raised once the frames before it are yielded
+
+    def flush(batch):
+        names = batch[0].names
         wanted = [j for j, name in enumerate(names) if keep is None or name in keep]
         kept = [names[j] for j in wanted]
-        no_atoms = [np.empty(0) for _ in wanted]
-        arrays = _arrow_columns(buf.view(start, end), len(names), trailing_space, wanted) if end > start \
-            else no_atoms
-        if arrays is None and skip:   # an ITEM: line in the skipped part, or the skip went past the block
-            buf.pos = start
-            start, end, blank_after, item_follows = buf.take_block()
-            arrays = _arrow_columns(buf.view(start, end), len(names), trailing_space, wanted) if end > start \
-                else no_atoms
-        block = None   # the atom lines as bytes: only when the fast parse fails
-        if arrays is None:   # irregular whitespace (hand-edited), or junk
-            block = _single_spaced(buf.mm[start:end])
-            arrays = _arrow_columns(block, len(names), False, wanted)
-        terminated = end == start or buf.mm[end - 1] == 10
-        if arrays is None:
-            if not terminated and not item_follows:  # half-written last line
-                truncated(timestep, "last atom line incomplete")
-                return
-            bad = _first_bad_line(block, len(names))
-            if bad is not None and bad[0] >= natoms:
-                arrays = None    # reported below as more lines than NUMBER OF ATOMS
-            elif bad is not None:
-                raise DumpFormatError(f"{_fmt_where(path, index, timestep)}: line {first_data_line + bad[0]}: "
-                                      f"{bad[1]}")
-            else:
-                raise DumpFormatError(f"{where()}: atom lines {first_data_line}-"
-                                      f"{first_data_line + natoms - 1} do not parse")
-        nlines = block.count(b"\n") + (0 if terminated else 1) if arrays is None else len(arrays[0])
-        if nlines > natoms:
-            block = block if block is not None else buf.mm[start:end]
-            extra = block.split(b"\n", natoms + 1)[natoms]
-            raise DumpFormatError(
-                f"{path}: line {first_data_line + natoms}: expected 'ITEM: TIMESTEP' after frame {index}, found "
-                f"{extra[:60]!r} (more atom lines than NUMBER OF ATOMS {natoms} of frame {index}, "
-                f"timestep {timestep})")
-        if nlines < natoms:
-            if not item_follows:
-                truncated(timestep, f"{nlines} of {natoms} atom lines")
-                return
-            raise DumpFormatError(f"{where()}: fewer than {natoms} atom lines (found 'ITEM:' at line "
-                                  f"{first_data_line + nlines + blank_after})")
-        lineno += natoms + blank_after
-        del block
-        buf.release()
-        ids = arrays[kept.index("id")]
-        order = _id_order(ids)
-        cols: dict[str, np.ndarray] = {}
-        finite = []
-        for name, col in zip(kept, arrays):
-            finite.append(bool(np.isfinite(col).all()))
-            col = col[order] if order is not None else np.array(col)   # owned by numpy, writable
-            if name in _INT_COLUMNS:
-                with np.errstate(invalid="ignore"):
-                    as_int = col.astype(np.int64)
-                if not np.array_equal(as_int, col):   # fractions, nan, inf, out of range
-                    raise DumpFormatError(f"{where()}: non-integer values in "
-                                          f"column {name!r}")
-                col = as_int
-            cols[name] = col
-        del arrays, ids
-        if order is not None and np.any(np.diff(cols["id"]) == 0):
-            dup = cols["id"][1:][np.diff(cols["id"]) == 0][:5]
-            raise DumpFormatError(f"{where()}: duplicate atom ids {dup.tolist()}")
-        if not all(finite):
-            badcols = [name for name, ok in zip(kept, finite) if not ok]
-            warnings.warn(f"{where()}: non-finite values in column(s) "
-                          f"{', '.join(badcols)}", NonFiniteWarning, stacklevel=3)
-        yield Frame(timestep=timestep, natoms=natoms, box=box, columns=cols, source=path, index=index,
-                    boundary=boundary, box_tilt=tilt, time=time, line=frame_line)
-        index += 1
+        trailing_space = buf.first_line(batch[0].block[0], batch[0].block[1]).endswith(b" ")
+        many = _batch_arrays(buf, batch, wanted, trailing_space) if len(batch) > 1 else None
+        for k, h in enumerate(batch):
+            yield _frame(h, kept, many[k] if many else _block_arrays(buf, h, wanted, trailing_space))
+
+    try:
+        while True:
+            try:
+                got = _read_header(buf, path, index, lineno, required)
+            except (DumpFormatError, _Truncated) as exc:
+                failure, got = exc, None
+            if got is None:
+                break
+            h, lineno = got
+            first = buf.first_line(buf.pos, buf.size)
+            expected = h.natoms * (len(first) + 1)
+            if expected < _BATCH_BYTES:
+                h.block = buf.take_block()
+                if batch and (h.names != batch[0].names or batch_bytes + expected > _BATCH_BYTES):
+                    yield from flush(batch)
+                    batch = []
+                if not batch:
+                    batch_bytes = 0
+                batch.append(h)
+                batch_bytes += h.block[1] - h.block[0]
+            else:   # a large frame alone; the search for its end skips ~3/4 of its atom lines
+                if batch:
+                    yield from flush(batch)
+                    batch = []
+                wanted = [j for j, name in enumerate(h.names) if keep is None or name in keep]
+                trailing_space = first.endswith(b" ")
+                h.block = buf.take_block(int(0.75 * expected))
+                start, end = h.block[:2]
+                arrays = _arrow_columns(buf.view(start, end), len(h.names), trailing_space, wanted)
+                if arrays is None:   # an ITEM: line in the skipped part, or the skip went past the block
+                    buf.pos = start
+                    h.block = buf.take_block()
+                frame = _frame(h, [h.names[j] for j in wanted], _block_arrays(buf, h, wanted, trailing_space, arrays))
+                arrays = None   # the parser's copy goes before the frame is handed over
+                yield frame
+            lineno = h.first_data_line - 1 + h.natoms + h.block[2]
+            index += 1
+            buf.release()
+        if batch:
+            yield from flush(batch)
+    except _Truncated:
+        return
+    if isinstance(failure, DumpFormatError):
+        raise failure
 
 
 def read_last_frame(path: str | Path, required: Iterable[str] = ("id",)) -> Frame | None:

@@ -271,14 +271,15 @@ def test_columns_subset_equals_the_full_read(tmp_path):
             assert part[c].dtype == full[c].dtype and part[c].flags.writeable
 
 
-def test_memory_is_independent_of_the_number_of_frames(tmp_path):
-    """Reading 20 frames takes no more memory than reading 2: peak of the Python and numpy allocations
-    (tracemalloc) plus the most pyarrow held at any frame, against one frame's arrays (20 000 atoms x 13 columns
-    x 8 bytes = 2.1 MB; the text is 2.6 MB a frame). The consumer keeps only the frame at hand."""
+@pytest.mark.parametrize("atoms, few, many", [(20_000, 2, 20), (100, 300, 1200)])
+def test_memory_is_independent_of_the_number_of_frames(tmp_path, atoms, few, many):
+    """Reading many frames takes no more memory than reading few: peak of the Python and numpy allocations
+    (tracemalloc) plus the most pyarrow held at any frame. Large frames (20 000 atoms x 13 columns: 2.1 MB of
+    arrays, 2.6 MB of text) are parsed one at a time; small ones (100 atoms, 13 kB) in batches of at most 1 MiB of
+    text, so both counts of small frames here fill whole batches. The consumer keeps only the frame at hand."""
     import tracemalloc
     import pyarrow as pa
-    one = format_frame(0, BOX, random_frame_columns(20_000, np.random.default_rng(5)), DUMP_COLUMNS)
-    frame_bytes = 20_000 * len(DUMP_COLUMNS) * 8
+    one = format_frame(0, BOX, random_frame_columns(atoms, np.random.default_rng(5)), DUMP_COLUMNS)
 
     def peak(n_frames):
         path = tmp_path / f"{n_frames}.dump"
@@ -294,6 +295,7 @@ def test_memory_is_independent_of_the_number_of_frames(tmp_path):
         assert n == n_frames
         return python + arrow
 
-    two, twenty = peak(2), peak(20)
-    assert twenty < 1.25 * two, (two, twenty)
-    assert twenty < 3 * frame_bytes, (twenty, frame_bytes)   # the frame at hand and the one being parsed
+    low, high = peak(few), peak(many)
+    assert high < 1.25 * low, (low, high)
+    one_frame = atoms * len(DUMP_COLUMNS) * 8
+    assert high < 3 * max(one_frame, 1 << 20), (high, one_frame)   # the frame at hand and the one being parsed
