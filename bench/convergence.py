@@ -4,7 +4,8 @@
     bench/convergence.py [--out DIR] [--specimens poly,mono] [--no-run] [--jobs N]
 
 Runs `demspec sweep bench/convergence-<specimen>.sweep.toml -o DIR/<specimen>` (one factor at a time against the
-paper's rates: compaction walls x2/x5/x10, Eq. (14) beta 10/5, compression walls x0.5/x2, and the fast preset;
+paper's rates: compaction walls x2/x5/x10, Eq. (14) beta 10/5 on top of walls x10, compression walls x0.5/x2, and
+the fast preset with dt 0.15 and 0.3 of the critical step;
 variants share their common stages), then tabulates, for each variant, the headline numbers, their change against
 row 1 (the paper's rates) and the preset criteria of the issue (E and nu within 2 %, D_1 within 0.005, Z after
 bonding within 1 %), and the engine's wall time. Writes DIR/convergence.csv, DIR/convergence.md and
@@ -50,7 +51,7 @@ def run_sweep(specimen: str, out: Path, jobs: int | None) -> None:
 def variant_label(values: dict, ref: dict) -> str:
     """What a variant changes against row 1 of the sweep ('compaction walls x2', 'beta 10', 'fast preset')."""
     if values.get("speed.preset") == "fast":
-        return "fast preset"
+        return f"fast preset (dt {values.get('speed.dt_fraction', 0.15):g} of the critical step)"
     parts = []
     v0 = ref["compaction.wall_velocity"][0]
     if values["compaction.wall_velocity"][0] != v0:
@@ -85,14 +86,23 @@ def variant_row(run_dir: Path) -> dict:
     return row
 
 
-def specimen_table(sweep_dir: Path) -> pd.DataFrame:
-    record = json.loads((sweep_dir / "sweep.json").read_text())
-    variants = record["variants"]
-    ref = variants[0]["values"]
+def study_variants(specimen: str) -> list[tuple[str, dict]]:
+    """(name, varied values) of the sweep file's rows, in its order: the study is the file, not whatever else an
+    earlier version of it left listed in the sweep directory."""
+    from demspec.runner import study
+
+    spec = study.load_sweep_file(HERE / f"convergence-{specimen}.sweep.toml")
+    st = study.make_study(spec["scenario"], spec["varies"], spec["overrides"], zipped=spec["zip"])
+    return [(v.name, v.values) for v in st.variants]
+
+
+def specimen_table(specimen: str, sweep_dir: Path) -> pd.DataFrame:
+    variants = study_variants(specimen)
+    ref = variants[0][1]
     rows = []
-    for v in variants:
-        row = {"variant": variant_label(v["values"], ref), "run_dir": v["name"]}
-        row.update(variant_row(sweep_dir / v["name"]))
+    for name, values in variants:
+        row = {"variant": variant_label(values, ref), "run_dir": name}
+        row.update(variant_row(sweep_dir / name))
         rows.append(row)
     table = pd.DataFrame(rows)
     base = table.iloc[0]
@@ -178,7 +188,7 @@ def main(argv=None) -> int:
     if not args.no_run:
         for specimen in specimens:
             run_sweep(specimen, args.out / specimen, args.jobs)
-    tables = {s: specimen_table(args.out / s) for s in specimens if (args.out / s / "sweep.json").is_file()}
+    tables = {s: specimen_table(s, args.out / s) for s in specimens if (args.out / s / "sweep.json").is_file()}
     if not tables:
         print("no sweep directory to tabulate", file=sys.stderr)
         return 1
