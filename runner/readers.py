@@ -232,10 +232,11 @@ def _single_spaced(block: bytes) -> bytes:
 def _first_bad_line(block: bytes, ncol: int) -> tuple[int, str] | None:
     """(0-based line, reason) of the first line that is not ``ncol`` numbers; None if every line is. Only runs
     after the parser refused the block, to name the line."""
-    for k, line in enumerate(block.split(b"\n")):
+    lines = block.split(b"\n")
+    if block.endswith(b"\n"):
+        lines.pop()   # the empty string after the last newline
+    for k, line in enumerate(lines):
         words = line.split()
-        if not words and k == block.count(b"\n") and block.endswith(b"\n"):
-            break   # the empty string after the last newline
         if len(words) != ncol:
             return k, f"expected {ncol} values, found {len(words)}"
         for c, w in enumerate(words):

@@ -228,13 +228,14 @@ def _liggghts_text(frames):
 
 
 def test_values_are_the_correctly_rounded_doubles(tmp_path):
-    """17 significant digits (what LIGGGHTS writes) give back the very double that was written, as float() does:
-    the parser rounds correctly (checked bit for bit, with subnormal, huge and negative values)."""
+    """Shortest round-trip digits (x), 20 significant digits as LIGGGHTS writes them (y) and 25 (z) give the
+    correctly rounded double, as float() does (checked bit for bit, with subnormal, huge and negative values)."""
     rng = np.random.default_rng(11)
     values = np.concatenate([rng.uniform(-0.05, 0.05, 3000), rng.lognormal(0, 30, 600), [5e-324, 2.2250738585072014e-308,
                              1.7976931348623157e308, -0.0, 0.1, 1 / 3]])
     n = len(values) // 3
-    rows = [[i + 1, 1] + [repr(float(v)) for v in values[3 * i:3 * i + 3]] for i in range(n)]
+    rows = [[i + 1, 1, repr(float(x)), f"{y:.20g}", f"{z:.25g}"] for i, (x, y, z) in
+            enumerate(values[:3 * n].reshape(n, 3))]
     path = tmp_path / "r.dump"
     path.write_text(_liggghts_text([(0, rows)]))
     fr = next(iter_dump(path))
