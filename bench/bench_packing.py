@@ -3,14 +3,17 @@
 The poly scenario's size law (decks/poly.toml: truncated normal, r 0.918-3.925 mm, sd = range/6, gap 0.001,
 8 layers, linear under-compaction 0.02 -> 0) is kept; for each N the box keeps the poly aspect ratio
 (a x a x 4a) and is scaled so that N spheres of the law fill it to the poly target density (0.52), then
-jiang_packing(n_particles=N) is timed. Prints seconds, spheres/s, reached density, per-layer spread and the ratio
-of each rate to the smallest run's rate (measured in this one run; 1.0 = perfectly linear).
+jiang_packing(n_particles=N) is timed. Prints wall seconds, the CPU seconds of this process (time.process_time: the
+fair number on a loaded machine), the 1-min load average before the run, spheres/s (wall), reached density,
+per-layer spread, relaxation sweeps, outer neighbour-list builds and the ratio of each rate to the smallest run's
+rate (measured in this one run; 1.0 = perfectly linear).
 
     .venv/bin/python bench/bench_packing.py [--max N] [--density D] [--seed S]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 import tomllib
@@ -41,23 +44,26 @@ def main(argv=None) -> int:
     if args.max not in sizes and args.max > 3500:
         sizes.append(args.max)
     print(f"# jiang_packing, poly size law, box a x a x 4a scaled to density {density}, seed {seed}")
-    print(f"{'N':>9} {'box_a_m':>9} {'seconds':>9} {'spheres/s':>10} {'density':>8} {'layer_spread':>12} "
-          f"{'sweeps':>6} {'rate_ratio':>10}")
+    print(f"{'N':>9} {'box_a_m':>9} {'seconds':>9} {'cpu_s':>8} {'load':>5} {'spheres/s':>10} {'density':>8} "
+          f"{'layer_spread':>12} {'sweeps':>6} {'builds':>6} {'rate_ratio':>10}")
     base = None
     for n in sizes:
         a = (n * v_mean / density / 4.0) ** (1.0 / 3.0)
-        t0 = time.perf_counter()
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
         p = jiang_packing((a, a, 4 * a), n_particles=n, n_layers=pk["n_layers"],
                           undercompaction_first=pk["undercompaction_first"],
                           undercompaction_last=pk["undercompaction_last"],
                           undercompaction_profile=pk["undercompaction_profile"], gap=pk["gap"], seed=seed, **law)
-        sec = time.perf_counter() - t0
+        sec, cpu = time.perf_counter() - t0, time.process_time() - c0
         rate = n / sec
         base = base or rate
-        print(f"{n:>9} {a:>9.4f} {sec:>9.2f} {rate:>10.0f} {p.info['packing_density']:>8.4f} "
-              f"{p.info['layer_density_spread']:>12.4f} {p.info['attempts']:>6} {rate / base:>10.2f}", flush=True)
+        print(f"{n:>9} {a:>9.4f} {sec:>9.2f} {cpu:>8.2f} {load:>5.2f} {rate:>10.0f} {p.info['packing_density']:>8.4f} "
+              f"{p.info['layer_density_spread']:>12.4f} {p.info['attempts']:>6} {p.info['neighbour_list_builds']:>6} "
+              f"{rate / base:>10.2f}", flush=True)
         if n >= 1_000_000:
-            print(f"RATIO jiang_1e6_seconds_over_60: {sec / 60:.2f} ({sec:.1f} s; target < 1)", flush=True)
+            print(f"RATIO jiang_1e6_seconds_over_60: {sec / 60:.2f} ({sec:.1f} s wall, {cpu:.1f} s CPU, load {load:.2f}; "
+                  f"target < 1)", flush=True)
     return 0
 
 

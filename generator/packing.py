@@ -67,42 +67,6 @@ def packing_density(positions, radii, box) -> float:
     return float(sphere_volumes(radii).sum() / (lx * ly * lz))
 
 
-def _candidate_pairs(pos, r, rel=0.0, skin=0.0):
-    """All index pairs (i, j), i != j, each once, that may have d_ij < r_i + r_j + rel min(r_i, r_j) + skin,
-    found with scipy cKDTrees (never all pairs). For polydisperse sets the spheres are split at the 80 % radius
-    quantile into a small and a large class, each class pair queried at its own cut-off
-    r_max,a + r_max,b + rel min(r_max,a, r_max,b) + skin, which more than halves the candidates of a single query
-    at 2 r_max. Candidates must still be filtered with the exact per-pair criterion."""
-    pos = np.asarray(pos, dtype=float)
-    n = len(r)
-    if n < 2:
-        return np.empty(0, np.intp), np.empty(0, np.intp)
-    r_c = float(np.quantile(r, 0.8))
-    small = np.flatnonzero(r <= r_c)
-    large = np.flatnonzero(r > r_c)
-    if len(large) >= 2 and len(small) >= 2 and r_c < 0.9 * float(r.max()):
-        groups = [small, large]
-    else:  # (nearly) monodisperse: one query
-        groups = [np.arange(n)]
-    if len(groups) == 1:
-        cut = 2.0 * float(r.max()) * (1.0 + rel) + skin
-        pr = cKDTree(pos).query_pairs(cut, output_type="ndarray")
-        return pr[:, 0], pr[:, 1]
-    trees = [cKDTree(pos[g]) for g in groups]
-    rmax = [float(r[g].max()) for g in groups]
-    out_i, out_j = [], []
-    for a in range(2):
-        cut = 2.0 * rmax[a] * (1.0 + rel) + skin
-        pr = trees[a].query_pairs(cut, output_type="ndarray")
-        out_i.append(groups[a][pr[:, 0]])
-        out_j.append(groups[a][pr[:, 1]])
-    cut = rmax[0] + rmax[1] + rel * min(rmax) + skin
-    sm = trees[0].sparse_distance_matrix(trees[1], cut, output_type="ndarray")
-    out_i.append(groups[0][sm["i"]])
-    out_j.append(groups[1][sm["j"]])
-    return np.concatenate(out_i), np.concatenate(out_j)
-
-
 def _pairs_within_contact(tree: cKDTree, positions, radii, margin=0.0):
     """Index pairs (i < j) whose centre distance is below r_i + r_j + margin * min(r_i, r_j) (margin >= 0),
     from a cKDTree query at the largest possible cut-off, then filtered pair by pair. Also returns distances."""
@@ -430,6 +394,159 @@ class _Unreachable(Exception):
     pass
 
 
+# Verlet lists of _relax, in units of the mean radius: the outer list (from a cKDTree) has a skin of 2, the inner
+# list (filtered from the outer one, used by every force evaluation) a skin of 0.5. Measured at 1e5 and 1e6
+# spheres (bench/bench_packing.py, docs/speed.md section 5).
+OUTER_SKIN = 2.0
+INNER_SKIN = 0.5
+# Spheres that moved more than (outer - inner skin) / 2 since the outer list was built get their pairs from a
+# cKDTree ball query instead; past this fraction of all spheres the outer list is rebuilt.
+MAX_MOVER_FRACTION = 0.01
+# Pairs per block in the passes over the pair lists: block temporaries stay in the cache and are reused by the
+# allocator instead of being faulted in afresh (a 1e6-sphere list holds ~1.4e7 pairs).
+PAIR_BLOCK = 1 << 16
+
+
+def _blocks(n_pairs):
+    return range(0, n_pairs, PAIR_BLOCK)
+
+
+def _pair_dist2(P, i, j):
+    """Squared centre distances |x_j - x_i|^2 of the index pairs (i, j); P is (3, N)."""
+    dx = P[0].take(j) - P[0].take(i)
+    d2 = dx * dx
+    dx = P[1].take(j) - P[1].take(i)
+    d2 += dx * dx
+    dx = P[2].take(j) - P[2].take(i)
+    d2 += dx * dx
+    return d2
+
+
+def _pairs_below(P, i, j, cut2, exclude=None):
+    """The pairs (i, j) with d_ij^2 < cut2 (per pair), block by block, optionally without the pairs that have an
+    end in the boolean mask ``exclude``."""
+    keep_i, keep_j = [np.empty(0, np.intp)], [np.empty(0, np.intp)]
+    for a in _blocks(len(i)):
+        ii, jj = i[a:a + PAIR_BLOCK], j[a:a + PAIR_BLOCK]
+        keep = _pair_dist2(P, ii, jj) < cut2[a:a + PAIR_BLOCK]
+        if exclude is not None:
+            keep &= ~(exclude.take(ii) | exclude.take(jj))
+        k = np.flatnonzero(keep)
+        keep_i.append(ii.take(k))
+        keep_j.append(jj.take(k))
+    return np.concatenate(keep_i), np.concatenate(keep_j)
+
+
+def _reach2(r, i, j, rel, skin):
+    """(r_i + r_j + rel min(r_i, r_j) + skin)^2 per pair [m^2]."""
+    ri, rj = r.take(i), r.take(j)
+    return (ri + rj + rel * np.minimum(ri, rj) + skin) ** 2
+
+
+class _PairLists:
+    """Two-level Verlet lists for the overlap relaxation (skins S = OUTER_SKIN, s = INNER_SKIN mean radii).
+
+    The outer list holds every pair with d_ij < c_ij + S at its build (c_ij = r_i + r_j + push min(r_i, r_j)),
+    found with a cKDTree ``query_pairs`` at 2 r_max (1 + push) + S and filtered pair by pair. The inner list, the
+    one the forces use, holds every pair with d_ij < c_ij + s at its own build, and is complete as long as no
+    centre has moved more than s/2 since then (so no pair outside it can come closer than c_ij): the caller
+    rebuilds it (``refresh``) when one has. It is filtered from the outer list, which holds all such pairs of
+    spheres that moved at most (S - s)/2 since the outer build (d_ij grew by at most S - s). The pairs of the
+    spheres that moved further ("movers") come from a ball query of the outer build's tree around each mover
+    (radius r_a (1 + push) + r_max + s + (S - s)/2 reaches every non-mover partner wherever it moved) and from a
+    tree of the movers themselves; with more than MAX_MOVER_FRACTION movers the outer list is rebuilt instead."""
+
+    def __init__(self, P, r, gap, push):
+        self.P, self.r, self.gap, self.push = P, r, gap, push
+        mean = float(r.mean())
+        self.S, self.s = OUTER_SKIN * mean, INNER_SKIN * mean
+        self.r_max = float(r.max())
+        self.max_movers = max(16, int(MAX_MOVER_FRACTION * len(r)))
+        self.builds = 0
+        self._outer()
+
+    def _outer(self):
+        P, r = self.P, self.r
+        self.builds += 1
+        self.tree = cKDTree(P.T)
+        pr = self.tree.query_pairs(2.0 * self.r_max * (1.0 + self.push) + self.S, output_type="ndarray")
+        i, j = np.ascontiguousarray(pr[:, 0]), np.ascontiguousarray(pr[:, 1])
+        del pr
+        i, j = _pairs_below(P, i, j, _reach2(r, i, j, self.push, self.S))
+        self.oi, self.oj = i, j
+        self.o_cut2 = _reach2(r, i, j, self.push, self.s)
+        self.o_ref = P.copy()
+        self._inner(None)
+
+    def refresh(self):
+        """Rebuild the inner list at the current centres (the outer one too when too many spheres moved)."""
+        d = self.P - self.o_ref
+        mover = (d * d).sum(axis=0) > (0.5 * (self.S - self.s)) ** 2
+        n_movers = int(np.count_nonzero(mover))
+        if n_movers > self.max_movers:
+            self._outer()
+        else:
+            self._inner(mover if n_movers else None)
+
+    def _mover_pairs(self, mover):
+        """Every pair with an end in ``mover`` and d_ij < c_ij + s now, each once."""
+        P, r, push, s = self.P, self.r, self.push, self.s
+        m = np.flatnonzero(mover)
+        pm = P[:, m].T
+        balls = self.tree.query_ball_point(pm, r[m] * (1.0 + push) + self.r_max + s + 0.5 * (self.S - s),
+                                           return_sorted=False)
+        counts = np.fromiter((len(x) for x in balls), np.intp, len(m))
+        b = np.fromiter((k for x in balls for k in x), np.intp, int(counts.sum()))
+        a = np.repeat(m, counts)
+        other = ~mover[b]  # mover-mover pairs come from the movers' own tree
+        mm = cKDTree(pm).query_pairs(2.0 * self.r_max * (1.0 + push) + s, output_type="ndarray")
+        i = np.concatenate([a[other], m[mm[:, 0]]])
+        j = np.concatenate([b[other], m[mm[:, 1]]])
+        return _pairs_below(P, i, j, _reach2(r, i, j, push, s))
+
+    def _inner(self, mover):
+        P, r = self.P, self.r
+        i, j = _pairs_below(P, self.oi, self.oj, self.o_cut2, exclude=mover)
+        if mover is not None:
+            mi, mj = self._mover_pairs(mover)
+            i, j = np.concatenate([i, mi]), np.concatenate([j, mj])
+        ri, rj = r.take(i), r.take(j)
+        rs, rmn = ri + rj, np.minimum(ri, rj)
+        self.i, self.j = i, j
+        self.s_push = rs + self.push * rmn
+        self.s_push2 = self.s_push * self.s_push
+        self.s_req2 = (rs + self.gap * rmn) ** 2
+        self.ref = P.copy()
+
+    def forces(self, F):
+        """F (3, N) = sum over pairs of (s_ij - d_ij) (x_i - x_j) / d_ij for d_ij < s_ij = c_ij (the gradient of
+        -E); returns the number of pairs closer than the gap rule r_i + r_j + gap min(r_i, r_j)."""
+        P, I, J = self.P, self.i, self.j
+        n = P.shape[1]
+        bad = 0
+        ks, fs = [np.empty(0, np.intp)], [[np.empty(0)] for _ in range(3)]
+        for a in _blocks(len(I)):
+            ii, jj = I[a:a + PAIR_BLOCK], J[a:a + PAIR_BLOCK]
+            dd = [P[ax].take(jj) - P[ax].take(ii) for ax in range(3)]
+            d2 = dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]
+            k = np.flatnonzero(d2 < self.s_push2[a:a + PAIR_BLOCK])
+            d2k = d2.take(k)
+            ka = k + a
+            bad += int(np.count_nonzero(d2k < self.s_req2.take(ka)))
+            d = np.sqrt(d2k)
+            c = (self.s_push.take(ka) - d) / np.maximum(d, 1e-300)
+            ks.append(ka)
+            for ax in range(3):
+                fs[ax].append(c * dd[ax].take(k))
+        k = np.concatenate(ks)
+        io, jo = I.take(k), J.take(k)
+        for ax in range(3):
+            f = np.concatenate(fs[ax])
+            np.subtract(np.bincount(jo, weights=f, minlength=n), np.bincount(io, weights=f, minlength=n),
+                        out=F[ax])
+        return bad
+
+
 def _relax(pos, radii, box, gap, push, max_iter, stall_window):
     """Remove every overlap: minimise E = 1/2 sum_pairs max(0, s_ij - d_ij)^2 with s_ij = r_i + r_j +
     push * min(r_i, r_j) (a soft-sphere overlap energy, as in the jamming protocol of O'Hern, Silbert, Liu &
@@ -437,86 +554,92 @@ def _relax(pos, radii, box, gap, push, max_iter, stall_window):
     Lett. 97, 170201: N_min 5, f_inc 1.1, f_dec 0.5, alpha_start 0.1, f_alpha 0.99; unit masses, unit
     stiffness, dt_max 0.5), walls by projection (centres clipped to [r (1 + gap), L - r (1 + gap)]).
     Stops as soon as every pair has d_ij >= r_i + r_j + gap min(r_i, r_j) (push > gap leaves slack so it does).
-    Neighbours: a Verlet list from cKDTrees (``_candidate_pairs``; skin = 0.75 mean radius),
-    rebuilt when a centre has moved more than skin / 2. Arrays are (3, N) so each coordinate is contiguous.
-    Returns ((N, 3) positions, iterations, list builds); raises _Unreachable on a stall or at max_iter."""
+    Neighbours: ``_PairLists`` (two-level Verlet lists); the inner list is rebuilt when a centre has moved more
+    than its skin / 2. Arrays are (3, N) so each coordinate is contiguous, updated in place (no temporaries of
+    N or pair size per sweep). Returns ((N, 3) positions, iterations, outer list builds); raises _Unreachable on
+    a stall or at max_iter."""
     n = len(radii)
-    r = radii
-    lo = np.broadcast_to(r * (1.0 + gap) * (1.0 + 1e-12), (3, n))
+    lo = np.broadcast_to(radii * (1.0 + gap) * (1.0 + 1e-12), (3, n))
     hi = box[:, None] - lo
     P = np.ascontiguousarray(np.clip(pos.T, lo, hi))
     if n < 2:
         return P.T.copy(), 0, 0
-    skin = 0.75 * float(r.mean())
-    st = {"builds": 0}
-
-    def build():
-        st["builds"] += 1
-        i, j = _candidate_pairs(P.T, r, push, skin)
-        d2 = (P[0, j] - P[0, i]) ** 2 + (P[1, j] - P[1, i]) ** 2 + (P[2, j] - P[2, i]) ** 2
-        rs = r[i] + r[j]
-        rmn = np.minimum(r[i], r[j])
-        keep = np.flatnonzero(d2 < (rs + push * rmn + skin) ** 2)
-        i, j, rs, rmn = i[keep], j[keep], rs[keep], rmn[keep]
-        spush = rs + push * rmn
-        st.update(i=i, j=j, sreq2=(rs + gap * rmn) ** 2, spush=spush, spush2=spush * spush, ref=P.copy())
-
-    def force():
-        i, j = st["i"], st["j"]
-        dx, dy, dz = P[0, j] - P[0, i], P[1, j] - P[1, i], P[2, j] - P[2, i]
-        d2 = dx * dx + dy * dy + dz * dz
-        bad = int(np.count_nonzero(d2 < st["sreq2"]))
-        k = np.flatnonzero(d2 < st["spush2"])
-        d = np.sqrt(d2[k])
-        c = (st["spush"][k] - d) / np.maximum(d, 1e-300)
-        io, jo = i[k], j[k]
-        F = np.empty((3, n))
-        for ax, dd in enumerate((dx, dy, dz)):
-            f = c * dd[k]
-            F[ax] = np.bincount(jo, weights=f, minlength=n) - np.bincount(io, weights=f, minlength=n)
-        return F, bad
-
-    build()
-    F, bad = force()
+    lists = _PairLists(P, radii, gap, push)
+    F = np.empty_like(P)
+    bad = lists.forces(F)
     v = np.zeros_like(P)
+    buf = np.empty_like(P)
+    below, above = np.empty(P.shape, bool), np.empty(P.shape, bool)
+    disp2 = np.empty(n)
+    limit2 = (0.5 * lists.s) ** 2
+
+    def moved_too_far():
+        np.subtract(P, lists.ref, out=buf)
+        np.multiply(buf, buf, out=buf)
+        np.add(buf[0], buf[1], out=disp2)
+        np.add(disp2, buf[2], out=disp2)
+        return float(disp2.max()) > limit2
+
+    def near_walls():
+        """Spheres whose centre at the inner list's build was within s/2 of a wall bound."""
+        if lists.ref is not near_walls.ref:
+            near_walls.ref = lists.ref
+            w = np.flatnonzero(((lists.ref - lo < 0.5 * lists.s) | (hi - lists.ref < 0.5 * lists.s)).any(axis=0))
+            near_walls.cache = (w, lo[:, w], hi[:, w])
+        return near_walls.cache
+    near_walls.ref = None
+
     dt, dt_max, alpha, n_pos = 0.1, 0.5, 0.1, 0
     it = 0
     history = []  # violating pairs at the start of each stall window
-    half_skin2 = (0.5 * skin) ** 2
     while bad > 0:
         if it >= max_iter:
-            raise _Unreachable(P.T.copy(), it, st["builds"], bad)
+            raise _Unreachable(P.T.copy(), it, lists.builds, bad)
         if it % stall_window == 0:
             history.append(bad)
             if len(history) >= 3 and history[-1] > 0.9 * history[-3]:
-                raise _Unreachable(P.T.copy(), it, st["builds"], bad)
+                raise _Unreachable(P.T.copy(), it, lists.builds, bad)
         it += 1
-        power = float(np.sum(F * v))
+        power = float(np.einsum("ij,ij->", F, v))  # einsum, not BLAS dot: no BLAS threads spinning under load
         if power > 0:
-            vn = math.sqrt(float(np.sum(v * v)))
-            fn = math.sqrt(float(np.sum(F * F)))
+            vn = math.sqrt(float(np.einsum("ij,ij->", v, v)))
+            fn = math.sqrt(float(np.einsum("ij,ij->", F, F)))
+            mix = alpha * vn / max(fn, 1e-300)
             v *= (1.0 - alpha)
-            v += (alpha * vn / max(fn, 1e-300)) * F
             n_pos += 1
             if n_pos > 5:
                 dt = min(dt * 1.1, dt_max)
                 alpha *= 0.99
+            np.multiply(F, mix + dt, out=buf)  # v = (1 - alpha) v + alpha |v| F/|F|, then v += dt F
         else:
             v[:] = 0.0
             dt *= 0.5
             alpha = 0.1
             n_pos = 0
-        v += dt * F
-        P += dt * v
-        out = (P < lo) | (P > hi)
-        if out.any():
-            np.clip(P, lo, hi, out=P)
-            v[out] = 0.0
-        dd = P - st["ref"]
-        if float(np.max((dd * dd).sum(axis=0))) > half_skin2:
-            build()
-        F, bad = force()
-    return P.T.copy(), it, st["builds"]
+            np.multiply(F, dt, out=buf)
+        v += buf
+        np.multiply(v, dt, out=buf)
+        P += buf
+        if moved_too_far():  # a centre may be anywhere: clip them all, then rebuild the inner list
+            np.less(P, lo, out=below)
+            np.greater(P, hi, out=above)
+            np.logical_or(below, above, out=below)
+            if below.any():
+                np.clip(P, lo, hi, out=P)
+                v[below] = 0.0
+            if moved_too_far():
+                lists.refresh()
+        else:  # every centre within s/2 of its place at the list build: only spheres near a wall can cross it
+            w, w_lo, w_hi = near_walls()
+            pw = P[:, w]
+            out = (pw < w_lo) | (pw > w_hi)
+            if out.any():
+                P[:, w] = np.clip(pw, w_lo, w_hi)
+                vw = v[:, w]
+                vw[out] = 0.0
+                v[:, w] = vw
+        bad = lists.forces(F)
+    return P.T.copy(), it, lists.builds
 
 
 def _contact_free_subset(p, r, gap):
