@@ -107,13 +107,31 @@ def min_gap(positions, radii) -> float:
     return float(min(gaps.min(), upper))
 
 
+# First try of _min_relative_gap: every pair with a relative gap below this is within 2 r_max (1 + it)
+FIRST_GAP_PROBE = 0.05
+
+
 def _min_relative_gap(positions, radii) -> float:
-    """min over pairs of (d_ij - r_i - r_j) / min(r_i, r_j), the quantity the jiang gap rule bounds."""
+    """min over pairs of (d_ij - r_i - r_j) / min(r_i, r_j), the quantity the jiang gap rule bounds. First over the
+    pairs within 2 r_max (1 + FIRST_GAP_PROBE), block by block (exact when the minimum is below the probe, as it is
+    for jiang packings); otherwise bounded by each sphere's nearest neighbour and searched within that bound."""
     p = np.asarray(positions, dtype=float)
     r = np.asarray(radii, dtype=float)
     if len(r) < 2:
         return math.inf
     tree = cKDTree(p)
+    pr = tree.query_pairs(2.0 * float(r.max()) * (1.0 + FIRST_GAP_PROBE), output_type="ndarray")
+    i, j = np.ascontiguousarray(pr[:, 0]), np.ascontiguousarray(pr[:, 1])
+    del pr
+    P = np.ascontiguousarray(p.T)
+    best = math.inf
+    for a in _blocks(len(i)):
+        ii, jj = i[a:a + PAIR_BLOCK], j[a:a + PAIR_BLOCK]
+        ri, rj = r.take(ii), r.take(jj)
+        rel = (np.sqrt(_pair_dist2(P, ii, jj)) - ri - rj) / np.minimum(ri, rj)
+        best = min(best, float(rel.min()))
+    if best < FIRST_GAP_PROBE:
+        return best
     d_nn, k_nn = tree.query(p, k=2)
     rel_nn = (d_nn[:, 1] - r - r[k_nn[:, 1]]) / np.minimum(r, r[k_nn[:, 1]])
     upper = float(rel_nn.min())
@@ -132,12 +150,16 @@ def layer_densities(positions, radii, box, n_layers: int) -> list[float]:
     r = np.asarray(radii, dtype=float)
     lx, ly, lz = (float(b) for b in box)
     edges = np.linspace(0.0, lz, n_layers + 1)
-    z0 = p[:, 2] if len(p) else np.empty(0)
+    order = np.argsort(p[:, 2], kind="stable") if len(p) else np.empty(0, np.intp)
+    zs, rs = (p[order, 2], r[order]) if len(p) else (np.empty(0), np.empty(0))
+    r_max = float(r.max()) if len(r) else 0.0
     out = []
     for a, b in zip(edges[:-1], edges[1:]):
-        lo = np.clip(a - z0, -r, r)
-        hi = np.clip(b - z0, -r, r)
-        vol = math.pi * ((r * r * hi - hi ** 3 / 3.0) - (r * r * lo - lo ** 3 / 3.0))
+        s0, s1 = np.searchsorted(zs, [a - r_max, b + r_max])  # the others contribute exactly 0
+        z0, rc = zs[s0:s1], rs[s0:s1]
+        lo = np.clip(a - z0, -rc, rc)
+        hi = np.clip(b - z0, -rc, rc)
+        vol = math.pi * ((rc * rc * hi - hi ** 3 / 3.0) - (rc * rc * lo - lo ** 3 / 3.0))
         out.append(float(vol.sum() / (lx * ly * (b - a))))
     return out
 
@@ -424,7 +446,8 @@ def _pair_dist2(P, i, j):
 
 def _pairs_below(P, i, j, cut2, exclude=None):
     """The pairs (i, j) with d_ij^2 < cut2 (per pair), block by block, optionally without the pairs that have an
-    end in the boolean mask ``exclude``."""
+    end in the boolean mask ``exclude``. P and cut2 may be float32 (half the memory traffic) when cut2 carries a
+    margin above float32 round-off: the result is then a superset, which is all a Verlet list needs."""
     keep_i, keep_j = [np.empty(0, np.intp)], [np.empty(0, np.intp)]
     for a in _blocks(len(i)):
         ii, jj = i[a:a + PAIR_BLOCK], j[a:a + PAIR_BLOCK]
@@ -462,6 +485,9 @@ class _PairLists:
         self.S, self.s = OUTER_SKIN * mean, INNER_SKIN * mean
         self.r_max = float(r.max())
         self.max_movers = max(16, int(MAX_MOVER_FRACTION * len(r)))
+        # list filters run in float32: centres in [0, L] round by <= 6e-8 L, so a margin of 1e-5 L (10 um for a
+        # 1 m box, against skins of a millimetre) keeps every pair the float64 criterion would keep
+        self.margin = 1e-5 * float(np.abs(P).max())
         self.builds = 0
         self._outer()
 
@@ -472,11 +498,16 @@ class _PairLists:
         pr = self.tree.query_pairs(2.0 * self.r_max * (1.0 + self.push) + self.S, output_type="ndarray")
         i, j = np.ascontiguousarray(pr[:, 0]), np.ascontiguousarray(pr[:, 1])
         del pr
-        i, j = _pairs_below(P, i, j, _reach2(r, i, j, self.push, self.S))
+        self.P32 = P.astype(np.float32)
+        i, j = _pairs_below(self.P32, i, j, self._cut2(i, j, self.S))
         self.oi, self.oj = i, j
-        self.o_cut2 = _reach2(r, i, j, self.push, self.s)
+        self.o_cut2 = self._cut2(i, j, self.s)
         self.o_ref = P.copy()
         self._inner(None)
+
+    def _cut2(self, i, j, skin):
+        """(c_ij + skin + margin)^2 as float32, the list criterion of _pairs_below on float32 centres."""
+        return _reach2(self.r, i, j, self.push, skin + self.margin).astype(np.float32)
 
     def refresh(self):
         """Rebuild the inner list at the current centres (the outer one too when too many spheres moved)."""
@@ -502,11 +533,12 @@ class _PairLists:
         mm = cKDTree(pm).query_pairs(2.0 * self.r_max * (1.0 + push) + s, output_type="ndarray")
         i = np.concatenate([a[other], m[mm[:, 0]]])
         j = np.concatenate([b[other], m[mm[:, 1]]])
-        return _pairs_below(P, i, j, _reach2(r, i, j, push, s))
+        return _pairs_below(self.P32, i, j, self._cut2(i, j, s))
 
     def _inner(self, mover):
         P, r = self.P, self.r
-        i, j = _pairs_below(P, self.oi, self.oj, self.o_cut2, exclude=mover)
+        self.P32[...] = P
+        i, j = _pairs_below(self.P32, self.oi, self.oj, self.o_cut2, exclude=mover)
         if mover is not None:
             mi, mj = self._mover_pairs(mover)
             i, j = np.concatenate([i, mi]), np.concatenate([j, mj])

@@ -180,9 +180,10 @@ def test_jiang_deterministic_csv_bytes(tmp_path):
 
 
 def test_relaxation_pair_lists_are_complete_after_far_moves():
-    """The two-level Verlet lists of the relaxation (_PairLists) hold exactly the pairs with
-    d_ij < r_i + r_j + push min(r_i, r_j) + s after a refresh, both when a few spheres moved beyond the outer skin
-    (ball queries) and when many did (outer rebuild), checked against a plain all-pairs cKDTree query."""
+    """The two-level Verlet lists of the relaxation (_PairLists) hold every pair with
+    d_ij < r_i + r_j + push min(r_i, r_j) + s after a refresh (and no other beyond the float32 filter margin, no pair
+    twice), both when a few spheres moved beyond the outer skin (ball queries) and when many did (outer rebuild),
+    checked against a plain all-pairs cKDTree query in float64."""
     from demspec.generator.packing import _PairLists
 
     rng = np.random.default_rng(5)
@@ -192,29 +193,33 @@ def test_relaxation_pair_lists_are_complete_after_far_moves():
     gap, push = 0.001, 0.021
     lists = _PairLists(P, r, gap, push)
 
-    def expected():
-        pr = cKDTree(P.T).query_pairs(2 * r.max() * (1 + push) + lists.s, output_type="ndarray")
+    def within(extra):
+        pr = cKDTree(P.T).query_pairs(2 * r.max() * (1 + push) + lists.s + extra, output_type="ndarray")
         i, j = pr[:, 0], pr[:, 1]
         d = np.linalg.norm(P[:, j] - P[:, i], axis=0)
-        k = d < r[i] + r[j] + push * np.minimum(r[i], r[j]) + lists.s
+        k = d < r[i] + r[j] + push * np.minimum(r[i], r[j]) + lists.s + extra
         return set(zip(i[k].tolist(), j[k].tolist()))
+
+    def complete():
+        pairs = held()
+        return within(0.0) <= pairs <= within(2.0 * lists.margin)
 
     def held():
         pairs = {(min(a, b), max(a, b)) for a, b in zip(lists.i.tolist(), lists.j.tolist())}
         assert len(pairs) == len(lists.i), "a pair is listed twice"
         return pairs
 
-    assert held() == expected() and len(held()) > 10 * n / 2
+    assert complete() and len(held()) > 10 * n / 2
     far = rng.choice(n, 12, replace=False)  # fewer than the 30 movers (1 % of n) that force a rebuild
     P[:, far] += rng.normal(0.0, 2.0 * lists.S, (3, 12))
     P += rng.normal(0.0, 0.1 * lists.s, P.shape)
     np.clip(P, 0.0, box, out=P)
     lists.refresh()
     assert lists.builds == 1, "12 movers take the ball-query path, not an outer rebuild"
-    assert held() == expected()
+    assert complete()
     P += rng.normal(0.0, lists.S, P.shape)  # everything moves: the outer list is rebuilt
     lists.refresh()
-    assert lists.builds == 2 and held() == expected()
+    assert lists.builds == 2 and complete()
 
 
 def test_jiang_speed_3500_spheres_under_a_second():
