@@ -445,13 +445,15 @@ def _pair_dist2(P, i, j):
 
 
 def _pairs_below(P, i, j, cut2, exclude=None):
-    """The pairs (i, j) with d_ij^2 < cut2 (per pair), block by block, optionally without the pairs that have an
-    end in the boolean mask ``exclude``. P and cut2 may be float32 (half the memory traffic) when cut2 carries a
-    margin above float32 round-off: the result is then a superset, which is all a Verlet list needs."""
+    """The pairs (i, j) with d_ij^2 < cut2, block by block, optionally without the pairs that have an end in the
+    boolean mask ``exclude``. cut2 is an array (one value per pair) or a function of the block's (i, j) that
+    returns it. P and cut2 may be float32 (half the memory traffic) when cut2 carries a margin above float32
+    round-off: the result is then a superset, which is all a Verlet list needs."""
     keep_i, keep_j = [np.empty(0, np.intp)], [np.empty(0, np.intp)]
     for a in _blocks(len(i)):
         ii, jj = i[a:a + PAIR_BLOCK], j[a:a + PAIR_BLOCK]
-        keep = _pair_dist2(P, ii, jj) < cut2[a:a + PAIR_BLOCK]
+        c2 = cut2(ii, jj) if callable(cut2) else cut2[a:a + PAIR_BLOCK]
+        keep = _pair_dist2(P, ii, jj) < c2
         if exclude is not None:
             keep &= ~(exclude.take(ii) | exclude.take(jj))
         k = np.flatnonzero(keep)
@@ -496,12 +498,13 @@ class _PairLists:
         self.builds += 1
         self.tree = cKDTree(P.T)
         pr = self.tree.query_pairs(2.0 * self.r_max * (1.0 + self.push) + self.S, output_type="ndarray")
-        i, j = np.ascontiguousarray(pr[:, 0]), np.ascontiguousarray(pr[:, 1])
-        del pr
         self.P32 = P.astype(np.float32)
-        i, j = _pairs_below(self.P32, i, j, self._cut2(i, j, self.S))
+        i, j = _pairs_below(self.P32, pr[:, 0], pr[:, 1], lambda ii, jj: self._cut2(ii, jj, self.S))
+        del pr
         self.oi, self.oj = i, j
-        self.o_cut2 = self._cut2(i, j, self.s)
+        self.o_cut2 = np.empty(len(i), np.float32)
+        for a in _blocks(len(i)):
+            self.o_cut2[a:a + PAIR_BLOCK] = self._cut2(i[a:a + PAIR_BLOCK], j[a:a + PAIR_BLOCK], self.s)
         self.o_ref = P.copy()
         self._inner(None)
 
@@ -533,7 +536,7 @@ class _PairLists:
         mm = cKDTree(pm).query_pairs(2.0 * self.r_max * (1.0 + push) + s, output_type="ndarray")
         i = np.concatenate([a[other], m[mm[:, 0]]])
         j = np.concatenate([b[other], m[mm[:, 1]]])
-        return _pairs_below(self.P32, i, j, self._cut2(i, j, s))
+        return _pairs_below(self.P32, i, j, lambda ii, jj: self._cut2(ii, jj, s))
 
     def _inner(self, mover):
         P, r = self.P, self.r
@@ -542,12 +545,15 @@ class _PairLists:
         if mover is not None:
             mi, mj = self._mover_pairs(mover)
             i, j = np.concatenate([i, mi]), np.concatenate([j, mj])
-        ri, rj = r.take(i), r.take(j)
-        rs, rmn = ri + rj, np.minimum(ri, rj)
         self.i, self.j = i, j
-        self.s_push = rs + self.push * rmn
-        self.s_push2 = self.s_push * self.s_push
-        self.s_req2 = (rs + self.gap * rmn) ** 2
+        self.s_push, self.s_push2, self.s_req2 = np.empty(len(i)), np.empty(len(i)), np.empty(len(i))
+        for a in _blocks(len(i)):
+            ri, rj = r.take(i[a:a + PAIR_BLOCK]), r.take(j[a:a + PAIR_BLOCK])
+            rs, rmn = ri + rj, np.minimum(ri, rj)
+            s_push = rs + self.push * rmn
+            self.s_push[a:a + PAIR_BLOCK] = s_push
+            self.s_push2[a:a + PAIR_BLOCK] = s_push * s_push
+            self.s_req2[a:a + PAIR_BLOCK] = (rs + self.gap * rmn) ** 2
         self.ref = P.copy()
 
     def forces(self, F):
