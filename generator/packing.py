@@ -476,9 +476,9 @@ class _PairLists:
     one the forces use, holds every pair with d_ij < c_ij + s at its own build, and is complete as long as no
     centre has moved more than s/2 since then (so no pair outside it can come closer than c_ij): the caller
     rebuilds it (``refresh``) when one has. It is filtered from the outer list, which holds all such pairs of
-    spheres that moved at most (S - s)/2 since the outer build (d_ij grew by at most S - s). The pairs of the
+    spheres that moved at most (S - s)/2 since the outer build (d_ij shrank by at most S - s). The pairs of the
     spheres that moved further ("movers") come from a ball query of the outer build's tree around each mover
-    (radius r_a (1 + push) + r_max + s + (S - s)/2 reaches every non-mover partner wherever it moved) and from a
+    (radius r_a (1 + push) + r_max + s + (S - s)/2 reaches every non-mover partner, however far a moved) and from a
     tree of the movers themselves; with more than MAX_MOVER_FRACTION movers the outer list is rebuilt instead."""
 
     def __init__(self, P, r, gap, push):
