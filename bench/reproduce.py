@@ -2,14 +2,15 @@
 """The paper-reproduction study of issue 13 (docs/reproduction.md): `make reproduce`.
 
     bench/reproduce.py [--out DIR] [--specimens poly,mono] [--seeds 5] [--reading-seeds 3] [--lammps-seeds 3]
-                       [--lammps-reading-seeds 2] [--preset fast] [--no-lammps] [--no-friction] [--no-run] [--jobs N]
+                       [--lammps-reading-seeds 2] [--rotational-seeds 1] [--preset fast] [--no-lammps]
+                       [--no-friction] [--readings LABELS] [--no-run] [--jobs N]
 
 For each specimen (decks/<specimen>.toml) one sweep, DIR/<specimen>/, holds every variant of the study, so that
 variants share what they have in common through its stage store (every LIGGGHTS bonded-stage reading of a seed reuses
 that seed's compaction; LAMMPS rotational bonds reuse the LAMMPS compaction):
 
   - the readings (READINGS), each over the first seeds of its group (--seeds, --reading-seeds, --lammps-seeds,
-    --lammps-reading-seeds):
+    --lammps-reading-seeds, --rotational-seeds):
     default; mass-basis grading with N = 3499 (poly); literal Eq. (19) (rest length R_i + R_j); contacts kept;
     the LAMMPS backend; exact Eq. (8) (LAMMPS tangential mindlin); rotational bonds (LAMMPS bpm/rotational);
     and alpha matched to the paper's Z after bonding (found from the alpha sweep below, then run over the seeds);
@@ -42,7 +43,8 @@ ALPHAS = [round(1.1 + 0.05 * i, 2) for i in range(11)]             # Eq. (5): th
 FRICTIONS = [0.0, 0.1, 0.3, 0.6, 1.0]                              # particle-particle mu of the friction sweep
 
 #: reading label -> (scenario overrides, seed group, specimens it applies to). The seed groups are the first
-#: --seeds (default), --reading-seeds (the other LIGGGHTS readings), --lammps-seeds and --lammps-reading-seeds seeds.
+#: --seeds (default), --reading-seeds (the other LIGGGHTS readings), --lammps-seeds, --lammps-reading-seeds and
+#: --rotational-seeds seeds (bpm/rotational costs ~23x bpm/spring per bond and step: docs/reproduction.md).
 READINGS = {
     "default": ({}, "seeds", ("poly", "mono")),
     "mass basis, N = 3499": ({"packing.size_basis": "mass", "packing.n_particles": 3499}, "reading_seeds", ("poly",)),
@@ -53,7 +55,7 @@ READINGS = {
     "exact Eq. (8), LAMMPS mindlin": ({"engine.name": "lammps", "material.tangential_model": "mindlin"},
                                       "lammps_reading_seeds", ("poly", "mono")),
     "rotational bonds, LAMMPS": ({"engine.name": "lammps", "fragmentation.bond_model": "rotational"},
-                                 "lammps_reading_seeds", ("poly", "mono")),
+                                 "rotational_seeds", ("poly", "mono")),
 }
 ORDER = list(READINGS)
 
@@ -175,7 +177,7 @@ def specimen_study(args, specimen: str) -> dict:
     out = args.out / specimen
     out.mkdir(parents=True, exist_ok=True)
     counts = {"seeds": args.seeds, "reading_seeds": args.reading_seeds, "lammps_seeds": args.lammps_seeds,
-              "lammps_reading_seeds": args.lammps_reading_seeds}
+              "lammps_reading_seeds": args.lammps_reading_seeds, "rotational_seeds": args.rotational_seeds}
     base = load_scenario(ROOT / "decks" / f"{specimen}.toml", [f"speed.preset={args.preset}"])
     target_z = PAPER_VALUES[specimen]["Z_after_bonding"]
     wanted = lambda rows: [r for r in rows if args.readings is None or r[0] in args.readings]  # noqa: E731
@@ -281,7 +283,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--reading-seeds", type=int, default=3, help="seeds of the other LIGGGHTS readings")
     ap.add_argument("--lammps-seeds", type=int, default=3, help="seeds of the LAMMPS default reading")
-    ap.add_argument("--lammps-reading-seeds", type=int, default=2, help="seeds of the LAMMPS mindlin and rotational")
+    ap.add_argument("--lammps-reading-seeds", type=int, default=2, help="seeds of the LAMMPS mindlin reading")
+    ap.add_argument("--rotational-seeds", type=int, default=1, help="seeds of the LAMMPS rotational-bond reading")
     ap.add_argument("--preset", default="fast", choices=("fast", "paper"))
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--no-friction", action="store_true")
@@ -292,10 +295,10 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=None)
     args = ap.parse_args(argv)
     if not 2 <= args.seeds <= len(SEEDS) or not all(0 <= n <= len(SEEDS) for n in (
-            args.reading_seeds, args.lammps_seeds, args.lammps_reading_seeds)):
+            args.reading_seeds, args.lammps_seeds, args.lammps_reading_seeds, args.rotational_seeds)):
         ap.error(f"--seeds must be in 2..{len(SEEDS)}, the other seed counts in 0..{len(SEEDS)}")
     if args.no_lammps:
-        args.lammps_seeds = args.lammps_reading_seeds = 0
+        args.lammps_seeds = args.lammps_reading_seeds = args.rotational_seeds = 0
     args.no_lammps = args.lammps_seeds == 0
     if args.readings is not None:
         args.readings = [r.strip() for r in args.readings.split(",") if r.strip()]
@@ -304,7 +307,8 @@ def main(argv=None) -> int:
             ap.error(f"--readings: {unknown[0]!r} is not one of: " + ", ".join([*READINGS, "alpha sweep", "friction"]))
     args.out.mkdir(parents=True, exist_ok=True)
     doc = [f"# Paper reproduction (bench/reproduce.py, preset {args.preset}; seeds: default {args.seeds}, other "
-           f"readings {args.reading_seeds}, LAMMPS {args.lammps_seeds}, LAMMPS readings {args.lammps_reading_seeds})",
+           f"readings {args.reading_seeds}, LAMMPS {args.lammps_seeds}, LAMMPS mindlin {args.lammps_reading_seeds}, "
+           f"rotational {args.rotational_seeds})",
            ""]
     for specimen in [s.strip() for s in args.specimens.split(",") if s.strip()]:
         result = specimen_study(args, specimen)

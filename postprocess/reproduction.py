@@ -79,7 +79,7 @@ def reading_table(sweep_dir: Path, readings: dict[str, str]) -> pd.DataFrame:
             v = values.get(key)
             rows.append({"reading": reading, "quantity": key, "variant": name,
                          "value": float(v) if isinstance(v, (int, float)) and v is not None else np.nan})
-    long = pd.DataFrame(rows)
+    long = pd.DataFrame(rows, columns=["reading", "quantity", "variant", "value"])
     stats = long.groupby(["reading", "quantity"], sort=False)["value"].agg(
         mean="mean", std=lambda x: x.std(ddof=1) if x.notna().sum() > 1 else np.nan, n="count")
     return stats.reset_index()
