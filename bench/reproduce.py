@@ -290,7 +290,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-friction", action="store_true")
     ap.add_argument("--no-run", action="store_true", help="tabulate the existing sweeps only")
     ap.add_argument("--readings", default=None,
-                    help="run only these (comma-separated labels of READINGS, 'alpha sweep', 'friction'); the "
+                    help="run only these (semicolon-separated labels of READINGS, 'alpha sweep', 'friction'); the "
                          "tables still show every variant run so far")
     ap.add_argument("--jobs", type=int, default=None)
     args = ap.parse_args(argv)
@@ -301,7 +301,7 @@ def main(argv=None) -> int:
         args.lammps_seeds = args.lammps_reading_seeds = args.rotational_seeds = 0
     args.no_lammps = args.lammps_seeds == 0
     if args.readings is not None:
-        args.readings = [r.strip() for r in args.readings.split(",") if r.strip()]
+        args.readings = [r.strip() for r in args.readings.split(";") if r.strip()]
         unknown = [r for r in args.readings if r not in READINGS and r not in ("alpha sweep", "friction")]
         if unknown:
             ap.error(f"--readings: {unknown[0]!r} is not one of: " + ", ".join([*READINGS, "alpha sweep", "friction"]))

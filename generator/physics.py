@@ -397,15 +397,17 @@ def steps(duration: float, dt: float) -> int:
 
 FAST_CRITERIA = {
     # largest inertial number I of the compaction's wall motion at the reference pressure (GDR MiDi 2004 and
-    # da Cruz et al. 2005 put the quasi-static regime at I < ~1e-3). Starting value, to be confirmed by the
-    # convergence study: 8e-4 gives walls x10.3 on decks/poly.toml (the issue's first data: x10 moved E by 0.8 %)
+    # da Cruz et al. 2005 put the quasi-static regime at I < ~1e-3): 8e-4 gives walls x10.3 on decks/poly.toml and
+    # x13.2 on decks/mono.toml (verified by the convergence study, docs/speed.md section 2)
     "inertial_number_max": 8.0e-4,
     # the same bound for the end walls of the compression stage (E is read from it: kept lower; x1.5 on poly)
     "compression_inertial_number_max": 3.0e-4,
     # stiffness level kappa = k_n / (d p_ref) of the reference pressure: typical overlaps ~ d / kappa
     "stiffness_level": 1.0e3,
-    # time step as a fraction of the critical step (critical_time_step); 0.15 of sqrt(m/k_n) is Eq. (14)'s beta ~ 10.5
-    "dt_fraction": 0.15,
+    # time step as a fraction of the critical step (critical_time_step); 0.3 of sqrt(m/k_n) is Eq. (14)'s beta ~ 5.2.
+    # Verified by the convergence study (docs/speed.md section 2): on poly and mono the fast preset at 0.3 moves
+    # D_1 by -0.00004 / -0.0011, Z after bonding by -0.06 / -0.31 %, E by -0.49 / -0.83 %, nu by +0.8 / -0.4 %
+    "dt_fraction": 0.3,
 }
 
 

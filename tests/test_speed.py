@@ -75,14 +75,15 @@ def test_fast_dt_halves_its_bound_when_contacts_are_kept():
     assert physics.stage_time_step(keep) == pytest.approx(physics.stage_time_step(exclude) / math.sqrt(2), rel=1e-12)
 
 
-def test_fast_preset_on_poly_is_about_walls_x10_and_beta_10():
-    """The starting criteria values were picked for roughly walls x10 / beta ~10 on the paper's poly deck."""
+def test_fast_preset_on_poly_is_what_the_convergence_study_verified():
+    """The criteria resolve on the paper's poly deck to walls ~x10 and beta ~5 (dt 0.3 of the critical step): the
+    fast rows of bench/convergence-*.sweep.toml that met the issue's bounds (docs/speed.md section 2)."""
     fast = load_scenario(DECKS / "poly.toml", ["speed.preset=fast"])
     res = fast["speed_resolution"]["fast"]
     assert 8 < res["compaction_speed_factor"] < 13
     paper_dt = physics.stage_time_step(load_scenario(DECKS / "poly.toml"))
     beta_equivalent = 20 * paper_dt / res["dt_s"]
-    assert 7 < beta_equivalent < 13
+    assert 4.5 < beta_equivalent < 6
 
 
 def test_resolved_scenario_file_resolves_to_the_same_numbers(tmp_path):
