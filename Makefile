@@ -13,6 +13,7 @@ help:
 	@echo "make test           the test suite (real LIGGGHTS, LAMMPS and a one-node Slurm on tiny decks; minutes)"
 	@echo "make specimen-tiny  decks/tiny.toml, every stage, a few seconds (TINY_DIR=runs/tiny)"
 	@echo "make specimen-mono  the paper's monosized specimen;  make specimen-poly: the polydisperse one"
+	@echo "                    (SPEED=fast: the verified fast preset, about a minute on 2 cores; default: paper rates)"
 	@echo "make submit-mono    the same as chained Slurm jobs (PROFILE=$(PROFILE)); also submit-poly"
 	@echo "make bench          the benchmark scripts in bench/"
 	@echo "make convergence    the speed convergence study, both specimens (bench/convergence.py; hours on 2 cores)"
@@ -39,13 +40,15 @@ TINY_DIR ?= runs/tiny
 specimen-tiny:
 	$(DEMSPEC) run decks/tiny.toml -o $(TINY_DIR) --force
 
+# SPEED=fast: the verified fast preset (docs/speed.md); the decks' default is the paper's rates
+SPEED ?= paper
 specimen-mono:
-	$(DEMSPEC) info decks/mono.toml --rate
-	$(DEMSPEC) run decks/mono.toml
+	$(DEMSPEC) info decks/mono.toml --rate --set speed.preset=$(SPEED)
+	$(DEMSPEC) run decks/mono.toml --set speed.preset=$(SPEED)
 
 specimen-poly:
-	$(DEMSPEC) info decks/poly.toml --rate
-	$(DEMSPEC) run decks/poly.toml
+	$(DEMSPEC) info decks/poly.toml --rate --set speed.preset=$(SPEED)
+	$(DEMSPEC) run decks/poly.toml --set speed.preset=$(SPEED)
 
 submit-mono:
 	$(DEMSPEC) submit decks/mono.toml --profile $(PROFILE)

@@ -30,7 +30,7 @@ SMALL_POLY = ["name=poly-small", "box.x=0.02", "box.y=0.02", "box.z=0.04", "pack
               "compaction.time=0.003", "fragmentation.stabilisation_time=0.002",
               "fragmentation.bond_damping_rate=2000.0", "fragmentation.trajectory_particles=10",
               "compression.wall_velocity=0.5", "compression.final_strain=0.01", "output.thermo_interval=100",
-              "output.dump_interval=200", "engine.name=lammps", "engine.executable=lmp"]
+              "output.dump_interval=200", "engine.name=lammps", "engine.executable=lmp", "engine.ranks=1"]
 
 
 @pytest.fixture(scope="module")

@@ -87,7 +87,7 @@ def test_mass_basis_packing_compacts_in_the_engine(tmp_path):
     out = tmp_path / "run"
     sets = ["packing.n_particles=150", "packing.target_density=0.45", "box.x=0.02", "box.y=0.02", "box.z=0.04",
             "compaction.wall_velocity=[0.5, 0.5, 0.5]", "compaction.time=0.004", "output.thermo_interval=200",
-            "output.dump_interval=5000"]
+            "output.dump_interval=5000", "engine.ranks=1"]
     cmd = [str(DEMSPEC), "run", str(ROOT / "decks" / "poly-mass.toml"), "-o", str(out), "--stages", "compaction",
            "--no-progress", "--no-post"]
     for s in sets:
