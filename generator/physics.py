@@ -505,9 +505,13 @@ SPEED_KEYS = (("compaction", "wall_velocity"), ("compaction", "time"), ("compact
 def apply_speed_preset(s: dict) -> None:
     """Resolve speed.preset in a validated scenario (in place); "paper" keeps the scenario's own rates.
 
-    "fast" sets the keys of SPEED_KEYS to the values of fast_speed. output.thermo_interval is divided by the
-    compaction's step saving, so that the compaction keeps its thermo rows per unit wall travel (the resolution of
-    D_1), except with compaction.stop = "pressure" (the deck checks the pressure in runs of that many steps). The scenario's own values are kept in s["speed_resolution"]["given"] (scenario.dumps_scenario writes
+    "fast" sets the keys of SPEED_KEYS to the values of fast_speed. output.thermo_interval is scaled by
+    dt_scenario / dt_fast, so that every stage keeps its thermo rows per second of simulated time (poly: 1000 ->
+    263 steps; 216 compaction rows, a density step of ~8e-4 at D_1), except with compaction.stop = "pressure" (the
+    deck checks the pressure in runs of that many steps). Keeping the rows per unit of wall travel instead (the
+    former rule: every 25 steps on poly) doubled the engine's time on 2 ranks (docs/speed.md section 2: a thermo
+    row costs ~6 ms there); thermo rows do not change the dynamics. The scenario's own values are kept in
+    s["speed_resolution"]["given"] (scenario.dumps_scenario writes
     those, so a resolved scenario.toml resolves to the same numbers again) and the numbers in
     s["speed_resolution"]["fast"].
     """
@@ -517,10 +521,10 @@ def apply_speed_preset(s: dict) -> None:
     given = {f"{sec}.{key}": s[sec][key] for sec, key in SPEED_KEYS}
     travel_z = s["compaction"]["wall_velocity"][2] * compaction_duration_upper_bound(s)
     fast = fast_speed(s, s["box"]["z"] - 2.0 * travel_z)
-    step_saving = fast["compaction_speed_factor"] * fast["dt_s"] / stage_time_step(s)
+    dt_ratio = fast["dt_s"] / stage_time_step(s)
     # stop = "pressure" runs the deck in chunks of thermo_interval steps (one `run` each): kept as given there
     fast["thermo_interval"] = (s["output"]["thermo_interval"] if s["compaction"]["stop"] == "pressure" else
-                               max(1, int(round(s["output"]["thermo_interval"] / step_saving))))
+                               max(1, int(round(s["output"]["thermo_interval"] / dt_ratio))))
     s["compaction"]["wall_velocity"] = fast["compaction_wall_velocity"]
     s["compaction"]["time"] = fast["compaction_time"]
     s["compaction"]["max_time"] = fast["compaction_max_time"]

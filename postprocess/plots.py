@@ -141,15 +141,24 @@ def fig8_distortion(stab: pd.DataFrame, path: Path, robust: pd.DataFrame | None 
     return _save(fig, path)
 
 
+def _lines(ax, paths: list) -> None:
+    """One polyline per particle, drawn as one LineCollection (colours cycling as ax.plot would) and autoscaled."""
+    from matplotlib.collections import LineCollection
+
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ax.add_collection(LineCollection(paths, linewidths=0.7, colors=[colours[i % len(colours)] for i in range(len(paths))]))
+    ax.autoscale_view()
+
+
 def fig9_trajectories(traj: pd.DataFrame, path: Path) -> Path | None:
     """Fig. 9: trajectories of the sampled particles, projections on x-z and y-z (mm), start marked."""
     if traj is None or not len(traj):
         return None
     fig, (a, b) = plt.subplots(1, 2, figsize=(8, 7))
-    for pid, g in traj.groupby("id", sort=True):
-        for ax, c in ((a, "x_m"), (b, "y_m")):
-            ax.plot(g[c] * 1e3, g["z_m"] * 1e3, lw=0.7)
-            ax.plot(g[c].iloc[:1] * 1e3, g["z_m"].iloc[:1] * 1e3, "k.", ms=2)
+    groups = [g for _, g in traj.groupby("id", sort=True)]
+    for ax, c in ((a, "x_m"), (b, "y_m")):
+        _lines(ax, [np.column_stack([g[c] * 1e3, g["z_m"] * 1e3]) for g in groups])
+        ax.plot([g[c].iloc[0] * 1e3 for g in groups], [g["z_m"].iloc[0] * 1e3 for g in groups], "k.", ms=2)
     for ax, lab in ((a, "x"), (b, "y")):
         ax.set_xlabel(f"{lab} (mm)")
         ax.set_ylabel("z (mm)")
@@ -166,10 +175,10 @@ def fig9_displacements(traj: pd.DataFrame, path: Path) -> Path | None:
     if traj is None or not len(traj):
         return None
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4.5))
-    for pid, g in traj.groupby("id", sort=True):
-        dx, dy, dz = (g[c] - g[c].iloc[0] for c in ("x_m", "y_m", "z_m"))
-        a.plot(dx * 1e6, dz * 1e6, lw=0.7)
-        b.plot(dy * 1e6, dz * 1e6, lw=0.7)
+    moves = [{c: (g[c] - g[c].iloc[0]).to_numpy() * 1e6 for c in ("x_m", "y_m", "z_m")}
+             for _, g in traj.groupby("id", sort=True)]
+    _lines(a, [np.column_stack([m["x_m"], m["z_m"]]) for m in moves])
+    _lines(b, [np.column_stack([m["y_m"], m["z_m"]]) for m in moves])
     for ax, lab in ((a, "x"), (b, "y")):
         ax.set_xlabel(f"displacement {lab} (µm)")
         ax.set_ylabel("displacement z (µm)")
