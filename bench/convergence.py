@@ -82,7 +82,7 @@ def variant_row(run_dir: Path) -> dict:
             row[f"{stage}_wall_s"] = info.get("wall_time_s")
             row[f"{stage}_steps"] = info.get("steps")
             row[f"{stage}_dt_s"] = info.get("dt_s")
-    row["steps"], row["engine_wall_s"] = steps, wall
+    row["steps"], row["engine_wall_s"] = (steps or np.nan), (wall or np.nan)
     return row
 
 
@@ -136,7 +136,10 @@ def markdown(tables: dict[str, pd.DataFrame]) -> str:
                    "engine wall [s] | criteria |")
         out.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for _, r in t.iterrows():
-            failed = [COLUMNS[c] for c, _, _ in CRITERIA if not r[f"ok_{c}"]]
+            if r[["E_macro_Pa", "D_transition"]].isna().all():
+                out.append(f"| {r['variant']} | not run yet |" + " |" * 9)
+                continue
+            failed = [COLUMNS[c].split(" [")[0] for c, _, _ in CRITERIA if not r[f"ok_{c}"]]
             out.append(
                 f"| {r['variant']} | {fmt(r['D_transition'])} ({fmt(r['change_D_transition'], 2)}) "
                 f"| {fmt(r['Z_after_bonding'])} ({100 * r['change_Z_after_bonding']:+.2f} %) "
@@ -199,6 +202,8 @@ def main(argv=None) -> int:
     print(text)
     for specimen, t in tables.items():
         for _, r in t.iloc[1:].iterrows():
+            if not np.isfinite(r["speedup_steps"]):
+                continue
             print(f"RATIO convergence {specimen} {r['variant']}: paper-rate steps / variant steps "
                   f"{r['speedup_steps']:.2f}, engine wall {r['speedup_wall']:.2f} "
                   f"({'criteria met' if r['all_criteria'] else 'criteria NOT met'})")
