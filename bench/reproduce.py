@@ -35,6 +35,7 @@ import pandas as pd
 from demspec.generator.scenario import load_scenario
 from demspec.postprocess import reproduction
 from demspec.postprocess.report import PAPER_VALUES
+from demspec.postprocess.study import write_sweep_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -229,17 +230,6 @@ def friction_table(fout: Path) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values("mu")
 
 
-def grouped(readings: dict[str, list[str]]) -> dict[str, str]:
-    """{variant: reading} for reproduction.reading_table (a variant in two readings: the reading, not 'alpha sweep')."""
-    out = {}
-    for label, names in readings.items():
-        if label == "alpha sweep":
-            continue
-        for n in names:
-            out.setdefault(n, label)
-    return out
-
-
 def engine_agreement(table: pd.DataFrame) -> str:
     """LIGGGHTS (default) against LAMMPS: difference of the means over the combined standard error."""
     lines = ["| quantity | LIGGGHTS | LAMMPS | difference | difference / combined seed scatter |", "|---|---|---|---|---|"]
@@ -313,7 +303,9 @@ def main(argv=None) -> int:
     for specimen in [s.strip() for s in args.specimens.split(",") if s.strip()]:
         result = specimen_study(args, specimen)
         sweep_dir = args.out / specimen
-        table = reproduction.reading_table(sweep_dir, grouped(result["readings"]))
+        table = reproduction.reading_table(sweep_dir, reproduction.read_readings(sweep_dir) or {})
+        if (sweep_dir / "sweep.json").is_file():          # the sweep's own report gets its "closest reading" section
+            write_sweep_outputs(sweep_dir)
         table.to_csv(args.out / f"{specimen}-readings.csv", index=False)
         doc += [f"## {specimen}", "", "mean ± sample std over seeds (number of seeds)", "",
                 reproduction.markdown_table(table, specimen, ORDER), "",

@@ -2,7 +2,8 @@
 sweep's variants grouped by reading (a set of scenario keys), as mean +- sample standard deviation over the seeds,
 beside the paper's values, and the reading closest to each paper number.
 
-    readings      {variant name: reading label}, written by bench/reproduce.py as SWEEP_DIR/readings.json
+    readings      SWEEP_DIR/readings.json, written by bench/reproduce.py: {reading label: [variant names]};
+                  read_readings() turns it into {variant name: reading label} (the alpha sweep left out)
     table         reading_table(): one row per quantity, per reading the mean, std and number of seeds
     closest       closest_readings(): per paper number, the reading whose mean is nearest, the deviation in % and
                   in units of that reading's seed scatter
@@ -40,6 +41,37 @@ QUANTITIES = [
 #: the paper's particle counts (Section 3) and its Fig. 7 behaviour, beside report.PAPER_VALUES
 PAPER_EXTRA = {"poly": {"n_particles": 3499, "ke_rotational_decay": "decays with the translational KE"},
                "mono": {"n_particles": 3500, "ke_rotational_decay": "decays with the translational KE"}}
+
+
+READINGS_FILE = "readings.json"
+
+
+def read_readings(sweep_dir: Path) -> dict[str, str] | None:
+    """{variant: reading} from SWEEP_DIR/readings.json (None without it). A variant in two readings (the first seed's
+    default is also the alpha sweep's 1.4) counts for the reading, not for 'alpha sweep'."""
+    path = Path(sweep_dir) / READINGS_FILE
+    if not path.is_file():
+        return None
+    out = {}
+    for label, names in json.loads(path.read_text()).items():
+        if label == "alpha sweep":
+            continue
+        for name in names:
+            out.setdefault(name, label)
+    return out
+
+
+def sweep_section(sweep_dir: Path, material: str) -> dict | None:
+    """The "closest reading" section of a reproduction sweep's report (postprocess/study.py): the readings table
+    and the closest reading per paper number, as markdown, plus the rows for HTML. None for other sweeps."""
+    readings = read_readings(sweep_dir)
+    if not readings:
+        return None
+    table = reading_table(sweep_dir, readings)
+    order = list(dict.fromkeys(readings.values()))
+    closest = closest_readings(table, material)
+    return {"material": material, "table_md": markdown_table(table, material, order),
+            "closest_md": closest_markdown(closest), "closest": closest}
 
 
 def paper_values(material: str) -> dict:

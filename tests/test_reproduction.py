@@ -39,3 +39,16 @@ def test_reading_table_means_and_sample_std_over_seeds(tmp_path):
     assert closest["n_particles"]["deviation_percent"] < -40          # 1999 against the paper's 3499
     text = reproduction.markdown_table(table, "poly", ["default", "rotational"])
     assert "| E [GPa] | 3.7 | 3.5 ± 0.14 (2) | 3.7 (1) |" in text
+
+
+def test_sweep_section_reads_readings_json(tmp_path):
+    """A sweep with readings.json gets the "closest reading" section (postprocess/study.py's report)."""
+    make_run(tmp_path, "v1", 3.4e9, 11.7, [0.5, 0.5])
+    make_run(tmp_path, "v2", 2.7e9, 10.3, [0.5, 0.5])
+    assert reproduction.sweep_section(tmp_path, "poly") is None            # not a reproduction sweep
+    (tmp_path / "readings.json").write_text(json.dumps({"default": ["v1"], "alpha sweep": ["v1", "v2"],
+                                                       "alpha matched to Z": ["v2"]}))
+    assert reproduction.read_readings(tmp_path) == {"v1": "default", "v2": "alpha matched to Z"}
+    section = reproduction.sweep_section(tmp_path, "poly")
+    assert "| Z after bonding | 10.3 | alpha matched to Z | 10.3 (1) | +0.0 % | - |" in section["closest_md"]
+    assert section["table_md"].splitlines()[0] == "| quantity | paper | default | alpha matched to Z |"
