@@ -142,8 +142,17 @@ def run_sweep(sweep_file: Path, out: Path, jobs: int | None, stages: str | None 
 
 
 def variant_names(out: Path) -> dict[str, dict]:
+    """{name: varied values} of the sweep directory's variants, one per distinct set of values: sweep.json lists the
+    latest sweep's variants first, then those of earlier runs (an earlier set of columns names the same scenario
+    differently; its run directory only links the same stages)."""
     record = json.loads((out / "sweep.json").read_text())
-    return {v["name"]: v["values"] for v in record["variants"]}
+    names, seen = {}, set()
+    for v in record["variants"]:
+        marker = json.dumps(v["values"], sort_keys=True)
+        if marker not in seen:
+            seen.add(marker)
+            names[v["name"]] = v["values"]
+    return names
 
 
 def label_of(values: dict, rows: list[tuple[str, dict]], base: dict) -> list[str]:
@@ -182,23 +191,27 @@ def specimen_study(args, specimen: str) -> dict:
     base = load_scenario(ROOT / "decks" / f"{specimen}.toml", [f"speed.preset={args.preset}"])
     target_z = PAPER_VALUES[specimen]["Z_after_bonding"]
     wanted = lambda rows: [r for r in rows if args.readings is None or r[0] in args.readings]  # noqa: E731
+    # the same columns before and after alpha matched to Z is known, so that the variants keep their names
+    keys = columns(sweep_rows(specimen, counts, base["fragmentation"]["overlap_factor_alpha"]))
     # phase 1: everything but alpha matched to Z (which needs the alpha sweep)
     rows = sweep_rows(specimen, counts, None)
     sweep_file = out.parent / f"reproduce-{specimen}.sweep.toml"
     if not args.no_run and wanted(rows):
         write_sweep_file(sweep_file, specimen, wanted(rows), args.preset,
-                         f"{specimen}: the paper-reproduction study (issue 13)", keys=columns(rows))
+                         f"{specimen}: the paper-reproduction study (issue 13)", keys=keys)
         run_sweep(sweep_file, out, args.jobs)
     names = variant_names(out) if (out / "sweep.json").is_file() else {}
     alpha_rows = {n: v.get("fragmentation.overlap_factor_alpha", base["fragmentation"]["overlap_factor_alpha"])
                   for n, v in names.items() if "alpha sweep" in label_of(v, rows, base)}
-    alpha_star = alpha_match(out, alpha_rows, target_z)
+    # alpha matched to Z: the value an earlier run used (a variant alpha off the sweep's grid), else interpolated
+    used = {v.get("fragmentation.overlap_factor_alpha") for v in names.values()} - set(ALPHAS) - {None}
+    alpha_star = used.pop() if len(used) == 1 else alpha_match(out, alpha_rows, target_z)
     # phase 2: the same sweep file with the alpha-matched reading added (earlier variants are reused)
     if alpha_star is not None:
         rows = sweep_rows(specimen, counts, alpha_star)
         if not args.no_run and any(r[0] == "alpha matched to Z" for r in wanted(rows)):
             write_sweep_file(sweep_file, specimen, wanted(rows), args.preset,
-                             f"{specimen}: the paper-reproduction study (issue 13)", keys=columns(rows))
+                             f"{specimen}: the paper-reproduction study (issue 13)", keys=keys)
             run_sweep(sweep_file, out, args.jobs)
         names = variant_names(out)
     readings = {}

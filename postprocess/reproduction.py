@@ -22,7 +22,7 @@ from .report import PAPER_VALUES, ours_flat
 #: variant_values (n_particles, ke_rotational_decay).
 QUANTITIES = [
     ("n_particles", "N", 1.0),
-    ("T_transition", "T_1 [s]", 1.0),
+    ("T_transition", "T_1 at the paper's wall speed [s] (T_1 x the preset's wall factor)", 1.0),
     ("D_transition", "D_1", 1.0),
     ("Z_min", "Z_min (at the transition)", 1.0),
     ("eq15_Z_0", "Eq. (15) Z_0", 1.0),
@@ -74,6 +74,10 @@ def sweep_section(sweep_dir: Path, material: str) -> dict | None:
             "closest_md": closest_markdown(closest), "closest": closest}
 
 
+#: quantities whose paper value has another (unstated) unit: tabulated, never "closest"
+NOT_COMPARABLE = {"f"}
+
+
 def paper_values(material: str) -> dict:
     return {**PAPER_VALUES.get(material, {}), **PAPER_EXTRA.get(material, {})}
 
@@ -90,6 +94,18 @@ def rotational_decay(run_dir: Path) -> float | None:
     return float(ke[-1] / ke[0])
 
 
+def wall_speed_factor(run_dir: Path) -> float:
+    """The factor by which the speed preset multiplied the compaction's wall speeds (1 at the paper's rates), from
+    the run directory's scenario.toml."""
+    from demspec.generator.scenario import load_scenario
+
+    path = Path(run_dir) / "scenario.toml"
+    if not path.is_file():
+        return 1.0
+    fast = (load_scenario(path).get("speed_resolution") or {}).get("fast") or {}
+    return float(fast.get("compaction_speed_factor", 1.0))
+
+
 def variant_values(run_dir: Path) -> dict:
     """The quantities of QUANTITIES for one run directory (None where it has no value)."""
     run_dir = Path(run_dir)
@@ -97,6 +113,9 @@ def variant_values(run_dir: Path) -> dict:
     summary = json.loads(path.read_text()) if path.is_file() else {}
     flat = ours_flat(summary)
     values = {key: flat.get(key) for key, _, _ in QUANTITIES}
+    factor = wall_speed_factor(run_dir)
+    if values.get("T_transition") is not None:
+        values["T_transition"] *= factor             # the walls' travel at T_1 is what compares across presets
     values["ke_rotational_decay"] = rotational_decay(run_dir)
     return values
 
@@ -125,7 +144,7 @@ def closest_readings(table: pd.DataFrame, material: str) -> list[dict]:
     out = []
     for key, label, scale in QUANTITIES:
         sub = table[(table["quantity"] == key) & table["mean"].notna()]
-        if sub.empty or key not in paper or paper[key] is None:
+        if sub.empty or key not in paper or paper[key] is None or key in NOT_COMPARABLE:
             continue
         target = paper[key]
         if isinstance(target, str):
