@@ -176,7 +176,8 @@ def _cell(mean: float, std: float, n: int, scale: float) -> str:
 def markdown_table(table: pd.DataFrame, material: str, readings_order: list[str]) -> str:
     """One row per quantity, a column for the paper and one per reading: mean ± std (seeds)."""
     paper = paper_values(material)
-    readings_order = [r for r in readings_order if r in set(table["reading"])]
+    measured = set(table.loc[table["mean"].notna(), "reading"])
+    readings_order = [r for r in readings_order if r in measured]           # a reading with no run yet: no column
     head = "| quantity | paper | " + " | ".join(readings_order) + " |"
     lines = [head, "|" + "---|" * (2 + len(readings_order))]
     for key, label, scale in QUANTITIES:
