@@ -36,6 +36,7 @@ from demspec.generator.scenario import load_scenario
 from demspec.postprocess import reproduction
 from demspec.postprocess.report import PAPER_VALUES
 from demspec.postprocess.study import write_sweep_outputs
+from demspec.runner.study import value_text
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -66,18 +67,6 @@ def base_value(base: dict, key: str):
         return base[key]
     section, name = key.split(".", 1)
     return base[section][name]
-
-
-def toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    return str(v)
 
 
 def sweep_rows(specimen: str, counts: dict[str, int], alpha_star: float | None) -> list[tuple[str, dict]]:
@@ -113,7 +102,7 @@ def write_sweep_file(path: Path, specimen: str, rows: list[tuple[str, dict]], pr
     once. Returns the unique rows' values."""
     scenario = ROOT / "decks" / f"{specimen}.toml"
     sets = {"speed.preset": preset, **(extra_set or {})}
-    base = load_scenario(scenario, [f"{k}={toml_value(v)}" for k, v in sets.items()])
+    base = load_scenario(scenario, [f"{k}={value_text(v)}" for k, v in sets.items()])
     keys = keys or columns(rows)
     table, seen = [], set()
     for _, o in rows:
@@ -124,9 +113,9 @@ def write_sweep_file(path: Path, specimen: str, rows: list[tuple[str, dict]], pr
             table.append(full)
     lines = [f"# written by bench/reproduce.py: {description}", f'scenario = "{scenario}"',
              f'description = "{description}"', "zip = true", "", "[set]"]
-    lines += [f'"{k}" = {toml_value(v)}' for k, v in sets.items()]
+    lines += [f'"{k}" = {value_text(v)}' for k, v in sets.items()]
     lines += ["", "[vary]"]
-    lines += [f'"{k}" = [{", ".join(toml_value(r[k]) for r in table)}]' for k in keys]
+    lines += [f'"{k}" = [{", ".join(value_text(r[k]) for r in table)}]' for k in keys]
     path.write_text("\n".join(lines) + "\n")
     return table
 
