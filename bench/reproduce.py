@@ -213,9 +213,9 @@ def specimen_study(args, specimen: str) -> dict:
         fout = args.out / f"{specimen}-friction"
         frows = [("friction", {"material.friction": mu}) for mu in FRICTIONS]
         ffile = args.out / f"friction-{specimen}.sweep.toml"
-        write_sweep_file(ffile, specimen, frows, args.preset, f"{specimen}: compaction against friction (jamming anchor)",
-                         extra_set={"seed": SEEDS[0]})
-        if not args.no_run:
+        if not args.no_run:                 # --no-run only tabulates: it writes no sweep file
+            write_sweep_file(ffile, specimen, frows, args.preset,
+                             f"{specimen}: compaction against friction (jamming anchor)", extra_set={"seed": SEEDS[0]})
             run_sweep(ffile, fout, args.jobs, stages="compaction")
         friction = friction_table(fout) if (fout / "sweep.json").is_file() else None
     return {"readings": readings, "alpha_star": alpha_star, "alpha_rows": alpha_rows, "friction": friction,
