@@ -493,14 +493,16 @@ def stabilisation_table(thermo: pd.DataFrame, box: dict[str, float] | None,
 
 def trajectories_long(dump_path: str | Path, thermo: pd.DataFrame | None) -> pd.DataFrame:
     """Trajectories of the dumped (sampled) particles, long format: id, step, time_s, x_m, y_m, z_m."""
-    parts = []
+    ids, steps, xyz = [], [], []
     for fr in iter_dump(dump_path, required=("id", "x", "y", "z")):
-        x = fr.positions()
-        parts.append(pd.DataFrame({"id": fr.ids, "step": fr.timestep, "x_m": x[:, 0], "y_m": x[:, 1],
-                                   "z_m": x[:, 2]}))
-    if not parts:
+        ids.append(np.asarray(fr.ids))
+        steps.append(np.full(len(fr.ids), fr.timestep, dtype=np.int64))
+        xyz.append(fr.positions())
+    if not ids:
         return pd.DataFrame(columns=["id", "step", "time_s", "x_m", "y_m", "z_m"])
-    df = pd.concat(parts, ignore_index=True)
+    x = np.concatenate(xyz)   # one table at the end: a DataFrame per frame cost ~1.5 ms x thousands of frames
+    df = pd.DataFrame({"id": np.concatenate(ids), "step": np.concatenate(steps), "x_m": x[:, 0], "y_m": x[:, 1],
+                       "z_m": x[:, 2]})
     df.insert(2, "time_s", frame_times(df["step"], thermo) if thermo is not None else np.nan)
     return df.sort_values(["id", "step"], kind="stable").reset_index(drop=True)
 

@@ -19,6 +19,7 @@ any column order; map ``radius`` to the Radius property if OVITO does not do it 
 """
 from __future__ import annotations
 
+import base64
 import re
 import shutil
 from pathlib import Path
@@ -71,13 +72,26 @@ def write_vtk_points(frame: Frame, path: str | Path, title: str | None = None) -
 # ---- VTK XML (ParaView time series) ---------------------------------------------------------------------------------
 
 def _data_array(name: str, values, components: int = 1) -> str:
-    """An ASCII <DataArray> (Float64 or Int64 by the values' kind)."""
+    """A binary <DataArray> (Float64 or Int64 by the values' kind): VTK XML's inline "binary" format, the base64 of
+    a UInt64 byte count (the file's header_type) followed by the little-endian values. Bit-exact and ~10x faster
+    to write and read than ASCII text."""
     values = np.asarray(values)
     kind = "Int64" if np.issubdtype(values.dtype, np.integer) else "Float64"
-    fmt = "%d" if kind == "Int64" else "%.10g"
-    body = " ".join(fmt % v for v in values.ravel()) if values.size else ""
+    raw = np.ascontiguousarray(values.ravel(), dtype="<i8" if kind == "Int64" else "<f8").tobytes()
+    body = base64.b64encode(np.uint64(len(raw)).astype("<u8").tobytes() + raw).decode("ascii")
     comps = f' NumberOfComponents="{components}"' if components > 1 else ""
-    return f'<DataArray type="{kind}" Name={quoteattr(name)}{comps} format="ascii">{body}</DataArray>'
+    return f'<DataArray type="{kind}" Name={quoteattr(name)}{comps} format="binary">{body}</DataArray>'
+
+
+def read_data_array(element) -> np.ndarray:
+    """The values of a <DataArray> element this module wrote (binary) or an ASCII one (for tests and tools)."""
+    kind = {"Int64": "<i8", "Float64": "<f8"}[element.get("type")]
+    text = (element.text or "").strip()
+    if element.get("format") == "ascii":
+        return np.array(text.split(), dtype=kind)
+    raw = base64.b64decode(text)
+    n = int(np.frombuffer(raw[:8], dtype="<u8")[0])
+    return np.frombuffer(raw[8:8 + n], dtype=kind)
 
 
 def _particle_arrays(frame: Frame) -> list[str]:
@@ -96,7 +110,7 @@ def _particle_arrays(frame: Frame) -> list[str]:
 
 
 def _write_polydata(path: Path, points, verts=None, polys=None, point_arrays=(), cell_arrays=()) -> Path:
-    """A VTK XML PolyData file (.vtp, ASCII). verts: point index per vertex cell; polys: (n, k) point indices."""
+    """A VTK XML PolyData file (.vtp, binary arrays inline). verts: point index per vertex cell; polys: (n, k) point indices."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     n_verts = 0 if verts is None else len(verts)
     polys = None if polys is None else np.asarray(polys, dtype=np.int64)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import DECKS, demspec
+from demspec.postprocess.vtk import read_data_array
 from demspec.runner.readers import iter_dump, read_last_frame, read_thermo
 
 
@@ -185,9 +186,9 @@ def _vtp_points(path):
     assert root.get("type") == "PolyData"
     piece = root.find("PolyData/Piece")
     pts = piece.find("Points/DataArray")
-    xyz = np.array(pts.text.split(), dtype=float).reshape(-1, 3)
+    xyz = read_data_array(pts).reshape(-1, 3)
     assert len(xyz) == int(piece.get("NumberOfPoints"))
-    arrays = {a.get("Name"): np.array((a.text or "").split(), dtype=float) for a in piece.find("PointData")}
+    arrays = {a.get("Name"): read_data_array(a) for a in piece.find("PointData")}
     return xyz, arrays, piece
 
 
@@ -211,14 +212,14 @@ def test_paraview_series_of_every_dump_frame_with_walls(tiny_run):
             # the last frame's walls are where thermo.csv says: each mesh moved to its logged position
             wxyz, _, piece = _vtp_points(walls[-1][2])
             assert int(piece.get("NumberOfPolys")) == 2 * n_walls
-            cell_wall = np.array(piece.find("CellData/DataArray").text.split(), dtype=int)
+            cell_wall = read_data_array(piece.find("CellData/DataArray"))
             for i, wall in enumerate(w for w in ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
                                      if f"wall_{w}_position_m" in thermo):
                 axis = "xyz".index(wall[0])
                 tri = np.flatnonzero(cell_wall == i)
                 coords = wxyz.reshape(-1, 3, 3)[tri][:, :, axis]
                 logged = np.interp(steps[-1], thermo["step"], thermo[f"wall_{wall}_position_m"])
-                assert np.abs(coords - logged).max() < 1e-11, (wall, np.abs(coords - logged).max())   # %.10g
+                assert np.abs(coords - logged).max() < 1e-11, (wall, np.abs(coords - logged).max())   # bit-exact binary
 
 
 def test_paraview_opens_the_series(tiny_run, tmp_path):
