@@ -232,11 +232,39 @@ def friction_table(fout: Path) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values("mu")
 
 
-def engine_agreement(table: pd.DataFrame) -> str:
-    """LIGGGHTS (default) against LAMMPS: difference of the means over the combined standard error."""
-    lines = ["| quantity | LIGGGHTS | LAMMPS | difference | difference / combined seed scatter |", "|---|---|---|---|---|"]
+ENGINE_KEYS = ("D_transition", "Z_min", "Z_after_bonding", "E_macro_Pa", "nu_macro", "distortion_robust_percent",
+               "ke_translational_decay")
+
+
+def paired_differences(sweep_dir: Path, readings: dict[str, list[str]], a: str = "default",
+                       b: str = "LAMMPS") -> dict[str, list[float]]:
+    """{quantity: [b - a per seed]} over the seeds both readings ran: the same seed is the same packing, so the
+    pair differs only by the reading (here the engine), and the scatter of the differences is that of the
+    engines' disagreement, not the specimens' scatter."""
+    def by_seed(label):
+        out = {}
+        for name in readings.get(label, []):
+            path = sweep_dir / name / "scenario.toml"
+            if path.is_file():
+                out[load_scenario(path)["seed"]] = reproduction.variant_values(sweep_dir / name)
+        return out
+    va, vb = by_seed(a), by_seed(b)
+    diffs = {k: [] for k in ENGINE_KEYS}
+    for seed in sorted(set(va) & set(vb)):
+        for k in ENGINE_KEYS:
+            x, y = va[seed].get(k), vb[seed].get(k)
+            if x is not None and y is not None and np.isfinite(x) and np.isfinite(y):
+                diffs[k].append(float(y - x))
+    return diffs
+
+
+def engine_agreement(table: pd.DataFrame, paired: dict[str, list[float]] | None = None) -> str:
+    """LIGGGHTS (default) against LAMMPS: difference of the means over the combined standard error, and the mean
+    and sample std of the per-seed (paired) differences."""
+    lines = ["| quantity | LIGGGHTS | LAMMPS | difference | difference / combined seed scatter "
+             "| paired by seed: mean difference ± std (seeds) |", "|---|---|---|---|---|---|"]
     scales = {k: (label, s) for k, label, s in reproduction.QUANTITIES}
-    for key in ("D_transition", "Z_min", "Z_after_bonding", "E_macro_Pa", "nu_macro", "distortion_robust_percent"):
+    for key in ENGINE_KEYS:
         a = table[(table["reading"] == "default") & (table["quantity"] == key)]
         b = table[(table["reading"] == "LAMMPS") & (table["quantity"] == key)]
         if a.empty or b.empty or not np.isfinite(a["mean"].iloc[0]) or not np.isfinite(b["mean"].iloc[0]):
@@ -246,8 +274,11 @@ def engine_agreement(table: pd.DataFrame) -> str:
         se = np.sqrt((sa ** 2 / na if np.isfinite(sa) else 0) + (sb ** 2 / nb if np.isfinite(sb) else 0))
         label, s = scales[key]
         ratio = f"{abs(ma - mb) / se:.1f}" if se > 0 else "-"
+        d = np.array((paired or {}).get(key, []))
+        pair = (f"{d.mean() * s:+.3g} ± {d.std(ddof=1) * s:.2g} ({len(d)})" if len(d) > 1 else
+                f"{d.mean() * s:+.3g} ({len(d)})" if len(d) else "-")
         lines.append(f"| {label} | {ma * s:.4g} ± {sa * s:.2g} ({na}) | {mb * s:.4g} ± {sb * s:.2g} ({nb}) "
-                     f"| {100 * (mb - ma) / ma:+.2f} % | {ratio} |")
+                     f"| {100 * (mb - ma) / ma:+.2f} % | {ratio} | {pair} |")
     return "\n".join(lines)
 
 
@@ -315,7 +346,8 @@ def main(argv=None) -> int:
                 "", f"### Alpha sweep (seed {SEEDS[0]}); paper Z after bonding {result['target_z']}: "
                     f"alpha = {result['alpha_star']}", "", alpha_markdown(sweep_dir, result["alpha_rows"]), ""]
         if not args.no_lammps:
-            doc += ["### LIGGGHTS against LAMMPS", "", engine_agreement(table), ""]
+            paired = paired_differences(sweep_dir, result["readings"])
+            doc += ["### LIGGGHTS against LAMMPS", "", engine_agreement(table, paired), ""]
         if result["friction"] is not None:
             doc += [f"### Compaction against friction (seed {SEEDS[0]})", "",
                     markdown_frame(result["friction"]), ""]

@@ -19,7 +19,7 @@ import pandas as pd
 from .report import PAPER_VALUES, ours_flat
 
 #: (key, label, display scale). Keys are those of report.ours_flat(summary) plus the derived ones of
-#: variant_values (n_particles, ke_rotational_decay).
+#: variant_values (n_particles, ke_rotational_decay, ke_translational_decay).
 QUANTITIES = [
     ("n_particles", "N", 1.0),
     ("T_transition", "T_1 at the paper's wall speed [s] (T_1 x the preset's wall factor)", 1.0),
@@ -34,6 +34,7 @@ QUANTITIES = [
     ("distortion_percent", "distortion, bounding box [%]", 1.0),
     ("distortion_robust_percent", "distortion, outer layers [%]", 1.0),
     ("ke_rotational_decay", "Fig. 7: rotational KE, end / start of stabilisation", 1.0),
+    ("ke_translational_decay", "Fig. 7: translational KE, end / start of stabilisation", 1.0),
     ("E_macro_Pa", "E [GPa]", 1e-9),
     ("nu_macro", "nu", 1.0),
 ]
@@ -82,16 +83,22 @@ def paper_values(material: str) -> dict:
     return {**PAPER_VALUES.get(material, {}), **PAPER_EXTRA.get(material, {})}
 
 
-def rotational_decay(run_dir: Path) -> float | None:
-    """Fig. 7: the rotational kinetic energy at the end of the stabilisation over its value at the release
-    (stabilisation/thermo.csv, ke_rotational_J, last row / first row). ~1: spins inert (central bonds); << 1: decays."""
+def energy_decay(run_dir: Path, column: str = "ke_rotational_J") -> float | None:
+    """Fig. 7: a kinetic energy (stabilisation/thermo.csv ``column``) at the end of the stabilisation over its value
+    at the release (last row / first row). Rotational: ~1 when the spins are inert (central bonds), << 1 when they
+    decay; translational: the bond damping's decay, the same in both engines when the damping is."""
     path = Path(run_dir) / "stabilisation" / "thermo.csv"
     if not path.is_file():
         return None
-    ke = pd.read_csv(path, usecols=["ke_rotational_J"])["ke_rotational_J"].to_numpy(float)
+    ke = pd.read_csv(path, usecols=[column])[column].to_numpy(float)
     if len(ke) < 2 or not np.isfinite(ke[0]) or ke[0] <= 0:
         return None
     return float(ke[-1] / ke[0])
+
+
+def rotational_decay(run_dir: Path) -> float | None:
+    """energy_decay of the rotational kinetic energy."""
+    return energy_decay(run_dir, "ke_rotational_J")
 
 
 def wall_speed_factor(run_dir: Path) -> float:
@@ -117,6 +124,7 @@ def variant_values(run_dir: Path) -> dict:
     if values.get("T_transition") is not None:
         values["T_transition"] *= factor             # the walls' travel at T_1 is what compares across presets
     values["ke_rotational_decay"] = rotational_decay(run_dir)
+    values["ke_translational_decay"] = energy_decay(run_dir, "ke_translational_J")
     return values
 
 
