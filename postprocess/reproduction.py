@@ -90,7 +90,10 @@ def energy_decay(run_dir: Path, column: str = "ke_rotational_J") -> float | None
     path = Path(run_dir) / "stabilisation" / "thermo.csv"
     if not path.is_file():
         return None
-    ke = pd.read_csv(path, usecols=[column])[column].to_numpy(float)
+    thermo = pd.read_csv(path)
+    if column not in thermo:
+        return None
+    ke = thermo[column].to_numpy(float)
     if len(ke) < 2 or not np.isfinite(ke[0]) or ke[0] <= 0:
         return None
     return float(ke[-1] / ke[0])
