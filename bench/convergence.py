@@ -202,7 +202,8 @@ def main(argv=None) -> int:
     print(text)
     for specimen, t in tables.items():
         for _, r in t.iloc[1:].iterrows():
-            if not np.isfinite(r["speedup_steps"]):
+            if not np.isfinite(r["speedup_steps"]) or not np.isfinite(pd.to_numeric(r["E_macro_Pa"], errors="coerce")):
+                print(f"RATIO convergence {specimen} {r['variant']}: not finished (no E yet)")
                 continue
             print(f"RATIO convergence {specimen} {r['variant']}: paper-rate steps / variant steps "
                   f"{r['speedup_steps']:.2f}, engine wall {r['speedup_wall']:.2f} "
