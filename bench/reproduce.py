@@ -15,7 +15,9 @@ that seed's compaction; LAMMPS rotational bonds reuse the LAMMPS compaction):
     the LAMMPS backend; exact Eq. (8) (LAMMPS tangential mindlin); rotational bonds (LAMMPS bpm/rotational);
     and alpha matched to the paper's Z after bonding (found from the alpha sweep below, then run over the seeds);
   - the alpha sweep 1.1 .. 1.6 in steps of 0.05 on the first seed;
-  - a friction sweep of the compaction (mu 0 .. 1, first seed, compaction only) for the jamming anchor.
+  - a friction sweep of the compaction (mu 0 .. 1, first seed, compaction only) for the jamming anchor;
+  - the frictionless reading (poly): the mass-basis grading (N = 3499) compacted with mu = 0, alpha matched to the
+    paper's Z after bonding (DIR/poly-massmu0/, frictionless_study).
 
 Then DIR/<specimen>/readings.json maps each variant to its reading, and DIR/reproduction.md holds the tables
 (postprocess/reproduction.py): readings x paper numbers (mean +- seed std), the closest reading per paper number,
@@ -222,6 +224,77 @@ def specimen_study(args, specimen: str) -> dict:
             "target_z": target_z}
 
 
+#: the frictionless-compaction reading (poly): the mass-basis grading (N = 3499) compacted with mu = 0, alpha matched
+#: to the paper's Z after bonding over this grid (fragmentation only), then every stage at the matched alpha
+FRICTIONLESS_SET = {"packing.size_basis": "mass", "packing.n_particles": 3499, "material.friction": 0.0}
+FRICTIONLESS_ALPHAS = [1.25, 1.3, 1.35, 1.4]
+
+
+def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:
+    """N, D_1 and T_1 of the mass-basis grading compacted without friction (the friction sweep's mu = 0 end),
+    with alpha matched to the paper's Z after bonding: OUT/<specimen>-massmu0/ (sweep A: seeds x FRICTIONLESS_ALPHAS,
+    compaction and fragmentation; sweep B: seeds x the matched alpha, every stage). Returns the per-seed table."""
+    out = args.out / f"{specimen}-massmu0"
+    seeds = SEEDS[:args.reading_seeds]
+    sets = {"speed.preset": args.preset, "engine.ranks": 1, **FRICTIONLESS_SET}
+    demspec = str(Path(sys.executable).with_name("demspec"))
+    base = [demspec, "sweep", str(ROOT / "decks" / f"{specimen}.toml"), "-o", str(out), "--jobs", str(args.jobs or 1)]
+    base += [a for k, v in sets.items() for a in ("--set", f"{k}={value_text(v)}")]
+    seed_list = "seed=" + ",".join(str(x) for x in seeds)
+    if not args.no_run:
+        cmd = base + ["--vary", seed_list, "--vary", "fragmentation.overlap_factor_alpha=" +
+                      ",".join(str(a) for a in FRICTIONLESS_ALPHAS), "--stages", "compaction,fragmentation"]
+        print("$", " ".join(cmd), flush=True)
+        subprocess.run(cmd, check=False)
+    if not (out / "sweep.json").is_file():
+        return None
+    target = PAPER_VALUES[specimen]["Z_after_bonding"]
+    names = variant_names(out)
+    zs = {}
+    for name, values in names.items():
+        alpha = values.get("fragmentation.overlap_factor_alpha")
+        path = out / name / "fragmentation" / "fragmentation.json"
+        if alpha in FRICTIONLESS_ALPHAS and path.is_file():
+            z = json.loads(path.read_text()).get("z_after")     # runner's fragmentation record: Z after bonding
+            if z is not None:
+                zs.setdefault(alpha, []).append(z)
+    pts = sorted((a, float(np.mean(z))) for a, z in zs.items())
+    if len(pts) < 2:
+        return None
+    a, z = np.array(pts).T
+    alpha_star = round(float(np.interp(target, z, a)), 4) if z.min() <= target <= z.max() else None
+    if alpha_star is None:
+        return None
+    if not args.no_run:
+        cmd = base + ["--vary", seed_list, "--vary", f"fragmentation.overlap_factor_alpha={alpha_star}"]
+        print("$", " ".join(cmd), flush=True)
+        subprocess.run(cmd, check=False)
+    rows = []
+    for name, values in variant_names(out).items():
+        if values.get("fragmentation.overlap_factor_alpha") == alpha_star:
+            v = reproduction.variant_values(out / name)
+            rows.append({"seed": values.get("seed"), "alpha": alpha_star, **v})
+    return pd.DataFrame(rows).sort_values("seed") if rows else None
+
+
+def frictionless_markdown(table: pd.DataFrame) -> str:
+    """The frictionless reading beside the paper: mean ± sample std over seeds per quantity."""
+    keys = ("n_particles", "T_transition", "D_transition", "Z_min", "Z_before_bonding", "Z_after_bonding",
+            "distortion_percent", "distortion_robust_percent", "E_macro_Pa", "nu_macro")
+    labels = {k: (label, s) for k, label, s in reproduction.QUANTITIES}
+    paper = {**PAPER_VALUES["poly"], **reproduction.PAPER_EXTRA["poly"]}
+    lines = [f"alpha = {table['alpha'].iloc[0]:g} (matched to the paper's Z after bonding over alpha "
+             f"{', '.join(str(a) for a in FRICTIONLESS_ALPHAS)})", "",
+             "| quantity | paper | mass basis, N = 3499, compacted with mu = 0 |", "|---|---|---|"]
+    for k in keys:
+        x = pd.to_numeric(table[k], errors="coerce").dropna() * labels[k][1]
+        p = paper.get(k)
+        cell = "-" if x.empty else (f"{x.mean():.4g} ± {x.std(ddof=1):.2g} ({len(x)})" if len(x) > 1 else
+                                    f"{x.iloc[0]:.4g} (1)")
+        lines.append(f"| {labels[k][0]} | {'-' if p is None else f'{p * labels[k][1]:.4g}'} | {cell} |")
+    return "\n".join(lines)
+
+
 def friction_table(fout: Path) -> pd.DataFrame:
     rows = []
     for name, values in variant_names(fout).items():
@@ -313,7 +386,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-friction", action="store_true")
     ap.add_argument("--no-run", action="store_true", help="tabulate the existing sweeps only")
     ap.add_argument("--readings", default=None,
-                    help="run only these (semicolon-separated labels of READINGS, 'alpha sweep', 'friction'); the "
+                    help="run only these (semicolon-separated labels of READINGS, 'alpha sweep', 'friction', "
+                         "'frictionless'); the "
                          "tables still show every variant run so far")
     ap.add_argument("--jobs", type=int, default=None)
     args = ap.parse_args(argv)
@@ -325,9 +399,10 @@ def main(argv=None) -> int:
     args.no_lammps = args.lammps_seeds == 0
     if args.readings is not None:
         args.readings = [r.strip() for r in args.readings.split(";") if r.strip()]
-        unknown = [r for r in args.readings if r not in READINGS and r not in ("alpha sweep", "friction")]
+        extra = ("alpha sweep", "friction", "frictionless")
+        unknown = [r for r in args.readings if r not in READINGS and r not in extra]
         if unknown:
-            ap.error(f"--readings: {unknown[0]!r} is not one of: " + ", ".join([*READINGS, "alpha sweep", "friction"]))
+            ap.error(f"--readings: {unknown[0]!r} is not one of: " + ", ".join([*READINGS, *extra]))
     args.out.mkdir(parents=True, exist_ok=True)
     doc = [f"# Paper reproduction (bench/reproduce.py, preset {args.preset}; seeds: default {args.seeds}, other "
            f"readings {args.reading_seeds}, LAMMPS {args.lammps_seeds}, LAMMPS mindlin {args.lammps_reading_seeds}, "
@@ -351,6 +426,11 @@ def main(argv=None) -> int:
         if result["friction"] is not None:
             doc += [f"### Compaction against friction (seed {SEEDS[0]})", "",
                     markdown_frame(result["friction"]), ""]
+        if specimen == "poly" and not args.no_friction and (args.readings is None or "frictionless" in args.readings):
+            fl = frictionless_study(args, specimen)
+            if fl is not None:
+                fl.to_csv(args.out / f"{specimen}-massmu0.csv", index=False)
+                doc += ["### Mass basis, compacted without friction", "", frictionless_markdown(fl), ""]
     (args.out / "reproduction.md").write_text("\n".join(doc) + "\n")
     print("\n".join(doc))
     print(f"wrote {args.out / 'reproduction.md'}")
