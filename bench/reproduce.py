@@ -61,7 +61,7 @@ READINGS = {
     "rotational bonds, LAMMPS": ({"engine.name": "lammps", "fragmentation.bond_model": "rotational"},
                                  "rotational_seeds", ("poly", "mono")),
 }
-ORDER = list(READINGS)
+ORDER = list(READINGS)   # the frictionless reading (FRICTIONLESS_LABEL) comes last
 
 
 def base_value(base: dict, key: str):
@@ -228,9 +228,10 @@ def specimen_study(args, specimen: str) -> dict:
 #: to the paper's Z after bonding over this grid (fragmentation only), then every stage at the matched alpha
 FRICTIONLESS_SET = {"packing.size_basis": "mass", "packing.n_particles": 3499, "material.friction": 0.0}
 FRICTIONLESS_ALPHAS = [1.25, 1.3, 1.35, 1.4]
+FRICTIONLESS_LABEL = "mass basis, frictionless compaction, alpha matched"
 
 
-def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:
+def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:  # noqa: C901
     """N, D_1 and T_1 of the mass-basis grading compacted without friction (the friction sweep's mu = 0 end),
     with alpha matched to the paper's Z after bonding: OUT/<specimen>-massmu0/ (sweep A: seeds x FRICTIONLESS_ALPHAS,
     compaction and fragmentation; sweep B: seeds x the matched alpha, every stage). Returns the per-seed table."""
@@ -273,7 +274,7 @@ def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:
     for name, values in variant_names(out).items():
         if values.get("fragmentation.overlap_factor_alpha") == alpha_star:
             v = reproduction.variant_values(out / name)
-            rows.append({"seed": values.get("seed"), "alpha": alpha_star, **v})
+            rows.append({"seed": values.get("seed"), "alpha": alpha_star, "variant": name, **v})
     return pd.DataFrame(rows).sort_values("seed") if rows else None
 
 
@@ -412,11 +413,18 @@ def main(argv=None) -> int:
         result = specimen_study(args, specimen)
         sweep_dir = args.out / specimen
         table = reproduction.reading_table(sweep_dir, reproduction.read_readings(sweep_dir) or {})
+        fl = None
+        if specimen == "poly" and not args.no_friction and (args.readings is None or "frictionless" in args.readings):
+            fl = frictionless_study(args, specimen)
+            if fl is not None:     # one more column of the readings table, from its own sweep directory
+                fl_dir = args.out / f"{specimen}-massmu0"
+                table = pd.concat([table, reproduction.reading_table(
+                    fl_dir, {n: FRICTIONLESS_LABEL for n in fl["variant"]})], ignore_index=True)
         if (sweep_dir / "sweep.json").is_file():          # the sweep's own report gets its "closest reading" section
             write_sweep_outputs(sweep_dir)
         table.to_csv(args.out / f"{specimen}-readings.csv", index=False)
         doc += [f"## {specimen}", "", "mean ± sample std over seeds (number of seeds)", "",
-                reproduction.markdown_table(table, specimen, ORDER), "",
+                reproduction.markdown_table(table, specimen, [*ORDER, FRICTIONLESS_LABEL]), "",
                 "### Closest reading", "", reproduction.closest_markdown(reproduction.closest_readings(table, specimen)),
                 "", f"### Alpha sweep (seed {SEEDS[0]}); paper Z after bonding {result['target_z']}: "
                     f"alpha = {result['alpha_star']}", "", alpha_markdown(sweep_dir, result["alpha_rows"]), ""]
@@ -426,11 +434,9 @@ def main(argv=None) -> int:
         if result["friction"] is not None:
             doc += [f"### Compaction against friction (seed {SEEDS[0]})", "",
                     markdown_frame(result["friction"]), ""]
-        if specimen == "poly" and not args.no_friction and (args.readings is None or "frictionless" in args.readings):
-            fl = frictionless_study(args, specimen)
-            if fl is not None:
-                fl.to_csv(args.out / f"{specimen}-massmu0.csv", index=False)
-                doc += ["### Mass basis, compacted without friction", "", frictionless_markdown(fl), ""]
+        if fl is not None:
+            fl.to_csv(args.out / f"{specimen}-massmu0.csv", index=False)
+            doc += ["### Mass basis, compacted without friction", "", frictionless_markdown(fl), ""]
     (args.out / "reproduction.md").write_text("\n".join(doc) + "\n")
     print("\n".join(doc))
     print(f"wrote {args.out / 'reproduction.md'}")
