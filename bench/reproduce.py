@@ -231,7 +231,7 @@ FRICTIONLESS_ALPHAS = [1.25, 1.3, 1.35, 1.4]
 FRICTIONLESS_LABEL = "mass basis, frictionless compaction, alpha matched"
 
 
-def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:  # noqa: C901
+def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:
     """N, D_1 and T_1 of the mass-basis grading compacted without friction (the friction sweep's mu = 0 end),
     with alpha matched to the paper's Z after bonding: OUT/<specimen>-massmu0/ (sweep A: seeds x FRICTIONLESS_ALPHAS,
     compaction and fragmentation; sweep B: seeds x the matched alpha, every stage). Returns the per-seed table."""
