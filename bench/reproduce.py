@@ -165,10 +165,15 @@ def alpha_match(sweep_dir: Path, alpha_rows: dict[str, float], target: float) ->
             z = json.loads(path.read_text()).get("Z_after_bonding")
             if z is not None:
                 pts.append((alpha, z))
-    pts.sort()
+    return alpha_for_z(pts, target)
+
+
+def alpha_for_z(pts: list[tuple[float, float]], target: float) -> float | None:
+    """alpha where Z after bonding, linearly interpolated over the (alpha, Z) points, equals ``target``; None with
+    fewer than two points or a target outside their Z range."""
     if len(pts) < 2:
         return None
-    a, z = np.array(pts).T
+    a, z = np.array(sorted(pts)).T
     if not (z.min() <= target <= z.max()):
         return None
     return round(float(np.interp(target, z, a)), 4)
@@ -259,11 +264,7 @@ def frictionless_study(args, specimen: str = "poly") -> pd.DataFrame | None:
             z = json.loads(path.read_text()).get("z_after")     # runner's fragmentation record: Z after bonding
             if z is not None:
                 zs.setdefault(alpha, []).append(z)
-    pts = sorted((a, float(np.mean(z))) for a, z in zs.items())
-    if len(pts) < 2:
-        return None
-    a, z = np.array(pts).T
-    alpha_star = round(float(np.interp(target, z, a)), 4) if z.min() <= target <= z.max() else None
+    alpha_star = alpha_for_z([(a, float(np.mean(z))) for a, z in zs.items()], target)   # seed mean per alpha
     if alpha_star is None:
         return None
     if not args.no_run:
@@ -313,8 +314,9 @@ ENGINE_KEYS = ("D_transition", "Z_min", "Z_after_bonding", "E_macro_Pa", "nu_mac
 def paired_differences(sweep_dir: Path, readings: dict[str, list[str]], a: str = "default",
                        b: str = "LAMMPS") -> dict[str, list[float]]:
     """{quantity: [b - a per seed]} over the seeds both readings ran: the same seed is the same packing, so the
-    pair differs only by the reading (here the engine), and the scatter of the differences is that of the
-    engines' disagreement, not the specimens' scatter."""
+    pair differs only by the reading (here the engine). Their compactions are still two realisations (a
+    compaction is chaotic), so the differences of compaction-borne numbers scatter like the specimens; a sign
+    that holds over every seed is what the pairing adds."""
     def by_seed(label):
         out = {}
         for name in readings.get(label, []):
