@@ -83,25 +83,21 @@ def paper_values(material: str) -> dict:
     return {**PAPER_VALUES.get(material, {}), **PAPER_EXTRA.get(material, {})}
 
 
-def energy_decay(run_dir: Path, column: str = "ke_rotational_J") -> float | None:
-    """Fig. 7: a kinetic energy (stabilisation/thermo.csv ``column``) at the end of the stabilisation over its value
-    at the release (last row / first row). Rotational: ~1 when the spins are inert (central bonds), << 1 when they
-    decay; translational: the bond damping's decay, the same in both engines when the damping is."""
+def energy_decays(run_dir: Path) -> dict[str, float | None]:
+    """Fig. 7: each kinetic energy at the end of the stabilisation over its value at the release
+    (stabilisation/thermo.csv, last row / first row), {"ke_rotational_J": ..., "ke_translational_J": ...}; None
+    where the file or column is missing or starts at 0. Rotational: ~1 when the spins are inert (central bonds),
+    << 1 when they decay; translational: the bond damping's decay, the same in both engines when the damping is."""
+    columns = ("ke_rotational_J", "ke_translational_J")
     path = Path(run_dir) / "stabilisation" / "thermo.csv"
     if not path.is_file():
-        return None
+        return dict.fromkeys(columns)
     thermo = pd.read_csv(path)
-    if column not in thermo:
-        return None
-    ke = thermo[column].to_numpy(float)
-    if len(ke) < 2 or not np.isfinite(ke[0]) or ke[0] <= 0:
-        return None
-    return float(ke[-1] / ke[0])
-
-
-def rotational_decay(run_dir: Path) -> float | None:
-    """energy_decay of the rotational kinetic energy."""
-    return energy_decay(run_dir, "ke_rotational_J")
+    out = {}
+    for column in columns:
+        ke = thermo[column].to_numpy(float) if column in thermo else np.empty(0)
+        out[column] = (float(ke[-1] / ke[0]) if len(ke) >= 2 and np.isfinite(ke[0]) and ke[0] > 0 else None)
+    return out
 
 
 def wall_speed_factor(run_dir: Path) -> float:
@@ -126,8 +122,9 @@ def variant_values(run_dir: Path) -> dict:
     factor = wall_speed_factor(run_dir)
     if values.get("T_transition") is not None:
         values["T_transition"] *= factor             # the walls' travel at T_1 is what compares across presets
-    values["ke_rotational_decay"] = rotational_decay(run_dir)
-    values["ke_translational_decay"] = energy_decay(run_dir, "ke_translational_J")
+    decays = energy_decays(run_dir)                      # one read of stabilisation/thermo.csv for both
+    values["ke_rotational_decay"] = decays["ke_rotational_J"]
+    values["ke_translational_decay"] = decays["ke_translational_J"]
     return values
 
 
