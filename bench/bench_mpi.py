@@ -9,7 +9,9 @@ the bonded body from fragmentation/bonded.data) it runs 1 rank, 2 ranks, 1 rank,
 the load of this shared machine hits both alike, and prints the engine's loop time of each run, the speed-up
 t(1 rank) / t(2 ranks) of each pair, their mean and spread, and the largest difference of the thermo columns
 (kinetic energy, wall forces) between 1 and 2 ranks over the first 1000 steps (the same physics summed in another
-order: equal to round-off until the chaotic dynamics amplify it).
+order: equal to round-off until the chaotic dynamics amplify it). Last, the machine's own ceiling for each window
+(`machine_ceiling`): two independent 1-rank runs at once against one alone, the most any 2-rank speed-up can reach
+on these two cores.
 """
 from __future__ import annotations
 
@@ -62,6 +64,28 @@ def measure(name: str, deck: str, ctx: dict, out: Path, repeats: int) -> dict:
     return {"window": name, "speedup": float(pairs.mean()), "pairs": pairs.tolist(), "early_difference": diff}
 
 
+def machine_ceiling(name: str, window, run_dir: Path, out: Path, steps: int, overrides, repeats: int) -> dict:
+    """What two cores give this workload at best: two independent 1-rank runs of the window at the same time
+    (no MPI, no communication), against one alone, back to back. throughput = 2 t_alone / t_together; 2.0 on two
+    free physical cores, lower when the two vCPUs share a core, memory bandwidth or the host. An MPI speed-up
+    cannot exceed it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    copies = [window(run_dir, out / f"copy{k}", steps, overrides) for k in range(2)]
+    s = copies[0][1]["scenario"]
+    ratios = []
+    for rep in range(repeats):
+        alone = timed_run(copies[0][0], out / "copy0", engine_for(s, 1), steps, f"alone-{rep}")["loop_s"]
+        with ThreadPoolExecutor(2) as pool:
+            runs = list(pool.map(lambda k: timed_run(copies[k][0], out / f"copy{k}", engine_for(s, 1), steps,
+                                                     f"together-{rep}"), range(2)))
+        together = float(np.mean([r["loop_s"] for r in runs]))
+        ratios.append(2.0 * alone / together)
+        print(f"  {name:<22} 1 rank alone {alone:7.2f} s, two 1-rank runs at once {together:7.2f} s each: "
+              f"throughput of two cores {ratios[-1]:.3f}x", flush=True)
+    return {"window": name, "throughput": float(np.mean(ratios)), "pairs": ratios}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir", type=Path)
@@ -79,8 +103,14 @@ def main(argv=None) -> int:
     results.append(measure("dense compaction", deck, ctx, a.out / "compaction", a.repeats))
     deck, ctx = bonded_window(a.run_dir, a.out / "bonded", a.steps, overrides)
     results.append(measure("bonded (stabilisation)", deck, ctx, a.out / "bonded", a.repeats))
+    ceilings = [machine_ceiling("dense compaction", compaction_window, a.run_dir, a.out / "ceiling-compaction",
+                                a.steps, overrides, a.repeats),
+                machine_ceiling("bonded (stabilisation)", bonded_window, a.run_dir, a.out / "ceiling-bonded",
+                                a.steps, overrides, a.repeats)]
     for r in results:
         print(f"RATIO mpi_speedup_2_over_1 {r['window']}: {r['speedup']:.3f}")
+    for r in ceilings:
+        print(f"RATIO two_core_throughput (two 1-rank runs at once / one alone) {r['window']}: {r['throughput']:.3f}")
     return 0
 
 

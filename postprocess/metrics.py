@@ -100,6 +100,21 @@ def coordination_geometric(positions, radii, rel_tol: float = TOUCH_TOLERANCE) -
     return 2.0 * len(pairs) / n if n else math.nan
 
 
+def fabric_tensor(positions, radii, rel_tol: float = TOUCH_TOLERANCE) -> np.ndarray:
+    """Contact-normal fabric tensor F_ij = <n_i n_j> over the geometric contacts (:func:`geometric_contacts`),
+    n the unit branch vector of a pair (Satake 1982, "Fabric tensor in granular materials", IUTAM Symp. Deft;
+    Oda 1982). Dimensionless, symmetric, trace 1; an isotropic contact network gives I/3, a deviator
+    (e.g. F_zz - (F_xx + F_yy)/2, or F_xx - F_yy in the cross-section) measures its anisotropy. All NaN
+    without contacts."""
+    x = np.asarray(positions, dtype=float)
+    pairs, _ = geometric_contacts(x, radii, rel_tol)
+    if len(pairs) == 0:
+        return np.full((3, 3), math.nan)
+    n = x[pairs[:, 1]] - x[pairs[:, 0]]
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    return n.T @ n / len(n)
+
+
 # ------------------------------------------------------------------------ outer layers (robust face positions)
 
 _FACE_AXIS = {"xmin": 0, "xmax": 0, "ymin": 1, "ymax": 1, "zmin": 2, "zmax": 2}

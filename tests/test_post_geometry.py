@@ -5,8 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from demspec.postprocess.metrics import (compaction_table, coordination_geometric, geometric_contacts,
-                                 packing_density_box, solid_volume)
+from demspec.postprocess.metrics import (compaction_table, coordination_geometric, fabric_tensor,
+                                         geometric_contacts, packing_density_box, solid_volume)
 
 R = 0.0019
 
@@ -89,3 +89,19 @@ def test_contact_threshold_is_overlap_ge_zero():
 
 def test_solid_volume():
     assert solid_volume([1.0, 2.0]) == pytest.approx(4 / 3 * math.pi * 9)
+
+
+def test_fabric_tensor_of_known_networks():
+    """F = <n n>: a cubic lattice (equal contacts along x, y, z in an n^3 cube) is isotropic, I/3; FCC too
+    (cubic symmetry); a chain along z is all zz; a square sheet in the x-y plane has F_xx = F_yy = 1/2."""
+    x, r, _ = simple_cubic(4)
+    assert np.allclose(fabric_tensor(x, r), np.eye(3) / 3, atol=1e-12)
+    x, r, _ = fcc(3)
+    F = fabric_tensor(x, r)
+    assert np.allclose(F, np.eye(3) / 3, atol=1e-12) and math.isclose(np.trace(F), 1.0)
+    chain = np.column_stack([np.zeros(5), np.zeros(5), np.arange(5) * 2 * R])
+    assert np.allclose(fabric_tensor(chain, np.full(5, R)), np.diag([0.0, 0.0, 1.0]))
+    g = np.stack(np.meshgrid(np.arange(3), np.arange(3), indexing="ij"), -1).reshape(-1, 2) * 2 * R
+    sheet = np.column_stack([g, np.zeros(len(g))])
+    assert np.allclose(fabric_tensor(sheet, np.full(len(g), R)), np.diag([0.5, 0.5, 0.0]))
+    assert np.isnan(fabric_tensor(np.array([[0.0, 0, 0], [1.0, 0, 0]]), np.full(2, R))).all()
