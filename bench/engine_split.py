@@ -139,6 +139,10 @@ def effects(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def fmt(x) -> str:
+    return "-" if x is None else f"{x:.4f}"
+
+
 def mean_se(values) -> str:
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
     if len(v) == 0:
@@ -180,9 +184,9 @@ def main() -> int:
                 rows.append({"pair": name, "body": body, "press": press_engine, **r,
                              **{f"body_{k}": v for k, v in fabric[body].items()},
                              "study_nu": study.get("nu_macro") if study else None})
-                print(f"  {body:>8} body, {press_engine:>8} press: E {r['E_GPa']:.4f} GPa  nu {r['nu']:.4f}  "
-                      f"nu_x {r['nu_x']:.4f}  nu_y {r['nu_y']:.4f}"
-                      + (f"  (the study's run: nu {study.get('nu_macro'):.4f})" if study else ""), flush=True)
+                print(f"  {body:>8} body, {press_engine:>8} press: E {fmt(r['E_GPa'])} GPa  nu {fmt(r['nu'])}  "
+                      f"nu_x {fmt(r['nu_x'])}  nu_y {fmt(r['nu_y'])}"
+                      + (f"  (the study's run: nu {fmt(study.get('nu_macro'))})" if study else ""), flush=True)
     table = pd.DataFrame(rows)
     a.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(a.out / "engine_split.csv", index=False)
