@@ -35,6 +35,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
+from demspec.postprocess.pipeline import write_csv
 from demspec.runner import rundir
 from demspec.runner.readers import iter_dump
 
@@ -98,11 +99,7 @@ def tile_table(src: Path, dst: Path, k: int, n: int, id_cols=("id",), shift=None
             for ax in range(3):
                 p["xyz"[ax]] = p["xyz"[ax]] + shift[c, ax]
         parts.append(p)
-    table = pd.concat(parts, ignore_index=True)
-    with open(dst, "wb") as fh:
-        fh.write((",".join(table.columns) + "\n").encode())
-        pacsv.write_csv(pa.Table.from_pandas(table, preserve_index=False), fh,
-                        pacsv.WriteOptions(include_header=False))
+    write_csv(pd.concat(parts, ignore_index=True), dst)
 
 
 def tile_thermo(src: Path, dst: Path, tiles: int, period: np.ndarray) -> None:

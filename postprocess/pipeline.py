@@ -76,7 +76,7 @@ def _clean(obj):
     return obj
 
 
-def _write_csv(df: pd.DataFrame, path: Path) -> Path:
+def write_csv(df: pd.DataFrame, path: Path) -> Path:
     """df as CSV: pyarrow's writer (C++; floats in their shortest round-trip form, ~10x pandas' to_csv with a
     float_format on the 57 000-row trajectories table), the header unquoted; pandas for what arrow cannot type."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -347,12 +347,12 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
             else:
                 why["D_transition"] = "no packing radii (packing.csv missing or unreadable): no packing density"
             if comp is not None:
-                art["metrics"].append(_write_csv(comp, mdir / "compaction.csv"))
+                art["metrics"].append(write_csv(comp, mdir / "compaction.csv"))
     if d is not None and (d / "particles.dump").exists():
         with errors.guard("compaction frames"):
             radii_by_id = packing.set_index("id")["radius"] if packing is not None else None
             frames = metrics.frames_table(d / "particles.dump", comp_thermo, radii_by_id, comp, rel_tol)
-            art["metrics"].append(_write_csv(frames, mdir / "compaction_frames.csv"))
+            art["metrics"].append(write_csv(frames, mdir / "compaction_frames.csv"))
     if comp is not None:
         cs = metrics.compaction_summary(comp, frames, threshold_fraction=tr_frac, k=tr_rows)
         s["compaction"] = cs
@@ -394,7 +394,7 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
     s["fit_eq16"] = fit16
     label = f"DEM {s['material'] or s['scenario_name'] or 'run'} (ours, p_c in Pa)"
     t2 = pd.DataFrame(fits.table2_rows(label, fit16))
-    art["metrics"].append(_write_csv(t2, mdir / "table2.csv"))
+    art["metrics"].append(write_csv(t2, mdir / "table2.csv"))
     art["table2"] = t2
     return comp, frames, fit15, fit16, fit16_mask, comp_thermo
 
@@ -439,7 +439,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
                                                     source=str(d / "thermo.csv"))
                 if "distortion_percent" in walls:
                     s["distortion_vs_compaction_walls_percent"] = float(walls["distortion_percent"].iloc[-1])
-            art["metrics"].append(_write_csv(stab, mdir / "stabilisation.csv"))
+            art["metrics"].append(write_csv(stab, mdir / "stabilisation.csv"))
             for c, k in (("ke_translational_J", "ke_translational_final_J"),
                          ("ke_rotational_J", "ke_rotational_final_J")):
                 if c in stab:
@@ -462,7 +462,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
                 robust = metrics.robust_distortion_table(layers, info)
                 if "time_s" in robust and stab is not None:
                     robust.insert(2, "stage_time_s", robust["time_s"] - stab["time_s"].iloc[0])
-                art["metrics"].append(_write_csv(layers.merge(robust, on=[c for c in ("step", "time_s")
+                art["metrics"].append(write_csv(layers.merge(robust, on=[c for c in ("step", "time_s")
                                                                           if c in robust]),
                                                  mdir / "stabilisation_layers.csv"))
                 last = robust.iloc[-1]
@@ -482,7 +482,7 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
         with errors.guard("stabilisation trajectories"):
             traj = metrics.trajectories_long(d / "trajectories.dump", th)
             cols = ["id", "time_s", "x_m", "y_m", "z_m", "step"]
-            art["metrics"].append(_write_csv(traj[cols], mdir / "trajectories.csv"))
+            art["metrics"].append(write_csv(traj[cols], mdir / "trajectories.csv"))
             s["trajectory_particles"] = int(traj["id"].nunique()) if len(traj) else 0
     return stab, robust, traj
 
@@ -507,7 +507,7 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
                 warnings.warn(f"compression metrics skipped: {exc}")
                 why["E_macro_Pa"] = f"compression metrics skipped: {exc}"
             if mod is not None:
-                art["metrics"].append(_write_csv(mod["table"], mdir / "compression.csv"))
+                art["metrics"].append(write_csv(mod["table"], mdir / "compression.csv"))
                 s["compression"] = {k: v for k, v in mod.items() if k != "table"}
                 s["E_macro_Pa"] = mod["E_Pa"]
                 s["E_window_strain"] = mod["window_strain"]
@@ -532,7 +532,7 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
             nu = metrics.poisson_ratio(metrics.lateral_strain_table(layers), mod["table"], window)
             nu["layers"] = info
             nu["bounding_box"] = metrics.poisson_ratio_bounding_box(mod["table"], th)
-            art["metrics"].append(_write_csv(nu["table"], mdir / "compression_lateral.csv"))
+            art["metrics"].append(write_csv(nu["table"], mdir / "compression_lateral.csv"))
             s["nu_macro"] = nu["nu"]
             s["nu_r2"] = nu["r2"]
             s["nu_frames"] = nu["n_frames"]

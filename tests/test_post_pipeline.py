@@ -370,17 +370,17 @@ def test_unloaded_compression_gives_no_e_and_post_exits_1(tmp_path, clean_run_te
 def test_metrics_csv_round_trips_floats_exactly(tmp_path):
     """metrics/*.csv (pyarrow's writer): an unquoted header, every float back bit for bit, booleans and text as
     pandas reads them; a column arrow cannot type (lists) falls back to pandas' writer."""
-    from demspec.postprocess.pipeline import _write_csv
+    from demspec.postprocess.pipeline import write_csv
 
     rng = np.random.default_rng(7)
     df = pd.DataFrame({"step": np.arange(5), "time_s": rng.random(5) * 1e-3, "E_Pa": rng.random(5) * 1e10,
                        "in_fit": [True, False, True, True, False], "label": ["a", "b,c", "d", "e", "f"],
                        "gap_m": [1e-12, np.nan, 0.1, -2.5e-300, 3.0]})
-    path = _write_csv(df, tmp_path / "m.csv")
+    path = write_csv(df, tmp_path / "m.csv")
     assert path.read_text().splitlines()[0] == "step,time_s,E_Pa,in_fit,label,gap_m"
     back = pd.read_csv(path)
     for c in ("time_s", "E_Pa", "gap_m"):
         np.testing.assert_array_equal(back[c].to_numpy(), df[c].to_numpy())
     assert back["in_fit"].tolist() == df["in_fit"].tolist() and back["label"].tolist() == df["label"].tolist()
     odd = pd.DataFrame({"step": [1, 2], "pair": [[1, 2], [3]]})
-    assert pd.read_csv(_write_csv(odd, tmp_path / "odd.csv"))["step"].tolist() == [1, 2]
+    assert pd.read_csv(write_csv(odd, tmp_path / "odd.csv"))["step"].tolist() == [1, 2]
