@@ -7,5 +7,20 @@ try:
 except PackageNotFoundError:   # a source tree on sys.path that was never installed
     __version__ = "unknown (not installed)"
 
-# the Python API (demspec/api.py): run, sweep, calibrate
-from demspec.api import calibrate, read_calibration, read_sweep, run, sweep  # noqa: E402,F401
+# the Python API (demspec/api.py): run, sweep, calibrate, read_sweep, read_calibration. Looked up on first use, so
+# that importing a bottom module (demspec.layout, demspec.pipeline, demspec.errors) or demspec.generator does not
+# import the runner and postprocess layers above it.
+API = ("calibrate", "read_calibration", "read_sweep", "run", "sweep")
+
+
+def __getattr__(name: str):
+    if name in API:
+        from demspec import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'demspec' has no attribute {name!r} (the API is {', '.join(API)}; a folder named "
+                         f"demspec/ beside your script shadows the installed package: {__file__})")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(API))

@@ -19,12 +19,7 @@ import tomli_w
 from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
 
 
-class ScenarioError(ValueError):
-    """One-line validation error: '<key> = <value>: <what is allowed>'."""
-
-    def __init__(self, key: str, value: Any, allowed: str):
-        self.key, self.value, self.allowed = key, value, allowed
-        super().__init__(f"{key} = {value!r}: {allowed}")
+from demspec.errors import ScenarioError  # noqa: E402,F401  (the error kinds: demspec.errors)
 
 
 @dataclass(frozen=True)

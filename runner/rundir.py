@@ -75,60 +75,12 @@ def __getattr__(name: str):
         return getattr(readers, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-# ---- stages and walls ---------------------------------------------------------------------------------------------
-
-STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
-STAGE_KINDS = {"compaction": "engine", "fragmentation": "python", "stabilisation": "engine", "compression": "engine"}
-ENGINE_STAGES = tuple(s for s in STAGES if STAGE_KINDS[s] == "engine")
-PYTHON_STAGES = tuple(s for s in STAGES if STAGE_KINDS[s] == "python")
-UPSTREAM = {"compaction": (), "fragmentation": ("compaction",), "stabilisation": ("fragmentation",),
-            "compression": ("stabilisation", "fragmentation", "compaction")}
-DESCRIPTIONS = {
-    "compaction": "triaxial compaction: six walls move inwards (Section 4.1)",
-    "fragmentation": "bonds between pairs closer than alpha (R_i + R_j), bonded data file (Section 4.2)",
-    "stabilisation": "load-free stabilisation of the bonded body (Section 4.2)",
-    "compression": "uniaxial compression between the two end walls (Section 4.3)",
-}
-
-WALLS = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")          # the six box faces; z is the long axis
-SIDE_WALLS = ("xlo", "xhi", "ylo", "yhi")
-END_WALLS = ("zlo", "zhi")
-STAGE_WALLS = {"compaction": WALLS, "fragmentation": (), "stabilisation": (), "compression": END_WALLS}
-
-# ---- paths --------------------------------------------------------------------------------------------------------
-
-SCENARIO = "scenario.toml"
-PACKING_CSV = "packing.csv"
-GENERATE_JSON = "generate.json"
-INPUTS = "inputs"
-PACKING_DATA = "inputs/packing.data"
-INPUT_MESHES = "inputs/meshes"
-COMPACTION_DECK = "inputs/in.compaction"
-GENERATED = (SCENARIO, PACKING_CSV, GENERATE_JSON, INPUTS)   # what `demspec generate` writes
-STAGE_JSON = "stage.json"
-SUMMARY_JSON = "summary.json"
-JOBS = "jobs"
-LOCK = ".lock"
-
-
-def mesh_name(wall: str) -> str:
-    return f"wall_{wall}.stl"
-
-
-def deck_name(stage: str) -> str:
-    return f"in.{stage}"
-
-
-def stage_dir(run_dir: Path, stage: str) -> Path:
-    return Path(run_dir) / stage
-
-
-def partial_dir(run_dir: Path, stage: str) -> Path:
-    return Path(run_dir) / f"{stage}.partial"
-
-
-def stage_json(run_dir: Path, stage: str) -> Path:
-    return stage_dir(run_dir, stage) / STAGE_JSON
+# ---- stages, walls, paths: the vocabulary lives in demspec.layout and the stage table in demspec.pipeline ---------
+from demspec.layout import (COMPACTION_DECK, END_WALLS, GENERATE_JSON, GENERATED, INPUT_MESHES, INPUTS,  # noqa: E402,F401
+                            JOBS, LOCK, PACKING_CSV, PACKING_DATA, SCENARIO, SIDE_WALLS, STAGE_JSON, SUMMARY_JSON,
+                            WALLS, deck_name, mesh_name, partial_dir, stage_dir, stage_json)
+from demspec.pipeline import (DESCRIPTIONS, ENGINE_STAGES, PYTHON_STAGES, STAGE_KINDS, STAGE_WALLS,  # noqa: E402,F401
+                              STAGES, UPSTREAM)
 
 
 def stage_folder(run_dir: Path, stage: str) -> tuple[Path | None, str | None]:
@@ -370,12 +322,7 @@ def place(run_dir: Path, stage: str, source: Path, link: bool) -> Path:
 
 # ---- the lock: one writer per run directory and per shared stage ----------------------------------------------------
 
-class StageError(RuntimeError):
-    """A stage could not run or its outputs are incomplete (one line, names the stage and the file)."""
-
-
-class LockError(StageError):
-    """Another writer holds the lock (the message names it: pid or Slurm job, host, start time)."""
+from demspec.errors import LockError, StageError  # noqa: E402,F401  (the error kinds: demspec.errors)
 
 
 STALE_EMPTY_LOCK_S = 30.0       # a lock file left empty (its writer died between create and write) for this long

@@ -1,0 +1,128 @@
+"""The pipeline as data: the one table of stages and of test kinds. Imports nothing of demspec but layout.
+
+Every module that needs a fact about a stage reads it from STAGE (or the helpers below): runner.stages (what to
+prepare, what makes a stage complete), runner.chain (the Slurm jobs and their descriptions), the studies (which
+stage a metric needs), postprocess.pipeline (which post function reads which stage folder) and the CLI (the
+--stages choices, which stages need an engine). tests/fast/test_pipeline_table.py checks that every stage named
+anywhere comes from here.
+
+A loading test is chosen by the scenario's test kind (TEST_KINDS): the first three stages make the specimen, the
+test kind names the loading stage(s) that follow. Today there is one test kind, uniaxial compression, whose
+loading stage is `compression`. docs/ARCHITECTURE.md shows how to add a stage and a test kind.
+
+Names of code (`prepare`, `post`) are registry keys, resolved by the layer that owns the code (runner.stages.PREPARE,
+postprocess.pipeline.POST): this module stays at the bottom of the import graph.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from demspec.layout import END_WALLS, WALLS
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    kind: str                       # "engine" (the engine time-steps it) or "python" (demspec computes it)
+    upstream: tuple[str, ...]       # stages whose outputs it reads (their identities are part of its own)
+    walls: tuple[str, ...]          # the walls present in its deck (thermo columns wall_<w>_*)
+    outputs: tuple[str, ...]        # the files that make it complete (besides stage.json, and thermo.csv of an
+                                    # engine stage)
+    template: str | None            # templates/<engine>/<template> (engine stages)
+    metrics: tuple[str, ...]        # the summary.json metrics computed from it (sweeps, calibration)
+    headlines: tuple[str, ...]      # of those, the ones a complete stage must give (summary["missing_headlines"])
+    description: str
+    section: str                    # where the paper describes it (Maknickas et al. 2008)
+
+    @property
+    def is_engine(self) -> bool:
+        return self.kind == "engine"
+
+
+_ENGINE_OUTPUTS = ("final.dump", "final.restart", "particles.dump")
+
+TABLE: tuple[Stage, ...] = (
+    Stage("compaction", "engine", (), WALLS, _ENGINE_OUTPUTS, "compaction.in.j2",
+          ("D_initial", "D_transition", "T_transition", "D_final", "Z_min", "Z_max"), ("D_transition",),
+          "triaxial compaction: six walls move inwards (Section 4.1)", "4.1"),
+    Stage("fragmentation", "python", ("compaction",), (), ("bonded.data", "bonds.csv", "fragmentation.json"), None,
+          ("Z_before_bonding", "Z_after_bonding"), ("Z_after_bonding",),
+          "bonds between pairs closer than alpha (R_i + R_j), bonded data file (Section 4.2)", "4.2"),
+    Stage("stabilisation", "engine", ("fragmentation",), (), _ENGINE_OUTPUTS + ("trajectories.dump",),
+          "stabilisation.in.j2",
+          ("distortion_percent", "distortion_max_during_percent", "distortion_robust_percent",
+           "ke_translational_final_J", "ke_rotational_final_J"), ("distortion_percent",),
+          "load-free stabilisation of the bonded body (Section 4.2)", "4.2"),
+    Stage("compression", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
+          "compression.in.j2", ("E_macro_Pa", "E_r2", "nu_macro"), ("E_macro_Pa", "nu_macro"),
+          "uniaxial compression between the two end walls (Section 4.3)", "4.3"),
+)
+
+STAGE: dict[str, Stage] = {s.name: s for s in TABLE}
+STAGES: tuple[str, ...] = tuple(s.name for s in TABLE)                 # every stage, in pipeline order
+STAGE_KINDS: dict[str, str] = {s.name: s.kind for s in TABLE}
+ENGINE_STAGES: tuple[str, ...] = tuple(s.name for s in TABLE if s.kind == "engine")
+PYTHON_STAGES: tuple[str, ...] = tuple(s.name for s in TABLE if s.kind == "python")
+UPSTREAM: dict[str, tuple[str, ...]] = {s.name: s.upstream for s in TABLE}
+STAGE_WALLS: dict[str, tuple[str, ...]] = {s.name: s.walls for s in TABLE}
+DESCRIPTIONS: dict[str, str] = {s.name: s.description for s in TABLE}
+
+#: the last step of a run and of a Slurm chain: metrics, fits, plots, summary.json and the report (demspec post)
+POST = "post"
+POST_DESCRIPTION = "metrics, fits, plots, summary.json and report (demspec post)"
+JOB_STEPS: tuple[str, ...] = STAGES + (POST,)        # the steps of a chain: every stage, then post
+
+#: the stage each metric is computed from (a calibration runs only up to it)
+METRIC_STAGE: dict[str, str] = {m: s.name for s in TABLE for m in s.metrics}
+#: the headline results and the stage each comes from
+HEADLINES: dict[str, str] = {m: s.name for s in TABLE for m in s.headlines}
+
+# ---- test kinds --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TestKind:
+    name: str
+    loading: tuple[str, ...]        # the stages that load the specimen, after the specimen stages
+    engines: tuple[str, ...]        # the engines that can run it
+    description: str
+
+    __test__ = False                # not a pytest test class
+
+
+SPECIMEN_STAGES: tuple[str, ...] = ("compaction", "fragmentation", "stabilisation")
+DEFAULT_TEST_KIND = "uniaxial_compression"
+TEST_KINDS: dict[str, TestKind] = {
+    "uniaxial_compression": TestKind("uniaxial_compression", ("compression",), ("liggghts", "lammps"),
+                                     "uniaxial compression between two planar end walls (Section 4.3)"),
+}
+
+
+def test_kind(scenario: dict) -> TestKind:
+    """The scenario's test kind (`test.kind`; uniaxial compression when the scenario has no [test] section)."""
+    return TEST_KINDS[(scenario.get("test") or {}).get("kind", DEFAULT_TEST_KIND)]
+
+
+test_kind.__test__ = False          # not a pytest test function
+
+
+def stages_for(scenario: dict) -> tuple[str, ...]:
+    """The stages a scenario runs, in order: the specimen stages, then its test kind's loading stages."""
+    return SPECIMEN_STAGES + test_kind(scenario).loading
+
+
+def upstream_closure(stages) -> tuple[str, ...]:
+    """`stages` and every stage upstream of them, in pipeline order."""
+    need, todo = set(), list(stages)
+    while todo:
+        s = todo.pop()
+        if s not in need:
+            need.add(s)
+            todo.extend(UPSTREAM[s])
+    return tuple(s for s in STAGES if s in need)
+
+
+def last_stage(metrics) -> str:
+    """The last stage, in pipeline order, that any of `metrics` needs (KeyError for an unknown metric)."""
+    needed = {METRIC_STAGE[m] for m in metrics}
+    return [s for s in STAGES if s in needed][-1]
