@@ -84,7 +84,38 @@ def resolve(engine: dict) -> dict:
             engine["executable"] = _lammps_binary()
         if engine["mpi_launcher"] == "mpirun" and (VENV_BIN / "mpiexec").is_file():
             engine["mpi_launcher"] = str(VENV_BIN / "mpiexec")
+    elif engine["mpi_launcher"] == "mpirun":
+        engine["mpi_launcher"] = _openmpi_launcher()
     return engine
+
+
+def _which_outside_venv(name: str) -> str | None:
+    """`name` looked up on PATH as the shell would, with this venv's bin/ left out (an activated venv puts the
+    lammps[mpi] wheel's MPICH `mpirun` first on PATH)."""
+    venv = os.path.realpath(VENV_BIN)
+    path = os.pathsep.join(d for d in os.environ.get("PATH", os.defpath).split(os.pathsep)
+                           if d and os.path.realpath(d) != venv)
+    return shutil.which(name, path=path)
+
+
+def _openmpi_launcher() -> str:
+    """The launcher of LIGGGHTS, which Debian builds with OpenMPI: its own `mpirun.openmpi` (or `orterun`), else the
+    first `mpirun` on PATH outside this venv, whatever PATH says. MPICH's mpirun rejects `--allow-run-as-root` and
+    would start the OpenMPI-built liggghts as independent copies, each computing the whole specimen."""
+    for name in ("mpirun.openmpi", "orterun", "mpirun"):
+        found = _which_outside_venv(name)
+        if found:
+            return found
+    return "mpirun"
+
+
+def _is_openmpi(launcher: str) -> bool:
+    """An OpenMPI launcher (the one that wants `--allow-run-as-root` as root): not a file of this venv's MPICH."""
+    name = os.path.basename(launcher)
+    if name not in ("mpirun", "mpiexec", "mpirun.openmpi", "mpiexec.openmpi", "orterun"):
+        return False
+    found = shutil.which(launcher) if os.sep not in launcher else launcher
+    return not (found and os.path.realpath(os.path.dirname(found)) == os.path.realpath(VENV_BIN))
 
 
 def engine_env(engine: dict) -> dict:
@@ -99,14 +130,15 @@ def engine_env(engine: dict) -> dict:
 def engine_command(engine: dict, deck: str) -> list[str]:
     """The command that runs `deck` with the scenario's [engine] settings.
 
-    ranks > 1 goes through the MPI launcher (`--allow-run-as-root` added for mpirun when running as root).
+    ranks > 1 goes through the MPI launcher of the engine's own MPI (resolve: OpenMPI's for LIGGGHTS, the wheel's MPICH
+    for LAMMPS), with `--allow-run-as-root` added for OpenMPI when running as root.
     `stdbuf -o0` keeps the engine's stdout unbuffered so that an aborting MPI run does not lose its ERROR line.
     """
     engine = resolve(engine)
     command = shlex.split(engine["executable"]) + ["-in", deck]
     if engine["ranks"] > 1:
         launcher = shlex.split(engine["mpi_launcher"])
-        if os.path.basename(launcher[0]) == "mpirun" and os.geteuid() == 0 and "--allow-run-as-root" not in launcher:
+        if _is_openmpi(launcher[0]) and os.geteuid() == 0 and "--allow-run-as-root" not in launcher:
             launcher.append("--allow-run-as-root")
         command = launcher + ["-n", str(engine["ranks"])] + command  # -n: mpirun, mpiexec and srun all take it
     if shutil.which("stdbuf"):
