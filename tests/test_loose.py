@@ -1,0 +1,64 @@
+"""Loose particles: central bonds hold a particle with >= 3 bonds spanning 3D; rotational bonds with one."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from demspec.generator.bonds import find_bond_pairs
+from demspec.generator.loose import held_particles, largest_component, loose_report
+
+
+def cubic(n: int, spacing: float = 1.0):
+    return np.array(list(itertools.product(range(n), repeat=3)), dtype=float) * spacing
+
+
+def test_a_simple_cubic_lattice_has_no_loose_particle():
+    x = cubic(4)
+    pairs, _ = find_bond_pairs(x, np.full(len(x), 0.5), 1.01)
+    assert held_particles(x, pairs).all()
+
+
+def test_a_particle_on_two_bonds_is_loose_with_central_bonds_and_held_with_rotational():
+    x = cubic(3)
+    pairs, _ = find_bond_pairs(x, np.full(len(x), 0.5), 1.01)
+    extra = np.array([[3.0, 0.0, 0.0]])          # sticks out of the x face, bonded to (2,0,0) only ...
+    x2 = np.vstack([x, extra + [0.0, 0.5, 0.0]])  # ... and to (2,1,0): two bonds
+    new = len(x)
+    near = [i for i in range(len(x)) if np.linalg.norm(x[i] - x2[new]) < 1.2]
+    pairs2 = np.vstack([pairs, [[i, new] for i in near]])
+    assert len(near) == 2
+    held = held_particles(x2, pairs2, "central")
+    assert not held[new] and held[:new].all()
+    assert held_particles(x2, pairs2, "rotational").all()
+    report = loose_report(x2, np.full(len(x2), 0.5), pairs2)
+    assert report["n_loose"] == 1 and report["ids"] == [new + 1] and "xhi" in report["where"]
+
+
+def test_three_coplanar_bonds_do_not_hold_a_particle():
+    # a particle in the plane z = 0 of a square sheet, bonded to three sheet particles: coplanar bars
+    body = cubic(3)
+    pairs, _ = find_bond_pairs(body, np.full(len(body), 0.5), 1.01)
+    p = np.array([[1.0, 1.0, -0.9]])              # below the z = 0 layer's middle particle: 1 bond out of plane
+    x = np.vstack([body, p])
+    flat = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [2.0, 1.0, 0.0]])
+    ids = [int(np.flatnonzero((body == f).all(axis=1))[0]) for f in flat]
+    pairs2 = np.vstack([pairs, [[i, len(body)] for i in ids]])
+    held = held_particles(x, pairs2)
+    # the three bond directions from p: (0,0,.9), (-1,0,.9), (1,0,.9): they lie in the plane y = const
+    assert not held[len(body)]
+
+
+def test_pruning_propagates_and_fragments_are_loose():
+    x = cubic(3)
+    pairs, _ = find_bond_pairs(x, np.full(len(x), 0.5), 1.01)
+    chain = np.array([[3.0, 1.0, 1.0], [4.0, 1.0, 1.0]])
+    far = np.array([[10.0, 10.0, 10.0], [11.0, 10.0, 10.0]])
+    x2 = np.vstack([x, chain, far])
+    n = len(x)
+    centre_face = int(np.flatnonzero((x == [2.0, 1.0, 1.0]).all(axis=1))[0])
+    pairs2 = np.vstack([pairs, [[centre_face, n], [n, n + 1], [n + 2, n + 3]]])
+    held = held_particles(x2, pairs2)
+    assert held[:n].all() and not held[n:].any()
+    assert largest_component(len(x2), pairs2)[:n + 2].all()
+    assert not largest_component(len(x2), pairs2)[n + 2:].any()
