@@ -1,4 +1,4 @@
-"""Golden rendered decks and job scripts: every deck of tiny, mono and poly in both engines, and their Slurm chain.
+"""Golden rendered decks and job scripts: every deck of tiny, mono and poly in both engines at both speed presets, and their Slurm chain.
 
     .venv/bin/python tests/gold/decks/regenerate.py            # rewrite the references (commit them with a reason)
     .venv/bin/python tests/gold/decks/regenerate.py --check    # compare only; exit 1 and name what differs
@@ -23,11 +23,13 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 SCENARIOS = ("tiny", "mono", "poly")
 ENGINES = ("liggghts", "lammps")
+PRESETS = ("paper", "fast")              # speed.preset: the decks' own rates, and the fast preset
 PROFILE = ROOT / "decks" / "cluster-example.toml"
 
 
-def render_case(name: str, engine: str, out: Path) -> None:
-    """Every deck and job script of decks/<name>.toml run by `engine`, into out/ (its own temporary run dir)."""
+def render_case(name: str, engine: str, out: Path, preset: str = "paper") -> None:
+    """Every deck and job script of decks/<name>.toml run by `engine` at speed.preset `preset`, into out/ (its
+    own temporary run dir)."""
     import numpy as np
 
     from demspec.generator import physics
@@ -37,7 +39,7 @@ def render_case(name: str, engine: str, out: Path) -> None:
     from demspec.runner import rundir
     from demspec.runner.hpc import load_profile, render_jobs
 
-    s = load_scenario(ROOT / "decks" / f"{name}.toml", [f"engine.name='{engine}'"])
+    s = load_scenario(ROOT / "decks" / f"{name}.toml", [f"engine.name='{engine}'", f"speed.preset='{preset}'"])
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
@@ -71,7 +73,9 @@ def normalise(text: str, run_dir: Path) -> str:
 def render_all(target: Path) -> None:
     for name in SCENARIOS:
         for engine in ENGINES:
-            render_case(name, engine, target / f"{name}-{engine}")
+            for preset in PRESETS:
+                render_case(name, engine, target / (f"{name}-{engine}" + ("" if preset == "paper" else f"-{preset}")),
+                            preset)
 
 
 def differences(reference: Path, rendered: Path) -> list[str]:
