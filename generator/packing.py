@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import ndtr, ndtri
 
-from demspec.generator import physics
+from demspec.generator import limits, physics
 
 __all__ = ["Packing", "PackingError", "build_packing", "lattice_packing", "jiang_packing", "file_packing",
            "write_packing_csv", "read_packing_csv", "read_packing_rows", "packing_density", "min_gap", "layer_densities"]
@@ -896,8 +896,6 @@ def jiang_packing(box, radius_min, radius_max, n_particles=0, target_density=0.0
 # file
 
 CSV_COLUMNS = ("x", "y", "z", "radius")
-# a packing CSV row is five numbers of at most ~25 characters: 128 bytes per line bounds a file of MAX_PARTICLES rows
-MAX_CSV_LINE_BYTES = 128
 
 
 def _csv_text(path: Path, where: str) -> str:
@@ -908,12 +906,12 @@ def _csv_text(path: Path, where: str) -> str:
         raise PackingError(f"{where}: no such file")
     if not path.is_file():
         raise PackingError(f"{where}: not a regular file (a CSV file x,y,z,radius is expected)")
-    limit = physics.MAX_PARTICLES * MAX_CSV_LINE_BYTES
+    limit = limits.MAX_PARTICLES * limits.MAX_CSV_LINE_BYTES
     try:
         size = path.stat().st_size
         if size > limit:
-            raise PackingError(f"{where}: {size} bytes, more than {limit} bytes ({physics.MAX_PARTICLES} particles "
-                               f"of {MAX_CSV_LINE_BYTES} bytes, the particle limit of generator/physics.py)")
+            raise PackingError(f"{where}: {size} bytes, more than {limit} bytes ({limits.MAX_PARTICLES} particles "
+                               f"of {limits.MAX_CSV_LINE_BYTES} bytes, the particle limit of generator/limits.py)")
         data = path.read_bytes()
     except OSError as exc:
         raise PackingError(f"{where}: cannot be read ({exc.strerror})") from None
@@ -994,9 +992,9 @@ def _read_csv(path):
     names = _csv_header(header, header_no, where)
     if not rows:
         raise PackingError(f"{where}: no particles: only the header line (line {header_no})")
-    if len(rows) > physics.MAX_PARTICLES:
-        raise PackingError(f"{where}: {len(rows)} particles, more than the limit {physics.MAX_PARTICLES} "
-                           f"(generator/physics.py)")
+    if len(rows) > limits.MAX_PARTICLES:
+        raise PackingError(f"{where}: {len(rows)} particles, more than the limit {limits.MAX_PARTICLES} "
+                           f"(generator/limits.py)")
     data = _csv_numbers(rows, names, header, where)
     lines = np.array([lineno for lineno, _ in rows], dtype=np.int64)
     pos, radii = np.ascontiguousarray(data[:, :3]), np.ascontiguousarray(data[:, 3])

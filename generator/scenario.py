@@ -16,6 +16,7 @@ from typing import Any, Callable
 
 import tomli_w
 
+from demspec.generator import limits
 from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
 
 
@@ -318,12 +319,12 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
     if p["kind"] == "lattice":
         cells = p["cells"]
         n_cells = cells[0] * cells[1] * cells[2]
-        if p["n_particles"] > physics.MAX_PARTICLES:
+        if p["n_particles"] > limits.MAX_PARTICLES:
             raise ScenarioError("packing.n_particles", p["n_particles"],
-                                f"more than the limit {physics.MAX_PARTICLES} particles (memory; generator/physics.py)")
-        if n_cells > physics.MAX_LATTICE_CELLS:
+                                f"more than the limit {limits.MAX_PARTICLES} particles (memory; generator/limits.py)")
+        if n_cells > limits.MAX_LATTICE_CELLS:
             raise ScenarioError("packing.cells", cells, f"{n_cells} cells, more than the limit "
-                                f"{physics.MAX_LATTICE_CELLS} (memory; generator/physics.py)")
+                                f"{limits.MAX_LATTICE_CELLS} (memory; generator/limits.py)")
         if p["n_particles"] < 1:
             raise ScenarioError("packing.n_particles", p["n_particles"], "a lattice packing needs n_particles >= 1")
         if p["n_particles"] > n_cells:
@@ -349,11 +350,11 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
                                 "must be 0 when both packing.n_particles and packing.target_density are given "
                                 "(the spread that honours both is solved for)")
         n_estimate = physics.estimated_particle_count(s)
-        if n_estimate > physics.MAX_PARTICLES:
+        if n_estimate > limits.MAX_PARTICLES:
             key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
             raise ScenarioError(key, p["n_particles"] if p["n_particles"] > 0 else p["target_density"],
-                                f"~{n_estimate:.3g} particles in this box, more than the limit {physics.MAX_PARTICLES} "
-                                "(memory; generator/physics.py)")
+                                f"~{n_estimate:.3g} particles in this box, more than the limit {limits.MAX_PARTICLES} "
+                                "(memory; generator/limits.py)")
         if p["n_layers"] > max(n_estimate, 1):
             raise ScenarioError("packing.n_layers", p["n_layers"],
                                 f"more layers than particles (~{n_estimate}): every layer must hold one")
@@ -381,11 +382,11 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
 
     r_min, r_max = _radius_range(s)
     n_classes = physics.size_class_count(r_min, r_max, s["timestep"]["size_class_tolerance"])
-    if n_classes > physics.MAX_SIZE_CLASSES:
+    if n_classes > limits.MAX_SIZE_CLASSES:
         raise ScenarioError("timestep.size_class_tolerance", s["timestep"]["size_class_tolerance"],
                             f"gives {n_classes} size classes for radii {r_min:g}-{r_max:g} m, more than the limit "
-                            f"{physics.MAX_SIZE_CLASSES} (one atom type each); at radius ratio {r_max / r_min:.3g} "
-                            f"the tolerance must be >= {math.sqrt((r_max / r_min) ** (1 / physics.MAX_SIZE_CLASSES)) - 1:.2g}")
+                            f"{limits.MAX_SIZE_CLASSES} (one atom type each); at radius ratio {r_max / r_min:.3g} "
+                            f"the tolerance must be >= {math.sqrt((r_max / r_min) ** (1 / limits.MAX_SIZE_CLASSES)) - 1:.2g}")
 
     c = s["compaction"]
     if c["stop"] == "time" and c["time"] <= 0:
@@ -459,7 +460,7 @@ def _check_time_step(s: dict) -> None:
 
 
 def _check_stage_sizes(s: dict) -> None:
-    """Stage lengths in steps, thermo rows and dump volume within the limits of generator/physics.py, checked
+    """Stage lengths in steps, thermo rows and dump volume within the limits of generator/limits.py, checked
     before anything is built or run."""
     from demspec.generator import physics
 
@@ -473,27 +474,27 @@ def _check_stage_sizes(s: dict) -> None:
         n_steps = duration / dt
         key = keys[stage]
         value = s[key.split(".")[0]][key.split(".")[1]]
-        if n_steps > physics.MAX_STAGE_STEPS:
+        if n_steps > limits.MAX_STAGE_STEPS:
             raise ScenarioError(key, value, f"the {stage} would take {n_steps:.3g} steps of dt = {dt:.3g} s "
-                                            f"({duration:.3g} s), more than the engines' limit {physics.MAX_STAGE_STEPS} "
+                                            f"({duration:.3g} s), more than the engines' limit {limits.MAX_STAGE_STEPS} "
                                             "steps of one run")
         rows = n_steps / s["output"]["thermo_interval"]
-        if rows > physics.MAX_THERMO_ROWS:
+        if rows > limits.MAX_THERMO_ROWS:
             raise ScenarioError("output.thermo_interval", s["output"]["thermo_interval"],
                                 f"gives {rows:.3g} thermo rows in the {stage} ({n_steps:.3g} steps), more than the "
-                                f"limit {physics.MAX_THERMO_ROWS}; must be >= "
-                                f"{math.ceil(n_steps / physics.MAX_THERMO_ROWS)}")
+                                f"limit {limits.MAX_THERMO_ROWS}; must be >= "
+                                f"{math.ceil(n_steps / limits.MAX_THERMO_ROWS)}")
         dumps = n_steps / s["output"]["dump_interval"]
         dump_key = ("output.dump_interval", s["output"]["dump_interval"])
         if stage == "compression":
             dumps = max(dumps, s["compression"]["final_strain"] / s["compression"]["strain_per_dump"])
             if dumps > n_steps / s["output"]["dump_interval"]:
                 dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])
-        dump_bytes = (dumps + 1) * n * physics.DUMP_BYTES_PER_PARTICLE
-        if dump_bytes > physics.MAX_DUMP_BYTES:
+        dump_bytes = (dumps + 1) * n * limits.DUMP_BYTES_PER_PARTICLE
+        if dump_bytes > limits.MAX_DUMP_BYTES:
             raise ScenarioError(*dump_key,
                                 f"the {stage} would dump ~{dump_bytes / 2**30:.3g} GiB ({n} particles, "
-                                f"{n_steps:.3g} steps), more than the limit {physics.MAX_DUMP_BYTES / 2**30:.0f} GiB")
+                                f"{n_steps:.3g} steps), more than the limit {limits.MAX_DUMP_BYTES / 2**30:.0f} GiB")
 
 
 MAX_TOML_BYTES = 16 * 2**20   # a scenario or profile is a page of keys; 16 MiB leaves room for long readings
