@@ -23,7 +23,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from demspec.generator.packing import _draw_radii, jiang_packing, sphere_volumes  # noqa: E402
+from demspec.generator.jiang import jiang_packing  # noqa: E402
+from demspec.generator.physics import sphere_volume  # noqa: E402
+from demspec.generator.sizes import draw_radii  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -39,7 +41,7 @@ def main(argv=None) -> int:
     seed = args.seed if args.seed is not None else sc["seed"]
     law = dict(size_law=pk["size_law"], radius_min=pk["radius_min"], radius_max=pk["radius_max"],
                size_std=pk["size_std"])
-    v_mean = float(sphere_volumes(_draw_radii(np.random.default_rng(1), 1_000_000, **law)).mean())
+    v_mean = float(sphere_volume(draw_radii(np.random.default_rng(1), 1_000_000, **law)).mean())
     sizes = [n for n in (3500, 100_000, 1_000_000) if n <= args.max]
     if args.max not in sizes and args.max > 3500:
         sizes.append(args.max)

@@ -7,7 +7,7 @@ radius is the bin's volume-equivalent radius (E[r^3 | bin])^(1/3), so the solid 
 asks insert/pack for the target volume fraction (the poly target 0.52, and --insert-targets) in the poly box with
 overlapcheck yes and all_in yes, runs one step (zero velocity, no gravity), and reads the inserted solid fraction
 from the log and from the dumped positions (checked contact-free with min_gap). Then runs
-generator.packing.jiang_packing on the same law and box and prints both densities and their ratio.
+generator.jiang.jiang_packing on the same law and box and prints both densities and their ratio.
 
     .venv/bin/python bench/insert_pack_density.py [--maxattempt 200] [--bins 20] [--target 0.52]
         [--insert-targets 0.40,0.45]
@@ -30,7 +30,9 @@ from scipy.special import ndtr
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from demspec.generator.packing import jiang_packing, min_gap, packing_density  # noqa: E402
+from demspec.generator.jiang import jiang_packing  # noqa: E402
+from demspec.generator.measures import min_gap  # noqa: E402
+from demspec.generator.physics import packing_density  # noqa: E402
 
 
 def primes_above(start: int, count: int) -> list[int]:
@@ -94,7 +96,7 @@ def run_insert_pack(exe, ask, box, r_min, r_max, sd, args):
         print("\n".join(proc.stdout.splitlines()[-15:]), file=sys.stderr)
         return None
     frame = read_last_dump_frame(out / "insert_pack.dump")
-    return {"ask": ask, "phi": float(m.group(1)), "phi_dump": packing_density(frame[:, 1:4], frame[:, 4], box),
+    return {"ask": ask, "phi": float(m.group(1)), "phi_dump": packing_density(frame[:, 4], box[0] * box[1] * box[2]),
             "n": len(frame), "gap": min_gap(frame[:, 1:4], frame[:, 4]), "seconds": seconds,
             "mean_r": float(frame[:, 4].mean()) if len(frame) else 0.0,
             "short": any("Less insertions than requested" in ln for ln in proc.stdout.splitlines())}

@@ -14,7 +14,8 @@ import resource
 import sys
 import time
 
-from demspec.generator.packing import jiang_packing, lattice_packing
+from demspec.generator.jiang import jiang_packing
+from demspec.generator.lattice import lattice_packing
 
 
 def main(kind: str, n: int, fill_order: str = "bottom-up") -> None:

@@ -23,7 +23,8 @@ import numpy as np
 from demspec.generator import physics
 from demspec.generator.datafile import write_granular_data
 from demspec.generator.decks import compaction_deck, dt_source
-from demspec.generator.packing import Packing, build_packing, write_packing_csv
+from demspec.generator.packing import Packing, build_packing
+from demspec.generator.packing_csv import write_packing_csv
 from demspec.generator.scenario import dumps_scenario, scenario_hash
 from demspec.generator.walls import write_wall_meshes
 from demspec.runner import rundir

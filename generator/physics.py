@@ -20,6 +20,12 @@ def sphere_volume(radius):
     return 4.0 / 3.0 * math.pi * np.asarray(radius, dtype=float) ** 3
 
 
+def packing_density(radii, volume: float) -> float:
+    """Solid fraction D = sum_i 4/3 pi R_i^3 / V [1] of spheres of radii R_i [m] that lie inside the volume V [m^3]
+    (a box: V = Lx Ly Lz; the caller guarantees that the spheres are inside it)."""
+    return float(sphere_volume(radii).sum() / volume)
+
+
 def particle_mass(density: float, radius):
     """m = rho 4/3 pi R^3 [kg] for rho [kg/m^3] > 0, R [m] > 0."""
     return density * sphere_volume(radius)
@@ -238,7 +244,7 @@ def file_packing_radii(path) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _file_packing_radii(path: str, version) -> np.ndarray:
-    from demspec.generator.packing import read_packing_csv  # local import: packing imports this module
+    from demspec.generator.packing_csv import read_packing_csv  # local import: packing_csv imports this module
 
     radii = read_packing_csv(path).radii
     radii.setflags(write=False)
@@ -256,7 +262,7 @@ def smallest_radius(s: dict) -> float:
 
 def jiang_mean_volume(p: dict) -> float:
     """E[4/3 pi R^3] [m^3] of a jiang [packing] table's size law (generator.packing.mean_sphere_volume)."""
-    from demspec.generator.packing import mean_sphere_volume
+    from demspec.generator.sizes import mean_sphere_volume
 
     return mean_sphere_volume(p["size_law"], p["size_basis"], p["radius_min"], p["radius_max"], p["size_std"])
 

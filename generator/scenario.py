@@ -17,6 +17,7 @@ from typing import Any, Callable
 import tomli_w
 
 from demspec.generator import limits
+from demspec.generator.packing_types import FILL_ORDERS, PACKING_KINDS, PROFILES, SCENARIO_SIZE_LAWS, SIZE_BASES
 from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
 
 
@@ -99,23 +100,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "z": Key("float", 0.160, **POS),
     },
     "packing": {
-        "kind": Key("str", "lattice", choices=("lattice", "jiang", "file")),
+        "kind": Key("str", "lattice", choices=PACKING_KINDS),
         # lattice
         "cells": Key("ivec3", [10, 10, 40], lambda v: all(c >= 1 for c in v), "three integers >= 1"),
         "n_particles": Key("int", 0, **NONNEG),
         "radius": Key("float", 0.0019, **POS),
-        "fill_order": Key("str", "bottom-up", choices=("bottom-up", "random", "centred")),
+        "fill_order": Key("str", "bottom-up", choices=FILL_ORDERS),
         # jiang
         "radius_min": Key("float", 0.000918, **POS),
         "radius_max": Key("float", 0.003925, **POS),
-        "size_law": Key("str", "normal", choices=("normal",)),
+        "size_law": Key("str", "normal", choices=SCENARIO_SIZE_LAWS),
         "size_std": Key("float", 0.0, **NONNEG),
-        "size_basis": Key("str", "number", choices=("number", "mass")),
+        "size_basis": Key("str", "number", choices=SIZE_BASES),
         "target_density": Key("float", 0.0, lambda v: 0 <= v < 0.74, "must be in [0, 0.74) (0 = use n_particles)"),
         "n_layers": Key("int", 8, lambda v: v >= 1, "must be an integer >= 1"),
         "undercompaction_first": Key("float", 0.02, lambda v: 0 <= v < 1, "must be in [0, 1)"),
         "undercompaction_last": Key("float", 0.0, lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        "undercompaction_profile": Key("str", "linear", choices=("linear", "uniform")),
+        "undercompaction_profile": Key("str", "linear", choices=PROFILES),
         "gap": Key("float", 0.001, lambda v: 0 <= v < 0.5, "must be in [0, 0.5)"),
         # file
         "path": Key("str", ""),

@@ -150,8 +150,8 @@ def generate_summary(run_dir: Path) -> dict:
 
 def read_packing(run_dir: Path) -> pd.DataFrame:
     """RUN_DIR/packing.csv as a DataFrame id,x,y,z,radius sorted by id, read by the one checked packing reader
-    (generator.packing.read_packing_csv; its errors name the file and line)."""
-    from demspec.generator.packing import read_packing_csv
+    (generator.packing_csv.read_packing_csv; its errors name the file and line)."""
+    from demspec.generator.packing_csv import read_packing_csv
 
     packing = read_packing_csv(Path(run_dir) / PACKING_CSV)
     frame = pd.DataFrame(packing.positions, columns=["x", "y", "z"])
@@ -162,7 +162,7 @@ def read_packing(run_dir: Path) -> pd.DataFrame:
 
 def packing_radii(run_dir: Path) -> np.ndarray:
     """Radii [m] of the generated packing, by atom id."""
-    from demspec.generator.packing import read_packing_csv
+    from demspec.generator.packing_csv import read_packing_csv
 
     return read_packing_csv(Path(run_dir) / PACKING_CSV).radii
 

@@ -22,7 +22,8 @@ import pytest
 
 from conftest import DECKS, demspec
 from demspec import cli
-from demspec.generator.packing import Packing, write_packing_csv
+from demspec.generator.packing import Packing
+from demspec.generator.packing_csv import write_packing_csv
 
 TINY = DECKS / "tiny.toml"
 POLY = DECKS / "poly.toml"

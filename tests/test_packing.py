@@ -10,8 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from demspec.generator.packing import (Packing, PackingError, build_packing, file_packing, jiang_packing, lattice_packing,
-                               layer_targets, min_gap, packing_density, read_packing_csv, write_packing_csv)
+from demspec.generator.jiang import jiang_packing, layer_targets
+from demspec.generator.lattice import lattice_packing
+from demspec.generator.measures import min_gap
+from demspec.generator.packing import Packing, PackingError, build_packing
+from demspec.generator.packing_csv import file_packing, read_packing_csv, write_packing_csv
+from demspec.generator.physics import packing_density
 
 ROOT = Path(__file__).resolve().parents[1]
 POLY = tomllib.loads((ROOT / "decks" / "poly.toml").read_text())
@@ -111,7 +115,7 @@ def test_jiang_poly_meets_target_density_contact_free(poly):
     tol = 0.5 * sphere_volume(POLY["packing"]["radius_max"]) / box_volume
     assert tol < 5e-4
     assert abs(info["packing_density"] - 0.52) <= tol
-    assert info["packing_density"] == pytest.approx(packing_density(poly.positions, poly.radii, POLY_BOX))
+    assert info["packing_density"] == pytest.approx(packing_density(poly.radii, POLY_BOX[0] * POLY_BOX[1] * POLY_BOX[2]))
     assert info["packing_density"] > INSERT_PACK_DENSITY + 0.1  # clearly beats LIGGGHTS fix insert/pack
     assert info["honoured"] == ["target_density"]
     assert info["n_particles"] == len(poly.radii) > 1500
@@ -184,7 +188,7 @@ def test_relaxation_pair_lists_are_complete_after_far_moves():
     d_ij < r_i + r_j + push min(r_i, r_j) + s after a refresh (and no other beyond the float32 filter margin, no pair
     twice), both when a few spheres moved beyond the outer skin (ball queries) and when many did (outer rebuild),
     checked against a plain all-pairs cKDTree query in float64."""
-    from demspec.generator.packing import _PairLists
+    from demspec.generator.relaxation import _PairLists
 
     rng = np.random.default_rng(5)
     n, box = 3000, 0.05
@@ -293,7 +297,7 @@ def test_min_gap_and_density():
     r = np.array([0.001, 0.0015, 0.001])
     assert min_gap(p, r) == pytest.approx(0.0005)
     assert min_gap(p[:1], r[:1]) == math.inf
-    assert packing_density(p, r, (1.0, 1.0, 1.0)) == pytest.approx(sphere_volume(r).sum())
+    assert packing_density(r, 1.0) == pytest.approx(sphere_volume(r).sum())
     with pytest.raises(PackingError, match="packing.kind"):
         build_packing({"kind": "hexagonal"}, (1, 1, 1), 1)
 

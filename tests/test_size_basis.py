@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from demspec.generator import packing as P
+from demspec.generator import jiang, measures, physics, sizes
+from demspec.generator.packing_types import PackingError
 from demspec.generator.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,7 +24,7 @@ def test_mass_basis_draws_have_the_law_as_their_mass_distribution():
     """By mass, a law centred mid-range is symmetric in MASS: the mass-weighted mean radius is the centre, and the
     mass-weighted sd is sigma (truncation at +-2.5 sigma shrinks it by ~8 %, computed below on the law itself)."""
     sigma = 0.6e-3
-    r = P._draw_radii(np.random.default_rng(10007), 400_000, "normal", R_MIN, R_MAX, sigma, "mass")
+    r = sizes.draw_radii(np.random.default_rng(10007), 400_000, "normal", R_MIN, R_MAX, sigma, "mass")
     w = r ** 3
     mean_by_mass = float(np.sum(w * r) / np.sum(w))
     assert mean_by_mass == pytest.approx(0.5 * (R_MIN + R_MAX), rel=2e-3)
@@ -38,28 +39,28 @@ def test_mass_basis_draws_have_the_law_as_their_mass_distribution():
 
 @pytest.mark.parametrize("basis", ["number", "mass"])
 def test_mean_sphere_volume_matches_the_drawn_radii(basis):
-    r = P._draw_radii(np.random.default_rng(10009), 400_000, "normal", R_MIN, R_MAX, 0.0, basis)
-    assert P.sphere_volumes(r).mean() == pytest.approx(P.mean_sphere_volume("normal", basis, R_MIN, R_MAX, 0.0),
+    r = sizes.draw_radii(np.random.default_rng(10009), 400_000, "normal", R_MIN, R_MAX, 0.0, basis)
+    assert physics.sphere_volume(r).mean() == pytest.approx(sizes.mean_sphere_volume("normal", basis, R_MIN, R_MAX, 0.0),
                                                        rel=5e-3)
 
 
 def test_the_papers_n_and_density_hold_together_on_a_mass_basis():
     """N = 3499 at D0 = 0.52 in the paper's box: a spread of ~0.612 mm (mass basis); ~1990 on a number basis."""
-    sigma = P.size_std_for_count(3499, 0.52, V_BOX, "normal", "mass", R_MIN, R_MAX)
+    sigma = sizes.size_std_for_count(3499, 0.52, V_BOX, "normal", "mass", R_MIN, R_MAX)
     assert sigma == pytest.approx(0.612e-3, rel=5e-3)
-    n_number = 0.52 * V_BOX / P.mean_sphere_volume("normal", "number", R_MIN, R_MAX, 0.0)
+    n_number = 0.52 * V_BOX / sizes.mean_sphere_volume("normal", "number", R_MIN, R_MAX, 0.0)
     assert 1980 < n_number < 2000
-    pk = P.jiang_packing(BOX, R_MIN, R_MAX, n_particles=3499, target_density=0.52, size_basis="mass")
+    pk = jiang.jiang_packing(BOX, R_MIN, R_MAX, n_particles=3499, target_density=0.52, size_basis="mass")
     assert pk.info["n_particles"] == 3499
     assert pk.info["packing_density"] == pytest.approx(0.52, abs=5e-4)  # stratified draws
     assert pk.info["honoured"] == ["n_particles", "target_density"]
     assert pk.info["size_std_law"] == pytest.approx(sigma)
-    assert P.min_gap(pk.positions, pk.radii) > 0
+    assert measures.min_gap(pk.positions, pk.radii) > 0
 
 
 def test_no_spread_fits_is_refused_with_the_range_of_n():
-    with pytest.raises(P.PackingError, match=r"packing.n_particles = 500: .* N must lie between \d+ and \d+"):
-        P.jiang_packing(BOX, R_MIN, R_MAX, n_particles=500, target_density=0.52, size_basis="mass")
+    with pytest.raises(PackingError, match=r"packing.n_particles = 500: .* N must lie between \d+ and \d+"):
+        jiang.jiang_packing(BOX, R_MIN, R_MAX, n_particles=500, target_density=0.52, size_basis="mass")
 
 
 def test_scenario_refuses_a_fixed_spread_with_both_keys(tmp_path):
