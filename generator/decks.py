@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from demspec.generator import physics
+from demspec.generator import estimates, physics
 from demspec.generator.render import render_to
 from demspec.generator.scenario import scenario_hash
 from demspec.generator.walls import inward_direction, wall_axis
@@ -68,7 +68,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
     material = scenario["material"]
     n_types = classes.count + 1
     table = physics.stiffness_table(classes, material)
-    dt = physics.stage_time_step(scenario, float(np.min(radii)))
+    dt = estimates.stage_time_step(scenario, float(np.min(radii)))
     g = np.asarray(scenario["gravity"]["acceleration"], float)
     g_mag = float(np.linalg.norm(g))
     r_min, r_max = float(np.min(radii)), float(np.max(radii))

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from demspec.generator import physics
+from demspec.generator import estimates, physics
 from demspec.generator.datafile import write_granular_data
 from demspec.generator.decks import compaction_deck, dt_source
 from demspec.generator.packing import Packing, build_packing
@@ -45,7 +45,7 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
     radii = np.asarray(radii, float)
     m = scenario["material"]
     classes = physics.classes_for_radii(radii, scenario["timestep"]["size_class_tolerance"])
-    dt = physics.stage_time_step(scenario, float(radii.min()))
+    dt = estimates.stage_time_step(scenario, float(radii.min()))
     box = scenario["box"]
     solid = float(np.sum(physics.sphere_volume(radii)))
     compaction_time = physics.compaction_duration(scenario, solid)

@@ -1,14 +1,13 @@
-"""Derived physics of a scenario: contact stiffness, time step, size classes, stage lengths. SI units.
+"""Physics of the specimen: contact stiffness, time steps, size classes, stage lengths and the granular rate
+criteria. SI units. Imports nothing of demspec but generator.limits.
 
 Each formula is one small function whose docstring names its equation in Maknickas, Kacianauskas & Kutas (2008),
 "Simulation of solid specimen for compression tests by discrete particles", Mechanika (the paper), and its valid range.
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -230,93 +229,17 @@ def time_to_density(box: dict, wall_velocity, solid_volume: float, target_densit
     return float(brentq(lambda t: box_volume_at(box, wall_velocity, t) - target_volume, 0.0, meet * (1 - 1e-12)))
 
 
-def file_packing_radii(path) -> np.ndarray:
-    """Radii [m] of a file packing, read by the one checked CSV reader (generator.packing.read_packing_csv);
-    read once per file version (path, size, modification time)."""
-    path = Path(path)
-    try:
-        st = path.stat()
-        version = (st.st_size, st.st_mtime_ns)
-    except OSError:
-        version = None
-    return _file_packing_radii(str(path), version)
-
-
-@functools.lru_cache(maxsize=8)
-def _file_packing_radii(path: str, version) -> np.ndarray:
-    from demspec.generator.packing_csv import read_packing_csv  # local import: packing_csv imports this module
-
-    radii = read_packing_csv(path).radii
-    radii.setflags(write=False)
-    return radii
-
-
-def smallest_radius(s: dict) -> float:
-    p = s["packing"]
-    if p["kind"] == "lattice":
-        return p["radius"]
-    if p["kind"] == "jiang":
-        return p["radius_min"]
-    return float(np.min(file_packing_radii(p["path"])))
-
-
-def jiang_mean_volume(p: dict) -> float:
-    """E[4/3 pi R^3] [m^3] of a jiang [packing] table's size law (generator.packing.mean_sphere_volume)."""
-    from demspec.generator.sizes import mean_sphere_volume
-
-    return mean_sphere_volume(p["size_law"], p["size_basis"], p["radius_min"], p["radius_max"], p["size_std"])
-
-
-def estimated_particle_count(s: dict) -> int:
-    """N [1] known before the packing is built: exact for lattice and file packings and for jiang with
-    n_particles; for jiang with target_density, target x box volume / E[particle volume] (jiang_mean_volume)."""
-    p, box = s["packing"], s["box"]
-    if p["kind"] == "lattice" or (p["kind"] == "jiang" and p["n_particles"] > 0):
-        return int(p["n_particles"])
-    if p["kind"] == "jiang":
-        return int(math.ceil(p["target_density"] * box["x"] * box["y"] * box["z"] / jiang_mean_volume(p)))
-    return int(len(file_packing_radii(p["path"])))
-
-
-def estimated_solid_volume(s: dict) -> float:
-    """Solid volume [m^3] known before the packing is built (exact for lattice, target for jiang)."""
-    p, box = s["packing"], s["box"]
-    if p["kind"] == "lattice":
-        return float(p["n_particles"] * sphere_volume(p["radius"]))
-    if p["kind"] == "jiang" and p["target_density"] > 0:
-        return p["target_density"] * box["x"] * box["y"] * box["z"]
-    if p["kind"] == "jiang":
-        mean_r = 0.5 * (p["radius_min"] + p["radius_max"])
-        return float(p["n_particles"] * sphere_volume(mean_r))
-    return float(np.sum(sphere_volume(file_packing_radii(p["path"]))))
-
-
 def compaction_duration(s: dict, solid_volume: float | None = None) -> float:
-    """Length [s] of the compaction stage by its stop rule (the pressure rule's upper limit is max_time)."""
+    """Length [s] of the compaction stage by its stop rule (the pressure rule's upper limit is max_time). The density
+    rule needs the solid volume [m^3] of the packing (estimates.estimated_solid_volume before it is built)."""
     c = s["compaction"]
     if c["stop"] == "time":
         return c["time"]
     if c["stop"] == "pressure":
         return c["max_time"]
     if solid_volume is None:
-        solid_volume = estimated_solid_volume(s)
+        raise ValueError("compaction.stop = 'density': the compaction's length needs the packing's solid volume")
     return time_to_density(s["box"], c["wall_velocity"], solid_volume, c["target_density"])
-
-
-def compaction_duration_upper_bound(s: dict) -> float:
-    try:
-        return compaction_duration(s)
-    except ValueError:
-        return 0.0
-
-
-def stage_time_step(s: dict, radius_min: float | None = None) -> float:
-    """The scenario's dt [s]: explicit timestep.dt, else Eq. (14) for the smallest particle."""
-    if s["timestep"]["dt"] > 0:
-        return s["timestep"]["dt"]
-    m = s["material"]
-    return time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"],
-                     radius_min if radius_min is not None else smallest_radius(s), s["timestep"]["beta"])
 
 
 def compression_wall_gap(radius_min: float) -> float:
@@ -358,44 +281,12 @@ def estimated_specimen_length(s: dict, positions, radii, compaction_time: float)
     return hi - lo
 
 
-def estimated_stage_durations(s: dict) -> dict[str, float]:
-    """Length [s] of each engine stage known before the packing is built (for the limits checked at validation).
-
-    Compaction by its stop rule (compaction_duration, the density rule from estimated_solid_volume); stabilisation
-    fragmentation.stabilisation_time; compression from the longest body the compaction can leave, box.z - 2 v_z t
-    (an upper bound of estimated_specimen_length), and the start gap of the smallest particle."""
-    t_comp = compaction_duration_upper_bound(s)
-    length = s["box"]["z"] - 2.0 * s["compaction"]["wall_velocity"][2] * t_comp
-    return {"compaction": t_comp,
-            "stabilisation": s["fragmentation"]["stabilisation_time"],
-            "compression": compression_duration(s, max(length, 0.0), compression_wall_gap(smallest_radius(s)))}
-
-
 def steps(duration: float, dt: float) -> int:
     """Number of time steps to cover `duration` [s] with `dt` [s] (rounded up)."""
     return int(math.ceil(duration / dt - 1e-9))
 
 
-# ---- speed presets: how fast the walls may move and how long a step may be ----------------------------------------
-# speed.preset = "fast" replaces the scenario's wall speeds and time step by the values of three criteria. The
-# criteria are dimensionless, so they carry over to other materials, sizes and boxes; their values live here only
-# (the scenario's [speed] keys default to them) and are verified by the convergence study (docs/speed.md).
-
-FAST_CRITERIA = {
-    # largest inertial number I of the compaction's wall motion at the reference pressure (GDR MiDi 2004 and
-    # da Cruz et al. 2005 put the quasi-static regime at I < ~1e-3): 8e-4 gives walls x10.3 on decks/poly.toml and
-    # x13.2 on decks/mono.toml (verified by the convergence study, docs/speed.md section 2)
-    "inertial_number_max": 8.0e-4,
-    # the same bound for the end walls of the compression stage (E is read from it: kept lower; x1.5 on poly)
-    "compression_inertial_number_max": 3.0e-4,
-    # stiffness level kappa = k_n / (d p_ref) of the reference pressure: typical overlaps ~ d / kappa
-    "stiffness_level": 1.0e3,
-    # time step as a fraction of the critical step (critical_time_step); 0.3 of sqrt(m/k_n) is Eq. (14)'s beta ~ 5.2.
-    # Verified by the convergence study (docs/speed.md section 2): on poly and mono the fast preset at 0.3 moves
-    # D_1 by -0.00004 / -0.0011, Z after bonding by -0.06 / -0.31 %, E by -0.49 / -0.83 %, nu by +0.8 / -0.4 %
-    "dt_fraction": 0.3,
-}
-
+# ---- granular rate criteria (the speed preset's, generator/speed.py) ------------------------------------------
 
 def inertial_number(strain_rate: float, diameter: float, density: float, pressure: float) -> float:
     """I = eps_dot d sqrt(rho / p) [1], the inertial number of a granular deformation.
@@ -428,94 +319,3 @@ def wall_strain_rate(wall_speed: float, length: float) -> float:
     return 2.0 * wall_speed / length
 
 
-def mean_radius(s: dict) -> float:
-    """Mean particle radius [m] known before the packing is built: the lattice radius, the centre of the jiang
-    size law (the truncated normal law is symmetric about it), or the mean of the CSV radii."""
-    p = s["packing"]
-    if p["kind"] == "lattice":
-        return p["radius"]
-    if p["kind"] == "jiang":
-        return 0.5 * (p["radius_min"] + p["radius_max"])
-    return float(np.mean(file_packing_radii(p["path"])))
-
-
-def reference_pressure(s: dict) -> float:
-    """p_ref [Pa] of the speed criteria: stiffness_level_pressure for two mean-size particles (Eq. 9 with
-    R_ij = R_mean / 2, d = 2 R_mean) at the scenario's speed.stiffness_level."""
-    m, r = s["material"], mean_radius(s)
-    kn = float(normal_stiffness(m["youngs_modulus"], m["poisson_ratio"], r / 2.0))
-    return stiffness_level_pressure(kn, 2.0 * r, s["speed"]["stiffness_level"])
-
-
-def fast_speed(s: dict, specimen_length: float) -> dict:
-    """The numbers of speed.preset = "fast" for a validated scenario (read-only).
-
-    - compaction: all wall speeds scaled by one factor (the loading path, i.e. the wall positions against the
-      travelled distance, is unchanged) so that the fastest axis' strain rate 2 v / L has inertial number
-      speed.inertial_number_max at p_ref (reference_pressure); the stage's time (or max_time) scaled by 1/factor,
-      so the walls travel as far as in the scenario;
-    - compression: the end-wall speed whose strain rate 2 v / L_specimen has inertial number
-      speed.compression_inertial_number_max at p_ref; `specimen_length` [m] is the body's length before it;
-    - time step: speed.dt_fraction x scenario_critical_time_step of the smallest particle (bonds and contacts in
-      parallel when fragmentation.contacts = "keep").
-    Returns the scenario's and the resolved values and the inertial numbers of both.
-    """
-    sp, m, c, box = s["speed"], s["material"], s["compaction"], s["box"]
-    d, rho, p_ref = 2.0 * mean_radius(s), m["density"], reference_pressure(s)
-    rates = [wall_strain_rate(v, box[a]) for a, v in zip("xyz", c["wall_velocity"])]
-    rate_max = strain_rate_for_inertial_number(sp["inertial_number_max"], d, rho, p_ref)
-    factor = rate_max / max(rates)
-    v_comp = 0.5 * specimen_length * strain_rate_for_inertial_number(sp["compression_inertial_number_max"], d, rho,
-                                                                     p_ref)
-    dt = sp["dt_fraction"] * scenario_critical_time_step(s, smallest_radius(s))   # 2 springs with contacts kept
-    return {
-        "reference_pressure_Pa": p_ref, "mean_diameter_m": d,
-        "compaction_speed_factor": factor,
-        "compaction_wall_velocity": [v * factor for v in c["wall_velocity"]],
-        "compaction_time": c["time"] / factor, "compaction_max_time": c["max_time"] / factor,
-        "compaction_inertial_number": {"scenario": inertial_number(max(rates), d, rho, p_ref),
-                                       "fast": inertial_number(rate_max, d, rho, p_ref)},
-        "compression_wall_velocity": v_comp,
-        "compression_inertial_number": {
-            "scenario": inertial_number(wall_strain_rate(s["compression"]["wall_velocity"], specimen_length),
-                                        d, rho, p_ref),
-            "fast": sp["compression_inertial_number_max"]},
-        "dt_s": dt,
-    }
-
-
-SPEED_KEYS = (("compaction", "wall_velocity"), ("compaction", "time"), ("compaction", "max_time"),
-              ("compression", "wall_velocity"), ("timestep", "dt"), ("output", "thermo_interval"))
-
-
-def apply_speed_preset(s: dict) -> None:
-    """Resolve speed.preset in a validated scenario (in place); "paper" keeps the scenario's own rates.
-
-    "fast" sets the keys of SPEED_KEYS to the values of fast_speed. output.thermo_interval is scaled by
-    dt_scenario / dt_fast, so that every stage keeps its thermo rows per second of simulated time (poly: 1000 ->
-    263 steps; 216 compaction rows, a density step of ~8e-4 at D_1), except with compaction.stop = "pressure" (the
-    deck checks the pressure in runs of that many steps). Keeping the rows per unit of wall travel instead (the
-    former rule: every 25 steps on poly) doubled the engine's time on 2 ranks (docs/speed.md section 2: a thermo
-    row costs ~6 ms there); thermo rows do not change the dynamics. The scenario's own values are kept in
-    s["speed_resolution"]["given"] (scenario.dumps_scenario writes
-    those, so a resolved scenario.toml resolves to the same numbers again) and the numbers in
-    s["speed_resolution"]["fast"].
-    """
-    if s["speed"]["preset"] == "paper":
-        s["speed_resolution"] = {"preset": "paper"}
-        return
-    given = {f"{sec}.{key}": s[sec][key] for sec, key in SPEED_KEYS}
-    travel_z = s["compaction"]["wall_velocity"][2] * compaction_duration_upper_bound(s)
-    fast = fast_speed(s, s["box"]["z"] - 2.0 * travel_z)
-    dt_ratio = fast["dt_s"] / stage_time_step(s)
-    # stop = "pressure" runs the deck in chunks of thermo_interval steps (one `run` each): kept as given there
-    fast["thermo_interval"] = (s["output"]["thermo_interval"] if s["compaction"]["stop"] == "pressure" else
-                               max(1, int(round(s["output"]["thermo_interval"] / dt_ratio))))
-    s["compaction"]["wall_velocity"] = fast["compaction_wall_velocity"]
-    s["compaction"]["time"] = fast["compaction_time"]
-    s["compaction"]["max_time"] = fast["compaction_max_time"]
-    s["compression"]["wall_velocity"] = fast["compression_wall_velocity"]
-    s["timestep"]["dt"] = fast["dt_s"]
-    s["output"]["thermo_interval"] = fast["thermo_interval"]
-    s["speed_resolution"] = {"preset": s["speed"]["preset"], "given": given, "fast": fast,
-                             "criteria": {k: s["speed"][k] for k in FAST_CRITERIA}}

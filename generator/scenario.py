@@ -16,9 +16,9 @@ from typing import Any, Callable
 
 import tomli_w
 
-from demspec.generator import limits
+from demspec.generator import estimates, limits, physics
 from demspec.generator.packing_types import FILL_ORDERS, PACKING_KINDS, PROFILES, SCENARIO_SIZE_LAWS, SIZE_BASES
-from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
+from demspec.generator.speed import FAST_CRITERIA, apply_speed_preset
 
 
 from demspec.errors import ScenarioError  # noqa: E402,F401  (the error kinds: demspec.errors)
@@ -166,7 +166,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "strain_per_dump": Key("float", 5e-4, lambda v: 1e-6 <= v < 0.5, "must be in [1e-6, 0.5)"),
     },
     "speed": {
-        # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (physics.fast_speed)
+        # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (speed.fast_speed)
         "preset": Key("str", "paper", choices=("paper", "fast")),
         "inertial_number_max": Key("float", FAST_CRITERIA["inertial_number_max"], lambda v: 0 < v < 0.1,
                                    "must be in (0, 0.1) (quasi-static below ~1e-3)"),
@@ -304,7 +304,7 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
                     raise ScenarioError(_qualified(section, key), None, "is required")
                 out[key] = list(spec.default) if isinstance(spec.default, list) else spec.default
     _cross_checks(resolved, base_dir)
-    apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (physics.py)
+    apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (generator/speed.py)
     _check_time_step(resolved)
     _check_stage_sizes(resolved)
     return resolved
@@ -312,8 +312,6 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
 
 def _cross_checks(s: dict, base_dir: Path | None) -> None:
     """Checks that involve more than one key (geometry, size bounds, time step)."""
-    from demspec.generator import physics  # local import: physics depends on nothing here
-
     box = s["box"]
     p = s["packing"]
     smallest_side = min(box["x"], box["y"], box["z"])
@@ -350,7 +348,7 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.size_std", p["size_std"],
                                 "must be 0 when both packing.n_particles and packing.target_density are given "
                                 "(the spread that honours both is solved for)")
-        n_estimate = physics.estimated_particle_count(s)
+        n_estimate = estimates.estimated_particle_count(s)
         if n_estimate > limits.MAX_PARTICLES:
             key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
             raise ScenarioError(key, p["n_particles"] if p["n_particles"] > 0 else p["target_density"],
@@ -379,7 +377,7 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.path", p["path"],
                                 f"no such file ({path})" if not path.exists() else f"not a regular file ({path})")
         p["path"] = str(path.resolve())
-        physics.file_packing_radii(p["path"])   # the checked CSV reader: a bad file is refused here, by line
+        estimates.file_packing_radii(p["path"])   # the checked CSV reader: a bad file is refused here, by line
 
     r_min, r_max = _radius_range(s)
     n_classes = physics.size_class_count(r_min, r_max, s["timestep"]["size_class_tolerance"])
@@ -402,7 +400,7 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("compaction.max_time", c["max_time"],
                                 "must be > 0 when compaction.stop = 'pressure' (the run ends there if p is never reached)")
     for axis, v in zip("xyz", c["wall_velocity"]):
-        travel = 2 * v * physics.compaction_duration_upper_bound(s)
+        travel = 2 * v * estimates.compaction_duration_upper_bound(s)
         if travel >= box[axis]:
             raise ScenarioError("compaction.wall_velocity", c["wall_velocity"],
                                 f"the {axis} walls would meet (travel {travel:g} m >= box.{axis} = {box[axis]:g} m)")
@@ -425,23 +423,19 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
 
 def _radius_range(s: dict) -> tuple[float, float]:
     """Smallest and largest radius [m] known before the packing is built."""
-    from demspec.generator import physics
-
     p = s["packing"]
     if p["kind"] == "lattice":
         return p["radius"], p["radius"]
     if p["kind"] == "jiang":
         return p["radius_min"], p["radius_max"]
-    radii = physics.file_packing_radii(p["path"])
+    radii = estimates.file_packing_radii(p["path"])
     return float(radii.min()), float(radii.max())
 
 
 def _check_time_step(s: dict) -> None:
     """dt (explicit, Eq. 14 or a speed preset's) must be below the critical step of a particle pressed on both
     sides (physics.critical_time_step)."""
-    from demspec.generator import physics
-
-    r_min = physics.smallest_radius(s)
+    r_min = estimates.smallest_radius(s)
     m = s["material"]
     dt_eq14 = physics.time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], r_min, s["timestep"]["beta"])
     dt_crit = physics.scenario_critical_time_step(s, r_min)
@@ -463,15 +457,13 @@ def _check_time_step(s: dict) -> None:
 def _check_stage_sizes(s: dict) -> None:
     """Stage lengths in steps, thermo rows and dump volume within the limits of generator/limits.py, checked
     before anything is built or run."""
-    from demspec.generator import physics
-
-    dt = physics.stage_time_step(s)
+    dt = estimates.stage_time_step(s)
     keys = {"compaction": "compaction.max_time" if s["compaction"]["stop"] == "pressure" else "compaction.time",
             "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity"}
     if s["compaction"]["stop"] == "density":
         keys["compaction"] = "compaction.target_density"
-    n = physics.estimated_particle_count(s)
-    for stage, duration in physics.estimated_stage_durations(s).items():
+    n = estimates.estimated_particle_count(s)
+    for stage, duration in estimates.estimated_stage_durations(s).items():
         n_steps = duration / dt
         key = keys[stage]
         value = s[key.split(".")[0]][key.split(".")[1]]

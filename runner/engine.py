@@ -184,7 +184,7 @@ def failure_facts(scenario: dict, stage: str, dt: float) -> dict:
     """The numbers a "Lost atoms" message names for `stage` of a scenario: dt [s], the critical step
     (physics.critical_time_step; bonds and contacts in parallel after fragmentation with contacts = "keep") and
     the fastest wall speed [m/s] of the stage."""
-    from demspec.generator import physics
+    from demspec.generator import estimates, physics
 
     facts = {"dt_s": dt, "wall_speed_m_per_s": {"compaction": max(scenario["compaction"]["wall_velocity"]),
                                                 "compression": scenario["compression"]["wall_velocity"]}.get(stage)}
@@ -192,7 +192,7 @@ def failure_facts(scenario: dict, stage: str, dt: float) -> dict:
         m = scenario["material"]
         springs = 2 if stage != "compaction" and scenario["fragmentation"]["contacts"] == "keep" else 1
         facts["dt_critical_s"] = physics.critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"],
-                                                            physics.smallest_radius(scenario), springs)
+                                                            estimates.smallest_radius(scenario), springs)
     except (ValueError, OSError, KeyError):   # a file packing that moved: the message names dt and speed only
         pass
     return facts

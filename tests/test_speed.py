@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from conftest import DECKS, demspec
-from demspec.generator import physics
+from demspec.generator import estimates, physics, speed
 from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario, validate
 from demspec.runner.engine import engine_command, resolve_ranks
 
@@ -37,8 +37,8 @@ def test_wall_strain_rate_both_walls():
 
 def test_mean_radius_of_each_packing_kind():
     poly = load_scenario(DECKS / "poly.toml")
-    assert physics.mean_radius(poly) == pytest.approx((0.918e-3 + 3.925e-3) / 2, rel=1e-12)
-    assert physics.mean_radius(load_scenario(DECKS / "tiny.toml")) == pytest.approx(1.9e-3, rel=1e-12)
+    assert estimates.mean_radius(poly) == pytest.approx((0.918e-3 + 3.925e-3) / 2, rel=1e-12)
+    assert estimates.mean_radius(load_scenario(DECKS / "tiny.toml")) == pytest.approx(1.9e-3, rel=1e-12)
 
 
 # ---- the preset on the paper decks ----------------------------------------------------------------------------------
@@ -49,7 +49,7 @@ def test_fast_preset_meets_its_criteria_and_keeps_the_loading_path(deck):
     fast = load_scenario(DECKS / deck, ["speed.preset=fast"])
     res = fast["speed_resolution"]["fast"]
     sp, m, box = fast["speed"], fast["material"], fast["box"]
-    d, p_ref = 2 * physics.mean_radius(fast), physics.reference_pressure(fast)
+    d, p_ref = 2 * estimates.mean_radius(fast), speed.reference_pressure(fast)
     # the fastest axis moves at the inertial-number bound
     rate = max(physics.wall_strain_rate(v, box[a]) for a, v in zip("xyz", fast["compaction"]["wall_velocity"]))
     assert physics.inertial_number(rate, d, m["density"], p_ref) == pytest.approx(sp["inertial_number_max"], rel=1e-9)
@@ -60,9 +60,9 @@ def test_fast_preset_meets_its_criteria_and_keeps_the_loading_path(deck):
     travel_fast = np.array(fast["compaction"]["wall_velocity"]) * fast["compaction"]["time"]
     assert np.allclose(travel_fast, travel_paper, rtol=1e-12)
     # dt is the chosen fraction of the critical step, and below it
-    crit = physics.scenario_critical_time_step(fast, physics.smallest_radius(fast))
-    assert physics.stage_time_step(fast) == pytest.approx(sp["dt_fraction"] * crit, rel=1e-12)
-    assert physics.stage_time_step(fast) < crit
+    crit = physics.scenario_critical_time_step(fast, estimates.smallest_radius(fast))
+    assert estimates.stage_time_step(fast) == pytest.approx(sp["dt_fraction"] * crit, rel=1e-12)
+    assert estimates.stage_time_step(fast) < crit
     # the paper preset changes nothing
     assert paper["speed_resolution"] == {"preset": "paper"}
     assert paper["timestep"]["dt"] == 0.0
@@ -72,7 +72,7 @@ def test_fast_dt_halves_its_bound_when_contacts_are_kept():
     # bonds and contacts in parallel: twice the spring on a pair, critical step / sqrt(2)
     exclude = load_scenario(DECKS / "poly.toml", ["speed.preset=fast"])
     keep = load_scenario(DECKS / "poly.toml", ["speed.preset=fast", "fragmentation.contacts='keep'"])
-    assert physics.stage_time_step(keep) == pytest.approx(physics.stage_time_step(exclude) / math.sqrt(2), rel=1e-12)
+    assert estimates.stage_time_step(keep) == pytest.approx(estimates.stage_time_step(exclude) / math.sqrt(2), rel=1e-12)
 
 
 def test_fast_preset_on_poly_is_what_the_convergence_study_verified():
@@ -81,7 +81,7 @@ def test_fast_preset_on_poly_is_what_the_convergence_study_verified():
     fast = load_scenario(DECKS / "poly.toml", ["speed.preset=fast"])
     res = fast["speed_resolution"]["fast"]
     assert 8 < res["compaction_speed_factor"] < 13
-    paper_dt = physics.stage_time_step(load_scenario(DECKS / "poly.toml"))
+    paper_dt = estimates.stage_time_step(load_scenario(DECKS / "poly.toml"))
     beta_equivalent = 20 * paper_dt / res["dt_s"]
     assert 4.5 < beta_equivalent < 6
 
