@@ -358,7 +358,7 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.n_layers", p["n_layers"],
                                 f"more layers than particles (~{n_estimate}): every layer must hold one")
         if p["n_particles"] > 0:
-            smallest_volume = p["n_particles"] * 4.0 / 3.0 * math.pi * p["radius_min"] ** 3
+            smallest_volume = p["n_particles"] * float(physics.sphere_volume(p["radius_min"]))
             if smallest_volume > 0.74 * box["x"] * box["y"] * box["z"]:
                 raise ScenarioError("packing.n_particles", p["n_particles"],
                                     "even at radius_min these particles exceed the densest packing (0.74) of the box")

@@ -47,7 +47,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 from scipy.stats import trim_mean
 
-from demspec.generator.physics import TOUCH_TOLERANCE   # the one definition of touching
+from demspec.generator.physics import TOUCH_TOLERANCE, packing_density, sphere_volume   # the one definition of each
 from demspec.runner.rundir import END_WALLS, SIDE_WALLS, iter_dump, require_columns
 
 ALL_WALLS = SIDE_WALLS + END_WALLS
@@ -59,13 +59,12 @@ _FACE_WALL = {"xmin": "xlo", "xmax": "xhi", "ymin": "ylo", "ymax": "yhi", "zmin"
 
 def solid_volume(radii) -> float:
     """Sum of sphere volumes 4/3 pi R^3 (m^3)."""
-    r = np.asarray(radii, dtype=float)
-    return float(4.0 / 3.0 * math.pi * np.sum(r ** 3))
+    return float(sphere_volume(radii).sum())
 
 
 def packing_density_box(radii, box_lengths) -> float:
     """Solid volume / box volume (1)."""
-    return solid_volume(radii) / float(np.prod(box_lengths))
+    return packing_density(radii, float(np.prod(box_lengths)))
 
 
 def geometric_contacts(positions, radii, rel_tol: float = TOUCH_TOLERANCE, periodic_box=None):
