@@ -420,7 +420,6 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
                             "use rest_length = 'current', or engine.name = 'liggghts' for Eq. 19's R_i + R_j)")
 
 
-
 def _radius_range(s: dict) -> tuple[float, float]:
     """Smallest and largest radius [m] known before the packing is built."""
     p = s["packing"]
