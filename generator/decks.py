@@ -10,11 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from demspec.generator import physics
+from demspec.generator import estimates, physics
 from demspec.generator.render import render_to
 from demspec.generator.scenario import scenario_hash
 from demspec.generator.walls import inward_direction, wall_axis
-from demspec.runner.rundir import END_WALLS, STAGE_WALLS, WALLS, mesh_name
+from demspec.layout import END_WALLS, WALLS, mesh_name
+from demspec.pipeline import STAGE_WALLS
 
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
@@ -68,7 +69,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
     material = scenario["material"]
     n_types = classes.count + 1
     table = physics.stiffness_table(classes, material)
-    dt = physics.stage_time_step(scenario, float(np.min(radii)))
+    dt = estimates.stage_time_step(scenario, float(np.min(radii)))
     g = np.asarray(scenario["gravity"]["acceleration"], float)
     g_mag = float(np.linalg.norm(g))
     r_min, r_max = float(np.min(radii)), float(np.max(radii))

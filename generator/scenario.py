@@ -16,7 +16,9 @@ from typing import Any, Callable
 
 import tomli_w
 
-from demspec.generator.physics import FAST_CRITERIA, apply_speed_preset
+from demspec.generator import estimates, limits, physics
+from demspec.generator.packing_types import FILL_ORDERS, PACKING_KINDS, PROFILES, SCENARIO_SIZE_LAWS, SIZE_BASES
+from demspec.generator.speed import FAST_CRITERIA, apply_speed_preset
 
 
 from demspec.errors import ScenarioError  # noqa: E402,F401  (the error kinds: demspec.errors)
@@ -98,23 +100,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "z": Key("float", 0.160, **POS),
     },
     "packing": {
-        "kind": Key("str", "lattice", choices=("lattice", "jiang", "file")),
+        "kind": Key("str", "lattice", choices=PACKING_KINDS),
         # lattice
         "cells": Key("ivec3", [10, 10, 40], lambda v: all(c >= 1 for c in v), "three integers >= 1"),
         "n_particles": Key("int", 0, **NONNEG),
         "radius": Key("float", 0.0019, **POS),
-        "fill_order": Key("str", "bottom-up", choices=("bottom-up", "random", "centred")),
+        "fill_order": Key("str", "bottom-up", choices=FILL_ORDERS),
         # jiang
         "radius_min": Key("float", 0.000918, **POS),
         "radius_max": Key("float", 0.003925, **POS),
-        "size_law": Key("str", "normal", choices=("normal",)),
+        "size_law": Key("str", "normal", choices=SCENARIO_SIZE_LAWS),
         "size_std": Key("float", 0.0, **NONNEG),
-        "size_basis": Key("str", "number", choices=("number", "mass")),
+        "size_basis": Key("str", "number", choices=SIZE_BASES),
         "target_density": Key("float", 0.0, lambda v: 0 <= v < 0.74, "must be in [0, 0.74) (0 = use n_particles)"),
         "n_layers": Key("int", 8, lambda v: v >= 1, "must be an integer >= 1"),
         "undercompaction_first": Key("float", 0.02, lambda v: 0 <= v < 1, "must be in [0, 1)"),
         "undercompaction_last": Key("float", 0.0, lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        "undercompaction_profile": Key("str", "linear", choices=("linear", "uniform")),
+        "undercompaction_profile": Key("str", "linear", choices=PROFILES),
         "gap": Key("float", 0.001, lambda v: 0 <= v < 0.5, "must be in [0, 0.5)"),
         # file
         "path": Key("str", ""),
@@ -164,7 +166,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "strain_per_dump": Key("float", 5e-4, lambda v: 1e-6 <= v < 0.5, "must be in [1e-6, 0.5)"),
     },
     "speed": {
-        # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (physics.fast_speed)
+        # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (speed.fast_speed)
         "preset": Key("str", "paper", choices=("paper", "fast")),
         "inertial_number_max": Key("float", FAST_CRITERIA["inertial_number_max"], lambda v: 0 < v < 0.1,
                                    "must be in (0, 0.1) (quasi-static below ~1e-3)"),
@@ -302,7 +304,7 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
                     raise ScenarioError(_qualified(section, key), None, "is required")
                 out[key] = list(spec.default) if isinstance(spec.default, list) else spec.default
     _cross_checks(resolved, base_dir)
-    apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (physics.py)
+    apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (generator/speed.py)
     _check_time_step(resolved)
     _check_stage_sizes(resolved)
     return resolved
@@ -310,20 +312,18 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
 
 def _cross_checks(s: dict, base_dir: Path | None) -> None:
     """Checks that involve more than one key (geometry, size bounds, time step)."""
-    from demspec.generator import physics  # local import: physics depends on nothing here
-
     box = s["box"]
     p = s["packing"]
     smallest_side = min(box["x"], box["y"], box["z"])
     if p["kind"] == "lattice":
         cells = p["cells"]
         n_cells = cells[0] * cells[1] * cells[2]
-        if p["n_particles"] > physics.MAX_PARTICLES:
+        if p["n_particles"] > limits.MAX_PARTICLES:
             raise ScenarioError("packing.n_particles", p["n_particles"],
-                                f"more than the limit {physics.MAX_PARTICLES} particles (memory; generator/physics.py)")
-        if n_cells > physics.MAX_LATTICE_CELLS:
+                                f"more than the limit {limits.MAX_PARTICLES} particles (memory; generator/limits.py)")
+        if n_cells > limits.MAX_LATTICE_CELLS:
             raise ScenarioError("packing.cells", cells, f"{n_cells} cells, more than the limit "
-                                f"{physics.MAX_LATTICE_CELLS} (memory; generator/physics.py)")
+                                f"{limits.MAX_LATTICE_CELLS} (memory; generator/limits.py)")
         if p["n_particles"] < 1:
             raise ScenarioError("packing.n_particles", p["n_particles"], "a lattice packing needs n_particles >= 1")
         if p["n_particles"] > n_cells:
@@ -348,17 +348,17 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.size_std", p["size_std"],
                                 "must be 0 when both packing.n_particles and packing.target_density are given "
                                 "(the spread that honours both is solved for)")
-        n_estimate = physics.estimated_particle_count(s)
-        if n_estimate > physics.MAX_PARTICLES:
+        n_estimate = estimates.estimated_particle_count(s)
+        if n_estimate > limits.MAX_PARTICLES:
             key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
             raise ScenarioError(key, p["n_particles"] if p["n_particles"] > 0 else p["target_density"],
-                                f"~{n_estimate:.3g} particles in this box, more than the limit {physics.MAX_PARTICLES} "
-                                "(memory; generator/physics.py)")
+                                f"~{n_estimate:.3g} particles in this box, more than the limit {limits.MAX_PARTICLES} "
+                                "(memory; generator/limits.py)")
         if p["n_layers"] > max(n_estimate, 1):
             raise ScenarioError("packing.n_layers", p["n_layers"],
                                 f"more layers than particles (~{n_estimate}): every layer must hold one")
         if p["n_particles"] > 0:
-            smallest_volume = p["n_particles"] * 4.0 / 3.0 * math.pi * p["radius_min"] ** 3
+            smallest_volume = p["n_particles"] * float(physics.sphere_volume(p["radius_min"]))
             if smallest_volume > 0.74 * box["x"] * box["y"] * box["z"]:
                 raise ScenarioError("packing.n_particles", p["n_particles"],
                                     "even at radius_min these particles exceed the densest packing (0.74) of the box")
@@ -377,15 +377,15 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("packing.path", p["path"],
                                 f"no such file ({path})" if not path.exists() else f"not a regular file ({path})")
         p["path"] = str(path.resolve())
-        physics.file_packing_radii(p["path"])   # the checked CSV reader: a bad file is refused here, by line
+        estimates.file_packing_radii(p["path"])   # the checked CSV reader: a bad file is refused here, by line
 
     r_min, r_max = _radius_range(s)
     n_classes = physics.size_class_count(r_min, r_max, s["timestep"]["size_class_tolerance"])
-    if n_classes > physics.MAX_SIZE_CLASSES:
+    if n_classes > limits.MAX_SIZE_CLASSES:
         raise ScenarioError("timestep.size_class_tolerance", s["timestep"]["size_class_tolerance"],
                             f"gives {n_classes} size classes for radii {r_min:g}-{r_max:g} m, more than the limit "
-                            f"{physics.MAX_SIZE_CLASSES} (one atom type each); at radius ratio {r_max / r_min:.3g} "
-                            f"the tolerance must be >= {math.sqrt((r_max / r_min) ** (1 / physics.MAX_SIZE_CLASSES)) - 1:.2g}")
+                            f"{limits.MAX_SIZE_CLASSES} (one atom type each); at radius ratio {r_max / r_min:.3g} "
+                            f"the tolerance must be >= {math.sqrt((r_max / r_min) ** (1 / limits.MAX_SIZE_CLASSES)) - 1:.2g}")
 
     c = s["compaction"]
     if c["stop"] == "time" and c["time"] <= 0:
@@ -400,7 +400,7 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
             raise ScenarioError("compaction.max_time", c["max_time"],
                                 "must be > 0 when compaction.stop = 'pressure' (the run ends there if p is never reached)")
     for axis, v in zip("xyz", c["wall_velocity"]):
-        travel = 2 * v * physics.compaction_duration_upper_bound(s)
+        travel = 2 * v * estimates.compaction_duration_upper_bound(s)
         if travel >= box[axis]:
             raise ScenarioError("compaction.wall_velocity", c["wall_velocity"],
                                 f"the {axis} walls would meet (travel {travel:g} m >= box.{axis} = {box[axis]:g} m)")
@@ -420,26 +420,21 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
                             "use rest_length = 'current', or engine.name = 'liggghts' for Eq. 19's R_i + R_j)")
 
 
-
 def _radius_range(s: dict) -> tuple[float, float]:
     """Smallest and largest radius [m] known before the packing is built."""
-    from demspec.generator import physics
-
     p = s["packing"]
     if p["kind"] == "lattice":
         return p["radius"], p["radius"]
     if p["kind"] == "jiang":
         return p["radius_min"], p["radius_max"]
-    radii = physics.file_packing_radii(p["path"])
+    radii = estimates.file_packing_radii(p["path"])
     return float(radii.min()), float(radii.max())
 
 
 def _check_time_step(s: dict) -> None:
     """dt (explicit, Eq. 14 or a speed preset's) must be below the critical step of a particle pressed on both
     sides (physics.critical_time_step)."""
-    from demspec.generator import physics
-
-    r_min = physics.smallest_radius(s)
+    r_min = estimates.smallest_radius(s)
     m = s["material"]
     dt_eq14 = physics.time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], r_min, s["timestep"]["beta"])
     dt_crit = physics.scenario_critical_time_step(s, r_min)
@@ -459,41 +454,39 @@ def _check_time_step(s: dict) -> None:
 
 
 def _check_stage_sizes(s: dict) -> None:
-    """Stage lengths in steps, thermo rows and dump volume within the limits of generator/physics.py, checked
+    """Stage lengths in steps, thermo rows and dump volume within the limits of generator/limits.py, checked
     before anything is built or run."""
-    from demspec.generator import physics
-
-    dt = physics.stage_time_step(s)
+    dt = estimates.stage_time_step(s)
     keys = {"compaction": "compaction.max_time" if s["compaction"]["stop"] == "pressure" else "compaction.time",
             "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity"}
     if s["compaction"]["stop"] == "density":
         keys["compaction"] = "compaction.target_density"
-    n = physics.estimated_particle_count(s)
-    for stage, duration in physics.estimated_stage_durations(s).items():
+    n = estimates.estimated_particle_count(s)
+    for stage, duration in estimates.estimated_stage_durations(s).items():
         n_steps = duration / dt
         key = keys[stage]
         value = s[key.split(".")[0]][key.split(".")[1]]
-        if n_steps > physics.MAX_STAGE_STEPS:
+        if n_steps > limits.MAX_STAGE_STEPS:
             raise ScenarioError(key, value, f"the {stage} would take {n_steps:.3g} steps of dt = {dt:.3g} s "
-                                            f"({duration:.3g} s), more than the engines' limit {physics.MAX_STAGE_STEPS} "
+                                            f"({duration:.3g} s), more than the engines' limit {limits.MAX_STAGE_STEPS} "
                                             "steps of one run")
         rows = n_steps / s["output"]["thermo_interval"]
-        if rows > physics.MAX_THERMO_ROWS:
+        if rows > limits.MAX_THERMO_ROWS:
             raise ScenarioError("output.thermo_interval", s["output"]["thermo_interval"],
                                 f"gives {rows:.3g} thermo rows in the {stage} ({n_steps:.3g} steps), more than the "
-                                f"limit {physics.MAX_THERMO_ROWS}; must be >= "
-                                f"{math.ceil(n_steps / physics.MAX_THERMO_ROWS)}")
+                                f"limit {limits.MAX_THERMO_ROWS}; must be >= "
+                                f"{math.ceil(n_steps / limits.MAX_THERMO_ROWS)}")
         dumps = n_steps / s["output"]["dump_interval"]
         dump_key = ("output.dump_interval", s["output"]["dump_interval"])
         if stage == "compression":
             dumps = max(dumps, s["compression"]["final_strain"] / s["compression"]["strain_per_dump"])
             if dumps > n_steps / s["output"]["dump_interval"]:
                 dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])
-        dump_bytes = (dumps + 1) * n * physics.DUMP_BYTES_PER_PARTICLE
-        if dump_bytes > physics.MAX_DUMP_BYTES:
+        dump_bytes = (dumps + 1) * n * limits.DUMP_BYTES_PER_PARTICLE
+        if dump_bytes > limits.MAX_DUMP_BYTES:
             raise ScenarioError(*dump_key,
                                 f"the {stage} would dump ~{dump_bytes / 2**30:.3g} GiB ({n} particles, "
-                                f"{n_steps:.3g} steps), more than the limit {physics.MAX_DUMP_BYTES / 2**30:.0f} GiB")
+                                f"{n_steps:.3g} steps), more than the limit {limits.MAX_DUMP_BYTES / 2**30:.0f} GiB")
 
 
 MAX_TOML_BYTES = 16 * 2**20   # a scenario or profile is a page of keys; 16 MiB leaves room for long readings
