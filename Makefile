@@ -4,13 +4,14 @@ PY      := $(VENV)/bin/python
 DEMSPEC := $(VENV)/bin/demspec
 SUDO    := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: help install install-system install-python test specimen-tiny specimen-mono specimen-poly submit-mono submit-poly bench convergence reproduce clean
+.PHONY: help install install-system install-python test test-fast specimen-tiny specimen-mono specimen-poly submit-mono submit-poly bench convergence reproduce clean
 PROFILE ?= decks/cluster-local.toml
 
 # `make` alone lists the targets (it installs nothing)
 help:
 	@echo "make install        apt-get liggghts, openmpi, slurm, munge; .venv with the pinned Python packages"
 	@echo "make test           the test suite (real LIGGGHTS, LAMMPS and a one-node Slurm on tiny decks; minutes)"
+	@echo "make test-fast      the tests that start no engine and no Slurm (tests/fast/ and the like; under a minute)"
 	@echo "make specimen-tiny  decks/tiny.toml, every stage, a few seconds (TINY_DIR=runs/tiny)"
 	@echo "make specimen-mono  the paper's monosized specimen;  make specimen-poly: the polydisperse one"
 	@echo "                    (SPEED=fast: the verified fast preset, about a minute on 2 cores; default: paper rates)"
@@ -32,8 +33,12 @@ install-python:
 	$(VENV)/bin/pip install --upgrade pip
 	$(VENV)/bin/pip install -e '.[test,lammps]'
 
+# the whole suite (tests/fast, tests/engine, tests/slurm); test-fast: the tests marked neither engine nor slurm
 test:
 	$(VENV)/bin/pytest -q
+
+test-fast:
+	$(VENV)/bin/pytest -q -m "not engine and not slurm"
 
 TINY_DIR ?= runs/tiny
 

@@ -1,4 +1,10 @@
-"""Shared fixtures: the repository paths, the real `demspec` command, a generated + compacted tiny run."""
+"""Shared fixtures: the repository paths, the real `demspec` command, a generated + compacted tiny run.
+
+The tiers are folders: tests/fast/ (no engine, no Slurm: `make test-fast`), tests/engine/ (LIGGGHTS or LAMMPS) and
+tests/slurm/ (the one-node test Slurm); each tier's conftest.py marks its tests. Wherever a test lives, asking for an
+engine fixture marks it `engine` and asking for a Slurm fixture marks it `slurm` (pytest_collection_modifyitems below),
+so `-m "not engine and not slurm"` never starts an engine. Code the tests import: tests/support/.
+"""
 from __future__ import annotations
 
 import os
@@ -13,6 +19,10 @@ ROOT = Path(__file__).resolve().parent.parent
 DECKS = ROOT / "decks"
 DEMSPEC = Path(sys.executable).parent / "demspec"
 
+#: fixtures that start an engine or need the test Slurm (those of tests/conftest.py and of the test modules)
+ENGINE_FIXTURES = {"liggghts", "lammps", "lammps_binary"}
+SLURM_FIXTURES = {"slurm", "slurm_conf"}
+
 
 def demspec(*args, cwd=None, check=False, timeout=600):
     """Run the installed `demspec` command; returns CompletedProcess (text)."""
@@ -22,6 +32,16 @@ def demspec(*args, cwd=None, check=False, timeout=600):
     if check and proc.returncode != 0:
         raise AssertionError(f"demspec {' '.join(map(str, args))} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     return proc
+
+
+def pytest_collection_modifyitems(items):
+    """A test that asks (directly or through another fixture) for an engine or Slurm fixture gets that marker."""
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        if names & ENGINE_FIXTURES:
+            item.add_marker(pytest.mark.engine)
+        if names & SLURM_FIXTURES:
+            item.add_marker(pytest.mark.slurm)
 
 
 @pytest.fixture(scope="session")

@@ -16,7 +16,7 @@ import pytest
 
 from conftest import DECKS, demspec
 
-GOLD = Path(__file__).resolve().parent / "gold" / "tiny"
+GOLD = Path(__file__).resolve().parents[1] / "gold" / "tiny"
 
 
 @pytest.fixture(scope="module")

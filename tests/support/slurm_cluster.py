@@ -53,7 +53,7 @@ class SlurmCluster:
         self._start_munged()
         cpus = os.cpu_count() or 1
         r = self.root
-        self.conf.write_text(f"""# demspec test cluster (tests/slurm_cluster.py)
+        self.conf.write_text(f"""# demspec test cluster (tests/support/slurm_cluster.py)
 ClusterName=demspec-test
 SlurmctldHost=localhost
 SlurmctldPort={_free_port()}

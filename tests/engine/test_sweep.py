@@ -209,12 +209,12 @@ def test_python_api_run_and_sweep(tmp_path, liggghts):
         assert len(store_entries(tmp_path / "s", stage)) == (2 if stage == "compression" else 1), stage
 
 
-# ---- a sweep through the local Slurm (tests/slurm_cluster.py) -----------------------------------------------------
+# ---- a sweep through the local Slurm (tests/support/slurm_cluster.py) ---------------------------------------------
 
 @pytest.fixture(scope="module")
 def slurm_conf():
     """The test Slurm of tests/test_slurm.py when it is already up in this session, else one for this module."""
-    from slurm_cluster import PACKAGES, SlurmCluster, missing_binaries
+    from tests.support.slurm_cluster import PACKAGES, SlurmCluster, missing_binaries
 
     conf = os.environ.get("SLURM_CONF")
     if conf and Path(conf).is_file() and subprocess.run(["sinfo", "-h"], capture_output=True).returncode == 0:

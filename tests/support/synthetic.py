@@ -167,7 +167,7 @@ def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction
                     "radius": np.full(n, R), "vx": np.zeros(n), "vy": np.zeros(n), "vz": np.zeros(n),
                     "omegax": np.zeros(n), "omegay": np.zeros(n), "omegaz": np.zeros(n),
                     "c_contacts": np.zeros(n, int)}
-            from .metrics import geometric_contacts
+            from demspec.postprocess.metrics import geometric_contacts
             cols["c_contacts"] = geometric_contacts(x, cols["radius"])[1]
             perm = rng.permutation(n)
             frames.append((int(steps[i]), list(zip(lo[i], hi[i])), {k: v[perm] for k, v in cols.items()}))

@@ -421,6 +421,7 @@ def test_installed_command_one_line(tmp_path, args, words):
 
 # ---- engine failures (real LIGGGHTS, tiny) -----------------------------------------------------------------------
 
+@pytest.mark.engine
 def test_mpirun_last_words_when_there_is_no_error_line(tmp_path, liggghts):
     """More ranks than slots: mpirun refuses before LIGGGHTS starts; its own words are shown (exit 1)."""
     out = tmp_path / "run"
@@ -434,6 +435,7 @@ def test_mpirun_last_words_when_there_is_no_error_line(tmp_path, liggghts):
     assert f"full output: {log}" in err[0] and log.is_file()
 
 
+@pytest.mark.engine
 def test_lost_atoms_names_dt_wall_speed_and_cause(tmp_path, liggghts):
     """Walls at 150 m/s with dt just below the bound push particles through: the engine's ERROR line, then dt,
     the critical step and the wall speed, and the likely cause (exit 1)."""

@@ -9,7 +9,7 @@ import pytest
 
 from demspec.postprocess.pipeline import post
 from demspec.runner.readers import TruncatedFrameWarning
-from demspec.postprocess.synthetic import SYNTH, make_synthetic_run
+from tests.support.synthetic import SYNTH, make_synthetic_run
 
 SUMMARY_KEYS = {"n_particles", "D_initial", "D_transition", "T_transition", "Z_min", "Z_max", "Z_after_bonding",
                 "Z_before_bonding", "fit_eq15", "fit_eq16", "distortion_percent", "ke_translational_final_J",

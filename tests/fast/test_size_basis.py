@@ -12,7 +12,7 @@ import pytest
 from demspec.generator import packing as P
 from demspec.generator.scenario import ScenarioError, load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEMSPEC = Path(sys.executable).parent / "demspec"
 R_MIN, R_MAX = 0.000918, 0.003925
 BOX = (0.04, 0.04, 0.16)
@@ -79,7 +79,8 @@ def test_generate_reports_both_keys_honoured(tmp_path):
     assert info["honoured"] == ["n_particles", "target_density"]
 
 
-def test_mass_basis_packing_compacts_in_the_engine(tmp_path):
+@pytest.mark.engine
+def test_mass_basis_packing_compacts_in_the_engine(tmp_path, liggghts):
     """A small mass-basis packing (both N and D0 honoured) goes through the real engine's compaction: the walls
     load it (side-wall force > 0 at the end) and no particle is lost."""
     import pandas as pd

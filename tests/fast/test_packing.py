@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 from demspec.generator.packing import (Packing, PackingError, build_packing, file_packing, jiang_packing, lattice_packing,
                                layer_targets, min_gap, packing_density, read_packing_csv, write_packing_csv)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 POLY = tomllib.loads((ROOT / "decks" / "poly.toml").read_text())
 MONO = tomllib.loads((ROOT / "decks" / "mono.toml").read_text())
 POLY_BOX = (POLY["box"]["x"], POLY["box"]["y"], POLY["box"]["z"])
@@ -333,6 +333,7 @@ def test_touching_tolerance_accepts_round_off_and_refuses_overlap(tmp_path):
         file_packing(tmp_path / "fcc.csv", box * (1 - 10 * TOUCH_TOLERANCE))
 
 
+@pytest.mark.engine
 def test_touching_fcc_block_has_interior_z12_in_the_engine(tmp_path, liggghts):
     """The engine's own count (LIGGGHTS compute contact/atom with the shared skin) sees every touching pair of a
     numpy-built FCC block: interior Z = 12 at step 0, and every particle's count equals the geometric count of

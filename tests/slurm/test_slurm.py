@@ -1,4 +1,4 @@
-"""`demspec submit / status / cancel` against a real one-node Slurm (tests/slurm_cluster.py).
+"""`demspec submit / status / cancel` against a real one-node Slurm (tests/support/slurm_cluster.py).
 
 The Slurm packages come from `make install` (install-system); when they are missing these tests FAIL, they do not
 skip. Each chain of decks/tiny.toml takes ~15 s through the scheduler (5 jobs, ~3 s of scheduling between them).
@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 from conftest import DECKS, demspec
-from slurm_cluster import PACKAGES, SlurmCluster, missing_binaries
+from tests.support.slurm_cluster import PACKAGES, SlurmCluster, missing_binaries
 
 ENGINE_STAGES = ("compaction", "stabilisation", "compression")
 ALL = ("compaction", "fragmentation", "stabilisation", "compression", "post")

@@ -8,7 +8,7 @@ import pytest
 
 from demspec.runner.readers import (DumpFormatError, MissingColumnsError, ThermoError, TruncatedFrameWarning,
                                  iter_dump, read_last_frame, read_thermo, require_columns)
-from demspec.postprocess.synthetic import DUMP_COLUMNS, format_frame, random_frame_columns, write_dump
+from tests.support.synthetic import DUMP_COLUMNS, format_frame, random_frame_columns, write_dump
 
 BOX = ((0.0, 0.04), (0.0, 0.04), (0.0, 0.16))
 

@@ -138,6 +138,8 @@ def test_ranks_auto_command_line():
 
 # ---- the preset in the real engine -----------------------------------------------------------------------------------
 
+@pytest.mark.engine
+@pytest.mark.slow
 def test_fast_preset_on_tiny_in_liggghts(liggghts, tmp_path):
     """decks/tiny.toml with speed.preset = fast, all stages in LIGGGHTS, against the scenario's own rates.
 

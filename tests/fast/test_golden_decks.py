@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-GOLD = Path(__file__).resolve().parent / "gold" / "decks"
+GOLD = Path(__file__).resolve().parents[1] / "gold" / "decks"
 
 
 def _regenerate():
