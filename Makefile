@@ -17,8 +17,8 @@ help:
 	@echo "                    (SPEED=fast: the verified fast preset, about a minute on 2 cores; default: paper rates)"
 	@echo "make submit-mono    the same as chained Slurm jobs (PROFILE=$(PROFILE)); also submit-poly"
 	@echo "make bench          the benchmark scripts in bench/"
-	@echo "make convergence    the speed convergence study, both specimens (bench/convergence.py; hours on 2 cores)"
-	@echo "make reproduce      the paper-reproduction study, both specimens (bench/reproduce.py; hours on 2 cores)"
+	@echo "make convergence    the speed convergence study, both specimens (bench/studies/convergence.py; hours)"
+	@echo "make reproduce      the paper-reproduction study, both specimens (bench/studies/reproduce.py; hours)"
 	@echo "make clean          delete runs/, bench/out/, .pytest_cache and build leftovers (build/, *.egg-info)"
 
 install: install-system install-python
@@ -67,11 +67,11 @@ BENCH_RUN ?= bench/out/poly-fast
 bench:
 	mkdir -p bench/out
 	$(DEMSPEC) run decks/poly.toml --set speed.preset=fast -o $(BENCH_RUN) --stages compaction,fragmentation,stabilisation --no-progress --no-post
-	$(PY) bench/bench_mpi.py $(BENCH_RUN) | tee bench/out/bench.log
-	$(PY) bench/bench_dense_overhead.py $(BENCH_RUN) | tee -a bench/out/bench.log
-	$(PY) bench/bench_deck_overhead.py decks/poly.toml | tee -a bench/out/bench.log
-	$(PY) bench/bench_packing.py | tee -a bench/out/bench.log
-	$(PY) bench/bench_dump_reader.py | tee -a bench/out/bench.log
+	$(PY) -m bench.bench_mpi $(BENCH_RUN) | tee bench/out/bench.log
+	$(PY) -m bench.bench_dense_overhead $(BENCH_RUN) | tee -a bench/out/bench.log
+	$(PY) -m bench.bench_deck_overhead decks/poly.toml | tee -a bench/out/bench.log
+	$(PY) -m bench.bench_packing | tee -a bench/out/bench.log
+	$(PY) -m bench.bench_dump_reader | tee -a bench/out/bench.log
 	@echo "---- ratios"; grep -h '^RATIO' bench/out/bench.log
 
 # the long studies (resumable: a rerun runs only what is missing); tables in OUT/*.md, see docs/speed.md and
@@ -79,10 +79,10 @@ bench:
 CONVERGENCE_OUT ?= bench/out/convergence
 REPRODUCE_OUT ?= bench/out/reproduce
 convergence:
-	$(PY) bench/convergence.py --out $(CONVERGENCE_OUT)
+	$(PY) -m bench.studies.convergence --out $(CONVERGENCE_OUT)
 
 reproduce:
-	$(PY) bench/reproduce.py --out $(REPRODUCE_OUT)
+	$(PY) -m bench.studies.reproduce --out $(REPRODUCE_OUT)
 
 # every run the targets above made lives in runs/; a single run directory: demspec clean RUN_DIR [--dry-run]
 clean:

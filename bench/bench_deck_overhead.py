@@ -1,6 +1,6 @@
 """Cost of the compaction deck's outputs: the rendered deck vs the same system with outputs stripped, in one run.
 
-    .venv/bin/python bench/bench_deck_overhead.py [decks/mono.toml] [--steps 20000] [--ranks 1]
+    .venv/bin/python -m bench.bench_deck_overhead [decks/mono.toml] [--steps 20000] [--ranks 1]
 
 Renders the scenario's compaction deck (demspec generate into bench/out/), makes a bare copy with every compute,
 variable, dump and write command removed and `thermo_style custom step`, runs both for the same number of steps

@@ -1,6 +1,6 @@
 """Dense-phase profile of the rendered decks: outputs (thermo computes, dumps) and neighbour settings vs a bare deck.
 
-    .venv/bin/python bench/bench_dense_overhead.py RUN_DIR [--steps 5000] [--repeats 2] [--ranks 1]
+    .venv/bin/python -m bench.bench_dense_overhead RUN_DIR [--steps 5000] [--repeats 2] [--ranks 1]
 
 RUN_DIR is a finished run of decks/poly.toml (compaction, fragmentation and stabilisation done). From its compacted
 state (dense compaction, walls moving) and its bonded body (bench/dense_state.py) it runs, back to back and in
@@ -16,13 +16,11 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dense_state import bare_deck, bonded_window, compaction_window, timed_run  # noqa: E402
+from bench.dense_state import bare_deck, bonded_window, compaction_window, timed_run
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -4,7 +4,7 @@ Writes a synthetic multi-frame LIGGGHTS-style dump (default 8 frames x 50 000 at
 docs/ARCHITECTURE.md, shuffled ids), reads it with both readers in the same run (alternated, best of --repeat),
 checks they agree and prints MB/s of both in wall and CPU time, the ratios and the load average.
 
-    .venv/bin/python bench/bench_dump_reader.py [--frames 8] [--atoms 50000] [--out bench/out] [--repeat 3]
+    .venv/bin/python -m bench.bench_dump_reader [--frames 8] [--atoms 50000] [--out bench/out] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from demspec.runner.readers import iter_dump  # noqa: E402
-from demspec.postprocess.synthetic import DUMP_COLUMNS, random_frame_columns, write_dump  # noqa: E402
+from demspec.runner.readers import iter_dump
+from tests.support.synthetic import DUMP_COLUMNS, random_frame_columns, write_dump
 
 
 def naive_reader(path):

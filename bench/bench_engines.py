@@ -8,7 +8,7 @@ Each engine runs the same compaction stage from the same packing for STEPS steps
 Particle-steps/s = N x steps / the engine's own "Loop time" (its stdout.txt), and also per stage.json wall time
 (which includes start-up and reading the data file). Prints one table and the LIGGGHTS/LAMMPS ratio.
 
-    .venv/bin/python bench/bench_engines.py [--steps 20000] [--ranks 1] [--out bench/out/engines]
+    .venv/bin/python -m bench.bench_engines [--steps 20000] [--ranks 1] [--out bench/out/engines]
 """
 from __future__ import annotations
 

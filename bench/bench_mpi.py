@@ -1,6 +1,6 @@
 """MPI speed-up of the rendered decks: 2 ranks against 1 on the paper poly specimen, dense compaction and bonded body.
 
-    .venv/bin/python bench/bench_mpi.py RUN_DIR [--steps 20000] [--repeats 2] [--neighbor bin,multi]
+    .venv/bin/python -m bench.bench_mpi RUN_DIR [--steps 20000] [--repeats 2] [--neighbor bin,multi]
 
 RUN_DIR is a finished run of decks/poly.toml (compaction, fragmentation and stabilisation done; the speed preset
 does not matter: the windows use the run's compacted and bonded states with the paper's dt). For each window
@@ -17,13 +17,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dense_state import bonded_window, compaction_window, thermo_rows, timed_run  # noqa: E402
+from bench.dense_state import bonded_window, compaction_window, thermo_rows, timed_run
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -8,7 +8,7 @@ fair number on a loaded machine), the 1-min load average before the run, spheres
 per-layer spread, relaxation sweeps, outer neighbour-list builds and the ratio of each rate to the smallest run's
 rate (measured in this one run; 1.0 = perfectly linear).
 
-    .venv/bin/python bench/bench_packing.py [--max N] [--density D] [--seed S]
+    .venv/bin/python -m bench.bench_packing [--max N] [--density D] [--seed S]
 """
 from __future__ import annotations
 

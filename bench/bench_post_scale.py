@@ -1,6 +1,6 @@
 """The postprocess (and the fragmentation's bond search) at 1e6 particles: time and peak memory.
 
-    .venv/bin/python bench/bench_post_scale.py RUN_DIR [--tiles 8] [--out bench/out/post-scale] [--keep]
+    .venv/bin/python -m bench.bench_post_scale RUN_DIR [--tiles 8] [--out bench/out/post-scale] [--keep]
 
 RUN_DIR is a finished run (all four stages, e.g. `make specimen-poly SPEED=fast`: 1 999 particles). The script
 writes a run directory of tiles^3 copies of it (8^3 = 512 copies: 1.02e6 particles): every copy shifted by whole

@@ -1,6 +1,6 @@
 """A sweep with shared stages against the same variants run independently: wall time of each, and the ratio.
 
-    .venv/bin/python bench/bench_sweep.py [SWEEP_FILE] [--jobs N] [--out bench/out/sweep] [--only sweep|independent]
+    .venv/bin/python -m bench.bench_sweep [SWEEP_FILE] [--jobs N] [--out bench/out/sweep] [--only sweep|independent]
 
 Default SWEEP_FILE: decks/poly-alpha.sweep.toml (the paper's poly specimen bonded with alpha = 1.0 .. 1.5, six
 variants): `demspec sweep` runs one compaction and six fragmentations, stabilisations and compressions; the six
@@ -10,7 +10,7 @@ same --jobs: the sweep's `--jobs N`, the independent runs N at a time. Each side
 records) and writes OUT/bench_sweep.json. Paper scale: ~15 min of compaction per run on one core, so the
 independent side is ~6 x 17 min / N; the sweep ~15 min + 6 x 2 min / N.
 
-Smoke check of the script itself (seconds): `bench/bench_sweep.py decks/tiny-alpha.sweep.toml --jobs 2`.
+Smoke check of the script itself (seconds): `python -m bench.bench_sweep decks/tiny-alpha.sweep.toml --jobs 2`.
 """
 from __future__ import annotations
 

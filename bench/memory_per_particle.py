@@ -1,7 +1,7 @@
 """Peak memory per particle of the packing builders (the basis of generator/physics.py's MAX_PARTICLES).
 
-    .venv/bin/python bench/memory_per_particle.py lattice 1000000 [bottom-up|random|centred]
-    .venv/bin/python bench/memory_per_particle.py jiang 20000
+    .venv/bin/python -m bench.memory_per_particle lattice 1000000 [bottom-up|random|centred]
+    .venv/bin/python -m bench.memory_per_particle jiang 20000
 
 Prints the peak resident set (ru_maxrss) above the interpreter's baseline, per particle. Measured 2026-12-14 on
 the 2-core, 24 GB workstation: lattice 1e6 ~350-395 B per particle (centred the most), jiang 2e4 ~1.06 kB.

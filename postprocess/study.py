@@ -114,11 +114,11 @@ def fmt(value) -> str:
     return str(value)
 
 
-def write_sweep_outputs(sweep_dir: Path) -> pd.DataFrame:
-    """sweep.csv, plots and report of SWEEP_DIR; returns the table."""
+def write_sweep_outputs(sweep_dir: Path, reproduction: dict | None = None) -> pd.DataFrame:
+    """sweep.csv, plots and report of SWEEP_DIR; returns the table. ``reproduction``: a "closest reading" section
+    for the report (keys material, table_md, closest_md, closest), given by the study that defines the readings
+    (bench/studies/reproduce.py); None leaves it out."""
     from demspec.runner.study import read_record
-
-    from . import reproduction
 
     sweep_dir = Path(sweep_dir)
     record = read_record(sweep_dir)
@@ -140,8 +140,8 @@ def write_sweep_outputs(sweep_dir: Path) -> pd.DataFrame:
            "shared": shared_stages(sweep_dir, len(table)), "plots": [p.relative_to(sweep_dir) for p in plots],
            "images": {str(p.relative_to(sweep_dir)): _img_b64(p) for p in plots},
            "statuses": table["status"].value_counts().to_dict() if len(table) else {},
-           # a reproduction study (bench/reproduce.py writes readings.json): the closest reading per paper number
-           "reproduction": reproduction.sweep_section(sweep_dir, record.get("scenario_name", ""))}
+           # a reproduction study (bench/studies/reproduce.py): the closest reading per paper number
+           "reproduction": reproduction}
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), keep_trailing_newline=True,
                              trim_blocks=True)
     (sweep_dir / "report.md").write_text(env.get_template("sweep.md.j2").render(**ctx))

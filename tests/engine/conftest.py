@@ -1,4 +1,5 @@
-"""Every test under tests/engine/ gets the `engine` marker (it runs LIGGGHTS or LAMMPS; `make test-fast` leaves it out)."""
+"""Every test under tests/engine/ gets the `engine` marker: it runs LIGGGHTS or LAMMPS (`make test-fast` leaves it
+out)."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -213,7 +213,7 @@ def test_python_api_run_and_sweep(tmp_path, liggghts):
 
 @pytest.fixture(scope="module")
 def slurm_conf():
-    """The test Slurm of tests/test_slurm.py when it is already up in this session, else one for this module."""
+    """The test Slurm of tests/slurm/test_slurm.py when it is already up in this session, else one for this module."""
     from tests.support.slurm_cluster import PACKAGES, SlurmCluster, missing_binaries
 
     conf = os.environ.get("SLURM_CONF")

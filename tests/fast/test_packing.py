@@ -242,7 +242,7 @@ def test_jiang_unreachable_target_says_what_was_reached():
 def test_jiang_errors():
     with pytest.raises(PackingError, match=r"packing\.n_particles = 3499: these 3499 spheres would fill 0\.9\d+ of the box"):
         jiang_packing(POLY_BOX, 0.000918, 0.003925, n_particles=3499)  # the paper's N with radii: impossible
-    # both given: the spread is solved for (tests/test_size_basis.py); 100 spheres cannot fill half the box
+    # both given: the spread is solved for (tests/fast/test_size_basis.py); 100 spheres cannot fill half the box
     with pytest.raises(PackingError, match=r"packing\.n_particles = 100: .*no spread fits; N must lie between"):
         jiang_packing(POLY_BOX, 0.000918, 0.003925, n_particles=100, target_density=0.5)
     with pytest.raises(PackingError, match=r"one of them must be > 0"):

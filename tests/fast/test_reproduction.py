@@ -1,5 +1,5 @@
-"""postprocess/reproduction.py: readings grouped over seeds (mean, sample std), the closest reading per paper number,
-and the Fig. 7 rotational-energy ratio, on hand-made run directories (the study itself is bench/reproduce.py)."""
+"""bench/studies/reproduction.py: readings grouped over seeds (mean, sample std), the closest reading per paper
+number, and the Fig. 7 rotational-energy ratio, on hand-made run directories (the study: bench/studies/reproduce.py)."""
 from __future__ import annotations
 
 import json
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from demspec.postprocess import reproduction
+from bench.studies import reproduction
 
 
 def make_run(root, name, E, Z, ke_rot):

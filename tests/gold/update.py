@@ -4,8 +4,8 @@
     .venv/bin/python tests/gold/update.py /tmp/gold-tiny
 
 Writes tests/gold/tiny/compaction.csv (the compaction thermo up to the predictability horizon, see
-tests/test_gold.py) and tests/gold/tiny/summary.json (the headline numbers). Commit them with a message saying why
-the physics changed.
+tests/engine/test_gold.py) and tests/gold/tiny/summary.json (the headline numbers). Commit them with a message saying
+why the physics changed.
 """
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
 """Continue one specimen in both engines from a shared state: in which stage is an engine difference made?
 
-    .venv/bin/python bench/engine_split.py STUDY_DIR [STUDY_DIR ...] --out OUT [--split compression|stabilisation]
-                                           [--seeds 10007,10009]
+    .venv/bin/python -m bench.studies.engine_split STUDY_DIR [STUDY_DIR ...] --out OUT
+                                                   [--split compression|stabilisation] [--seeds 10007,10009]
 
-STUDY_DIR holds finished run directories (a sweep's, e.g. bench/reproduce.py's OUT/poly). Two of them form a
+STUDY_DIR holds finished run directories (a sweep's, e.g. bench/studies/reproduce.py's OUT/poly). Two of them form a
 pair when their scenario.toml files are equal except for engine.name (liggghts and lammps): the same packing seed
 and every other key alike. A compaction is chaotic, so the two engines' stabilised bodies are two realisations,
 and a difference of E or nu between the pair mixes the engines' later stages with the realisations. This script

@@ -1,15 +1,15 @@
 """LIGGGHTS fix insert/pack versus demspec's jiang packing: contact-free solid fraction for the same size law and box.
 
-Renders bench/insert_pack.in.j2 into bench/out/insert_pack_<ask>_ma<maxattempt>/ (git-ignored): the poly scenario's size law
-(decks/poly.toml: normal, mean (r_min + r_max)/2, sd (r_max - r_min)/6, truncated to [r_min, r_max]) discretised
-into --bins number-weighted particle templates (bin probability from the truncated normal CDF; each template
-radius is the bin's volume-equivalent radius (E[r^3 | bin])^(1/3), so the solid volume per particle is kept),
-asks insert/pack for the target volume fraction (the poly target 0.52, and --insert-targets) in the poly box with
-overlapcheck yes and all_in yes, runs one step (zero velocity, no gravity), and reads the inserted solid fraction
-from the log and from the dumped positions (checked contact-free with min_gap). Then runs
+Renders bench/studies/insert_pack.in.j2 into bench/out/insert_pack_<ask>_ma<maxattempt>/ (git-ignored): the poly
+scenario's size law (decks/poly.toml: normal, mean (r_min + r_max)/2, sd (r_max - r_min)/6, truncated to [r_min,
+r_max]) discretised into --bins number-weighted particle templates (bin probability from the truncated normal CDF;
+each template radius is the bin's volume-equivalent radius (E[r^3 | bin])^(1/3), so the solid volume per particle is
+kept), asks insert/pack for the target volume fraction (the poly target 0.52, and --insert-targets) in the poly box
+with overlapcheck yes and all_in yes, runs one step (zero velocity, no gravity), and reads the inserted solid
+fraction from the log and from the dumped positions (checked contact-free with min_gap). Then runs
 generator.packing.jiang_packing on the same law and box and prints both densities and their ratio.
 
-    .venv/bin/python bench/insert_pack_density.py [--maxattempt 200] [--bins 20] [--target 0.52]
+    .venv/bin/python -m bench.studies.insert_pack_density [--maxattempt 200] [--bins 20] [--target 0.52]
         [--insert-targets 0.40,0.45]
 Needs the `liggghts` binary (Debian package liggghts). Seeds are primes > 10000 (docs/engines.md).
 """
@@ -28,7 +28,8 @@ import jinja2
 import numpy as np
 from scipy.special import ndtr
 
-ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
 
 from demspec.generator.packing import jiang_packing, min_gap, packing_density  # noqa: E402
 
@@ -75,7 +76,7 @@ def run_insert_pack(exe, ask, box, r_min, r_max, sd, args):
     out = ROOT / "bench" / "out" / f"insert_pack_{ask:g}_ma{args.maxattempt}"
     out.mkdir(parents=True, exist_ok=True)
     seeds = primes_above(10000, args.bins + 2)
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(ROOT / "bench")), undefined=jinja2.StrictUndefined,
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(HERE)), undefined=jinja2.StrictUndefined,
                              keep_trailing_newline=True)
     deck = env.get_template("insert_pack.in.j2").render(
         law=f"normal mean {0.5 * (r_min + r_max):g} m sd {sd:g} m truncated to [{r_min:g}, {r_max:g}] m",

@@ -1,8 +1,8 @@
-"""The paper-reproduction study (issue 13, docs/reproduction.md, `make reproduce`): the headline numbers of a
+"""The paper-reproduction study's tables (bench/studies/reproduce.py, `make reproduce`): the headline numbers of a
 sweep's variants grouped by reading (a set of scenario keys), as mean +- sample standard deviation over the seeds,
 beside the paper's values, and the reading closest to each paper number.
 
-    readings      SWEEP_DIR/readings.json, written by bench/reproduce.py: {reading label: [variant names]};
+    readings      SWEEP_DIR/readings.json, written by reproduce.py: {reading label: [variant names]};
                   read_readings() turns it into {variant name: reading label} (the alpha sweep left out)
     table         reading_table(): one row per quantity, per reading the mean, std and number of seeds
     closest       closest_readings(): per paper number, the reading whose mean is nearest, the deviation in % and
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .report import PAPER_VALUES, ours_flat
+from demspec.postprocess.report import PAPER_VALUES, ours_flat
 
 #: (key, label, display scale). Keys are those of report.ours_flat(summary) plus the derived ones of
 #: variant_values (n_particles, ke_rotational_decay, ke_translational_decay).
@@ -63,7 +63,8 @@ def read_readings(sweep_dir: Path) -> dict[str, str] | None:
 
 
 def sweep_section(sweep_dir: Path, material: str) -> dict | None:
-    """The "closest reading" section of a reproduction sweep's report (postprocess/study.py): the readings table
+    """The "closest reading" section of a reproduction sweep's report (postprocess.study.write_sweep_outputs'
+    "reproduction" argument): the readings table
     and the closest reading per paper number, as markdown, plus the rows for HTML. None for other sweeps."""
     readings = read_readings(sweep_dir)
     if not readings:

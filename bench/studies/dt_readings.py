@@ -4,7 +4,7 @@ Eq. (14): dt = pi / (2 beta) sqrt(m / k_n) with k_n from Eq. (9), k_n = 2/3 E / 
 smallest particle ("d = 1.9 mm" mono, "d_min = 0.918 mm" poly). Our reading (sizes are radii, R_ij = R/2 of two
 equal spheres, m the particle mass) gives 0.218 us and 0.1058 us: the paper's values are 1.353x and 1.351x ours.
 This scan tries every combination of the ambiguous choices below and prints the best ones with their relative
-errors on both specimens. Run: .venv/bin/python bench/dt_readings.py
+errors on both specimens. Run: .venv/bin/python -m bench.studies.dt_readings
 """
 from __future__ import annotations
 

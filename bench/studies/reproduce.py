@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
-"""The paper-reproduction study of issue 13 (docs/reproduction.md): `make reproduce`.
+"""The paper-reproduction study (docs/reproduction.md): `make reproduce`.
 
-    bench/reproduce.py [--out DIR] [--specimens poly,mono] [--seeds 5] [--reading-seeds 3] [--lammps-seeds 3]
-                       [--lammps-reading-seeds 2] [--rotational-seeds 1] [--preset fast] [--no-lammps]
-                       [--no-friction] [--readings LABELS] [--no-run] [--jobs N]
+    python -m bench.studies.reproduce [--out DIR] [--specimens poly,mono] [--seeds 5] [--reading-seeds 3]
+                       [--lammps-seeds 3] [--lammps-reading-seeds 2] [--rotational-seeds 1] [--preset fast]
+                       [--no-lammps] [--no-friction] [--readings LABELS] [--no-run] [--jobs N]
 
 For each specimen (decks/<specimen>.toml) one sweep, DIR/<specimen>/, holds every variant of the study, so that
 variants share what they have in common through its stage store (every LIGGGHTS bonded-stage reading of a seed reuses
@@ -20,7 +20,7 @@ that seed's compaction; LAMMPS rotational bonds reuse the LAMMPS compaction):
     paper's Z after bonding (DIR/poly-massmu0/, frictionless_study).
 
 Then DIR/<specimen>/readings.json maps each variant to its reading, and DIR/reproduction.md holds the tables
-(postprocess/reproduction.py): readings x paper numbers (mean +- seed std), the closest reading per paper number,
+(bench/studies/reproduction.py): readings x paper numbers (mean +- seed std), the closest reading per paper number,
 the alpha sweep, the engines' agreement against the seed scatter, and the friction sweep. Rerunning resumes.
 """
 from __future__ import annotations
@@ -35,12 +35,13 @@ import numpy as np
 import pandas as pd
 
 from demspec.generator.scenario import load_scenario
-from demspec.postprocess import reproduction
 from demspec.postprocess.report import PAPER_VALUES
 from demspec.postprocess.study import write_sweep_outputs
 from demspec.runner.study import value_text
 
-ROOT = Path(__file__).resolve().parent.parent
+from bench.studies import reproduction
+
+ROOT = Path(__file__).resolve().parents[2]
 
 SEEDS = (10007, 10009, 10037, 10039, 10061, 10067, 10069)         # primes > 10000 (scenario rule)
 ALPHAS = [round(1.1 + 0.05 * i, 2) for i in range(11)]             # Eq. (5): the paper's range, step 0.05
@@ -113,7 +114,7 @@ def write_sweep_file(path: Path, specimen: str, rows: list[tuple[str, dict]], pr
         if marker not in seen:
             seen.add(marker)
             table.append(full)
-    lines = [f"# written by bench/reproduce.py: {description}", f'scenario = "{scenario}"',
+    lines = [f"# written by bench/studies/reproduce.py: {description}", f'scenario = "{scenario}"',
              f'description = "{description}"', "zip = true", "", "[set]"]
     lines += [f'"{k}" = {value_text(v)}' for k, v in sets.items()]
     lines += ["", "[vary]"]
@@ -407,9 +408,9 @@ def main(argv=None) -> int:
         if unknown:
             ap.error(f"--readings: {unknown[0]!r} is not one of: " + ", ".join([*READINGS, *extra]))
     args.out.mkdir(parents=True, exist_ok=True)
-    doc = [f"# Paper reproduction (bench/reproduce.py, preset {args.preset}; seeds: default {args.seeds}, other "
-           f"readings {args.reading_seeds}, LAMMPS {args.lammps_seeds}, LAMMPS mindlin {args.lammps_reading_seeds}, "
-           f"rotational {args.rotational_seeds})",
+    doc = [f"# Paper reproduction (bench/studies/reproduce.py, preset {args.preset}; seeds: default {args.seeds}, "
+           f"other readings {args.reading_seeds}, LAMMPS {args.lammps_seeds}, "
+           f"LAMMPS mindlin {args.lammps_reading_seeds}, rotational {args.rotational_seeds})",
            ""]
     for specimen in [s.strip() for s in args.specimens.split(",") if s.strip()]:
         result = specimen_study(args, specimen)
@@ -423,7 +424,7 @@ def main(argv=None) -> int:
                 table = pd.concat([table, reproduction.reading_table(
                     fl_dir, {n: FRICTIONLESS_LABEL for n in fl["variant"]})], ignore_index=True)
         if (sweep_dir / "sweep.json").is_file():          # the sweep's own report gets its "closest reading" section
-            write_sweep_outputs(sweep_dir)
+            write_sweep_outputs(sweep_dir, reproduction=reproduction.sweep_section(sweep_dir, specimen))
         table.to_csv(args.out / f"{specimen}-readings.csv", index=False)
         doc += [f"## {specimen}", "", "mean ± sample std over seeds (number of seeds)", "",
                 reproduction.markdown_table(table, specimen, [*ORDER, FRICTIONLESS_LABEL]), "",

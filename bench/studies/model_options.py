@@ -1,8 +1,8 @@
 """Issue 13, readings 2 and 3: what Eq. (8)'s linearisation and the central bonds change (docs/lammps.md, "Model
 options").
 
-    .venv/bin/python bench/model_options.py overlaps RUN_DIR [RUN_DIR ...]   # h/R_ij at the end of compaction
-    .venv/bin/python bench/model_options.py table RUN_DIR [RUN_DIR ...]      # headline numbers side by side
+    .venv/bin/python -m bench.studies.model_options overlaps RUN_DIR [RUN_DIR ...]   # h/R_ij at the end of compaction
+    .venv/bin/python -m bench.studies.model_options table RUN_DIR [RUN_DIR ...]      # headline numbers side by side
 
 `overlaps` reads each run's compaction/final.dump (or, for a compaction still running, the last frame of
 compaction.partial/particles.dump), finds every overlapping pair with a cKDTree (|x_ij| < R_i + R_j), and prints

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """The speed convergence study of issue 12 (docs/speed.md section 2), for both paper specimens.
 
-    bench/convergence.py [--out DIR] [--specimens poly,mono] [--no-run] [--jobs N]
+    python -m bench.studies.convergence [--out DIR] [--specimens poly,mono] [--no-run] [--jobs N]
 
-Runs `demspec sweep bench/convergence-<specimen>.sweep.toml -o DIR/<specimen>` (one factor at a time against the
+Runs `demspec sweep bench/studies/convergence-<specimen>.sweep.toml -o DIR/<specimen>` (one factor at a time against the
 paper's rates: compaction walls x2/x5/x10, Eq. (14) beta 10/5 on top of walls x10, compression walls x0.5/x2, and
 the fast preset with dt 0.15 and 0.3 of the critical step;
 variants share their common stages), then tabulates, for each variant, the headline numbers, their change against
@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
 STAGES = ("compaction", "fragmentation", "stabilisation", "compression")
 
 # the issue's bounds on a preset's change against the paper's rates: (column, kind, bound)
@@ -181,7 +182,7 @@ def plot(tables: dict[str, pd.DataFrame], path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=HERE / "out" / "convergence")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "convergence")
     ap.add_argument("--specimens", default="poly,mono")
     ap.add_argument("--no-run", action="store_true", help="tabulate existing sweep directories only")
     ap.add_argument("--jobs", type=int, default=None)
