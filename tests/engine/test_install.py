@@ -50,6 +50,7 @@ def test_wheel_has_one_top_level_package_and_the_templates(wheel):
         assert expected and expected <= set(names), sorted(expected - set(names))
 
 
+@pytest.mark.slow
 def test_installed_copy_runs_tiny_outside_the_repository(wheel, liggghts):
     tmp, whl, _ = wheel
     site = tmp / "site"

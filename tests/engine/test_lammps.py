@@ -115,6 +115,7 @@ def test_gas_phase_identical_and_first_wall_contact(runs):
         assert fb == pytest.approx(fa, rel=1e-3, abs=1e-9), w
 
 
+@pytest.mark.slow
 def test_compaction_wall_forces_agree(runs, tmp_path):
     """Side-wall forces agree over the compaction's predictability horizon, measured in the same test.
 
@@ -176,6 +177,7 @@ def test_lammps_walls_zero_before_touching_positive_after(runs):
     assert (late["wall_zhi_force_N"] > 0).all() and (late["wall_zlo_force_N"] < 0).all()
 
 
+@pytest.mark.slow
 def test_bonded_stages_match_from_the_same_compacted_state(runs, tmp_path):
     """LAMMPS fragmentation..compression from LIGGGHTS's compaction: same bonds, same rest lengths (BPM r0 from the
     bonding positions), so the bonded stages reproduce LIGGGHTS to round-off."""
@@ -202,6 +204,7 @@ def test_bonded_stages_match_from_the_same_compacted_state(runs, tmp_path):
     assert ec == pytest.approx(ea, rel=0.01)
 
 
+@pytest.mark.slow
 def test_lammps_two_ranks_same_compaction(runs, tmp_path):
     _, b = runs
     run = tmp_path / "mpi"
@@ -280,6 +283,7 @@ def final_types(run, stage):
     return read_last_frame(run / stage / "final.dump", required=("id", "type")).columns["type"]
 
 
+@pytest.mark.slow
 def test_poly_size_classes_reach_lammps(poly):
     """Every particle keeps its size class (atom type) in the LAMMPS bonded stages. The bpm/sphere data file was
     written `id type molecule` where LAMMPS reads `id molecule type`: all particles became type 1 (one viscous
@@ -293,6 +297,7 @@ def test_poly_size_classes_reach_lammps(poly):
             assert np.array_equal(final_types(run, stage), types), (run.name, stage)
 
 
+@pytest.mark.slow
 def test_poly_stabilisation_agrees_from_the_same_compacted_state(poly):
     """From the same compacted state the two engines integrate the same bonded body, damped by the same per-class
     `fix viscous`: every thermo column agrees to 1e-10 of its largest value (round-off: measured 1.5e-12; with the
@@ -312,6 +317,7 @@ def test_poly_stabilisation_agrees_from_the_same_compacted_state(poly):
         assert (t["n_contacts"] == 0).all()
 
 
+@pytest.mark.slow
 def test_poly_compression_agrees_from_the_same_compacted_state(poly):
     """Same bonds, same stabilised body; the end walls are a mesh (LIGGGHTS) and a region plane (LAMMPS), which
     differ at first touch by ~3e-5 per contact (compaction test). Measured on this specimen: end-wall forces
@@ -331,6 +337,7 @@ def test_poly_compression_agrees_from_the_same_compacted_state(poly):
         assert sc[key] == pytest.approx(sa[key], rel=1e-9, abs=1e-12), key
 
 
+@pytest.mark.slow
 def test_poly_same_packing_within_seed_scatter(poly):
     """Each engine compacts the same packing by itself: past the first wall impacts the two compactions part like
     any two chaotic runs, so the two specimens differ as two seeds do. E, Z after bonding and the shape distortion

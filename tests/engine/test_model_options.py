@@ -169,6 +169,7 @@ def _thermo(run, stage):
     return pd.read_csv(run / stage / "thermo.csv")
 
 
+@pytest.mark.slow
 def test_rotational_shares_the_compaction(small_poly):
     central, rotational, out = small_poly
     assert "compaction: already complete" in out
@@ -176,6 +177,7 @@ def test_rotational_shares_the_compaction(small_poly):
     assert a["Z_after_bonding"] == b["Z_after_bonding"]
 
 
+@pytest.mark.slow
 def test_central_bonds_leave_the_spins_alone(small_poly):
     """No torque acts on a particle held by central bonds alone (contacts excluded): its spin is constant."""
     rot = _thermo(small_poly[0], "stabilisation")["ke_rotational_J"]
@@ -183,6 +185,7 @@ def test_central_bonds_leave_the_spins_alone(small_poly):
     assert rot.iloc[-1] == pytest.approx(rot.iloc[0], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_rotational_bonds_damp_the_spins(small_poly):
     """With bpm/rotational the spins couple to the bonds' shear, bending and twisting dashpots: the rotational
     kinetic energy decays (Fig. 7). Bound: below half its starting value (measured: see docs/lammps.md)."""
@@ -192,6 +195,7 @@ def test_rotational_bonds_damp_the_spins(small_poly):
     assert rot.iloc[-1] < 0.5 * start
 
 
+@pytest.mark.slow
 def test_rotational_compression_continues_the_stabilised_state(small_poly):
     """The rotational compression starts from the stabilisation's restart (bond reference state and particle
     orientations): its first row has the stabilisation's last kinetic energies."""
@@ -201,6 +205,7 @@ def test_rotational_compression_continues_the_stabilised_state(small_poly):
     assert comp["step"].iloc[0] == 0
 
 
+@pytest.mark.slow
 def test_rotational_specimen_still_gives_e_and_nu(small_poly):
     central, rotational, _ = small_poly
     a, b = (json.loads((r / "summary.json").read_text()) for r in (central, rotational))
@@ -212,6 +217,7 @@ def test_rotational_specimen_still_gives_e_and_nu(small_poly):
     assert b["E_macro_Pa"] == pytest.approx(a["E_macro_Pa"], rel=0.3)
 
 
+@pytest.mark.slow
 def test_rotational_bond_coefficients_follow_eq_9_10(small_poly):
     """bonded.data.coeff: 12 bpm/rotational numbers per type; k_r = bonds.csv's k_n (Eq. 9) and
     k_s / k_r = 2 (1 - nu)/(2 - nu) sqrt(h_ref / R_ij) (Eq. 8 linearised, Eq. 10)."""

@@ -88,6 +88,7 @@ def test_static_solution_of_the_fcc_block():
     assert nu > 1 / 3
 
 
+@pytest.mark.slow
 def test_nu_macro_of_a_bonded_fcc_block(tmp_path, liggghts):
     a = 2 * math.sqrt(2) * R * (1 + 1e-9)   # nearest neighbours touching to round-off
     gap = 0.0005

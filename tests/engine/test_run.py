@@ -130,6 +130,7 @@ def test_changed_scenario_needs_force_and_reruns_only_changed_stages(full_run, t
     assert (run_dir / "compression" / "stage.json").read_text() != after["compression"]
 
 
+@pytest.mark.slow
 def test_kill_9_of_the_engine_loses_no_completed_stage(tmp_path, liggghts):
     run_dir = tmp_path / "killed"
     slow = ["--set", "fragmentation.stabilisation_time=0.05"]      # ~230k steps: long enough to kill mid-stage

@@ -176,6 +176,7 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 60) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_second_writer_is_refused_and_the_first_completes(tmp_path, liggghts):
     run_dir = tmp_path / "busy"
     slow = ("--set", "fragmentation.stabilisation_time=0.02")

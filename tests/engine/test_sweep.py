@@ -138,6 +138,7 @@ def test_zipped_vary_may_repeat_a_value_one_factor_at_a_time_and_dry_run_writes_
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow
 def test_kill_9_mid_sweep_then_rerun_redoes_no_finished_stage(tmp_path, liggghts):
     sweep_dir = tmp_path / "killed"
     args = [str(DEMSPEC), "sweep", str(DECKS / "tiny.toml"), "--vary", "fragmentation.overlap_factor_alpha=1.3,1.5",
@@ -165,6 +166,7 @@ def test_kill_9_mid_sweep_then_rerun_redoes_no_finished_stage(tmp_path, liggghts
     assert (table["status"] == "done").all(), table
 
 
+@pytest.mark.slow
 def test_calibrate_hits_a_z_target_on_a_random_packing(tmp_path, liggghts):
     import demspec as api
 
@@ -233,6 +235,8 @@ def slurm_conf():
         os.environ.pop("SLURM_CONF", None)
 
 
+@pytest.mark.slurm
+@pytest.mark.slow
 def test_two_variant_sweep_through_slurm(slurm_conf, tmp_path, liggghts):
     """A compression-speed sweep: one job array per stage (task i = variant i, aftercorr chaining); the three stages
     before the compression are shared: one task runs each, the other waits for it and links it."""
@@ -264,6 +268,7 @@ def test_two_variant_sweep_through_slurm(slurm_conf, tmp_path, liggghts):
     assert proc.returncode == 0 and proc.stdout.count(" done ") == 2, proc.stdout + proc.stderr
 
 
+@pytest.mark.slow
 def test_calibrate_two_targets_from_two_keys(tmp_path, liggghts):
     """Second stage: Z after bonding from alpha and the final packing density from the compaction time, together
     (block Gauss-Seidel of two brentq solves); both within 2 %."""

@@ -108,6 +108,7 @@ def assert_forces_match(run_dir: Path, reference: Path, rtol_of_max: float) -> f
     return worst
 
 
+@pytest.mark.slow
 def test_tiny_chain_through_slurm(slurm, local_tiny, tmp_path):
     run_dir = tmp_path / "tiny"
     start = time.monotonic()
@@ -166,6 +167,7 @@ def test_failed_stage_cancels_the_rest_and_status_names_it(slurm, tmp_path):
     assert proc.stdout.count("never ran: an earlier stage failed") == 4, proc.stdout
 
 
+@pytest.mark.slow
 def test_two_mpi_ranks_through_slurm(slurm, local_tiny, tmp_path):
     run_dir = tmp_path / "tiny"
     submit(run_dir, "--profile", profile(tmp_path, "tasks = 2\n"))
@@ -183,6 +185,7 @@ def test_two_mpi_ranks_through_slurm(slurm, local_tiny, tmp_path):
     print(f"2 ranks vs 1 rank: largest wall-force difference {worst:.3g} of the largest force")
 
 
+@pytest.mark.slow
 def test_resubmission_submits_only_the_stages_not_done(slurm, tmp_path):
     run_dir = tmp_path / "tiny"
     demspec("run", DECKS / "tiny.toml", "-o", run_dir, "--stages", "compaction,fragmentation", "--no-progress",
