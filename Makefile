@@ -33,12 +33,14 @@ install-python:
 	$(VENV)/bin/pip install --upgrade pip
 	$(VENV)/bin/pip install -e '.[test,lammps]'
 
-# the whole suite (tests/fast, tests/engine, tests/slurm); test-fast: the tests marked neither engine nor slurm
+# the whole suite (tests/fast, tests/engine, tests/slurm); test-fast: the tests marked neither engine nor slurm,
+# one worker per core when pytest-xdist is installed (PYTEST_WORKERS= runs them in one process)
 test:
 	$(VENV)/bin/pytest -q
 
+PYTEST_WORKERS = $(shell $(PY) -c "import xdist" 2>/dev/null && echo "-n auto")
 test-fast:
-	$(VENV)/bin/pytest -q -m "not engine and not slurm"
+	$(VENV)/bin/pytest -q -m "not engine and not slurm" $(PYTEST_WORKERS)
 
 TINY_DIR ?= runs/tiny
 
