@@ -1,9 +1,10 @@
 """Shared fixtures: the repository paths, the real `demspec` command, a generated + compacted tiny run.
 
 The tiers are folders: tests/fast/ (no engine, no Slurm: `make test-fast`), tests/engine/ (LIGGGHTS or LAMMPS) and
-tests/slurm/ (the one-node test Slurm); each tier's conftest.py marks its tests. Wherever a test lives, asking for an
-engine fixture marks it `engine` and asking for a Slurm fixture marks it `slurm` (pytest_collection_modifyitems below),
-so `-m "not engine and not slurm"` never starts an engine. Code the tests import: tests/support/.
+tests/slurm/ (the one-node test Slurm), whose conftest.py marks every test below it `engine` or `slurm`. Wherever a
+test lives (a top-level file too), asking for an engine fixture marks it `engine` and asking for a Slurm fixture marks
+it `slurm` (pytest_collection_modifyitems below), so `-m "not engine and not slurm"` never starts an engine. Code the
+tests import: tests/support/ (as tests.support.*).
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DECKS = ROOT / "decks"
 DEMSPEC = Path(sys.executable).parent / "demspec"
 
-#: fixtures that start an engine or need the test Slurm (those of tests/conftest.py and of the test modules)
+#: the fixtures that need an engine or the test Slurm (here and in the test modules): their tests get the marker
 ENGINE_FIXTURES = {"liggghts", "lammps", "lammps_binary"}
 SLURM_FIXTURES = {"slurm", "slurm_conf"}
 
