@@ -1,4 +1,11 @@
-"""Shared fixtures: the repository paths, the real `demspec` command, a generated + compacted tiny run."""
+"""Shared fixtures: the repository paths, the real `demspec` command, a generated + compacted tiny run.
+
+The tiers are folders: tests/fast/ (no engine, no Slurm: `make test-fast`), tests/engine/ (LIGGGHTS or LAMMPS) and
+tests/slurm/ (the one-node test Slurm), whose conftest.py marks every test below it `engine` or `slurm`. Wherever a
+test lives (a top-level file too), asking for an engine fixture marks it `engine` and asking for a Slurm fixture marks
+it `slurm` (pytest_collection_modifyitems below), so `-m "not engine and not slurm"` never starts an engine. Code the
+tests import: tests/support/ (as tests.support.*).
+"""
 from __future__ import annotations
 
 import os
@@ -13,6 +20,10 @@ ROOT = Path(__file__).resolve().parent.parent
 DECKS = ROOT / "decks"
 DEMSPEC = Path(sys.executable).parent / "demspec"
 
+#: the fixtures that need an engine or the test Slurm (here and in the test modules): their tests get the marker
+ENGINE_FIXTURES = {"liggghts", "lammps", "lammps_binary"}
+SLURM_FIXTURES = {"slurm", "slurm_conf"}
+
 
 def demspec(*args, cwd=None, check=False, timeout=600):
     """Run the installed `demspec` command; returns CompletedProcess (text)."""
@@ -22,6 +33,16 @@ def demspec(*args, cwd=None, check=False, timeout=600):
     if check and proc.returncode != 0:
         raise AssertionError(f"demspec {' '.join(map(str, args))} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     return proc
+
+
+def pytest_collection_modifyitems(items):
+    """A test that asks (directly or through another fixture) for an engine or Slurm fixture gets that marker."""
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        if names & ENGINE_FIXTURES:
+            item.add_marker(pytest.mark.engine)
+        if names & SLURM_FIXTURES:
+            item.add_marker(pytest.mark.slurm)
 
 
 @pytest.fixture(scope="session")
