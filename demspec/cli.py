@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 
 from demspec import __version__
-from demspec.generator.scenario import ScenarioError, load_scenario
+from demspec.errors import ScenarioError, UsageError
+from demspec.generator.scenario import load_scenario
+from demspec.pipeline import ENGINE_STAGES, STAGES
 
 EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
 
@@ -88,8 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p, writes=True)
     p = sub.add_parser("run", help="run the stages in order (resumable)")
     _add_scenario_args(p, writes=True)
-    p.add_argument("--stages", default="all",
-                   help="comma-separated stages: compaction,fragmentation,stabilisation,compression (default all)")
+    p.add_argument("--stages", default="all", help=f"comma-separated stages: {','.join(STAGES)} (default all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--no-post", action="store_true", help="do not run `demspec post` after the last stage")
     p.add_argument("--stage-store", type=Path, default=None, metavar="STORE",
@@ -123,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zip", action="store_true", help="pair the --vary lists element by element (no product)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="variant stages run at a time (default: cores // engine.ranks)")
-    p.add_argument("--stages", default="all", help="comma-separated stages to run in every variant (default all)")
+    p.add_argument("--stages", default="all",
+                   help=f"comma-separated stages to run in every variant: {','.join(STAGES)} (default all)")
     p.add_argument("--no-post", action="store_true", help="do not post-process the variants")
     p.add_argument("--variant", type=int, default=None, metavar="I",
                    help="with a sweep directory: only its I-th variant (0-based; what a Slurm array task runs)")
@@ -241,6 +243,15 @@ def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: in
         return run_stages(ctx, ("compaction",))["compaction"]["particle_steps_per_s"]
 
 
+def parse_stages(text: str) -> tuple[str, ...]:
+    """--stages: "all" or comma-separated names of the stage table (demspec.pipeline.STAGES)."""
+    stages = STAGES if text == "all" else tuple(x.strip() for x in text.split(","))
+    for stage in stages:
+        if stage not in STAGES:
+            raise UsageError("--stages", stage, "must be among " + ", ".join(STAGES))
+    return stages
+
+
 def _hold_run_lock(args, run_dir: Path) -> None:
     """Take RUN_DIR's lock (runner.rundir.run_lock) until the command returns (released by main)."""
     from demspec.runner.rundir import run_lock
@@ -338,7 +349,7 @@ def _require_engine(s: dict, stages) -> None:
     """`run` needs the engine's programs here (generate and submit do not: decks are also made for a cluster)."""
     from demspec.runner.engine import missing_programs
 
-    if not set(stages) & {"compaction", "stabilisation", "compression"}:
+    if not set(stages) & set(ENGINE_STAGES):
         return
     missing = missing_programs(s["engine"])
     if missing:
@@ -349,13 +360,10 @@ def _require_engine(s: dict, stages) -> None:
 
 def cmd_run(args) -> int:
     from demspec.generator.generate import generate
-    from demspec.runner.stages import STAGES, RunContext, run_stages
+    from demspec.runner.stages import RunContext, run_stages
 
     s = load_scenario(args.scenario, args.overrides)
-    stages = STAGES if args.stages == "all" else tuple(x.strip() for x in args.stages.split(","))
-    for stage in stages:
-        if stage not in STAGES:
-            raise ScenarioError("--stages", stage, "must be among " + ", ".join(STAGES))
+    stages = parse_stages(args.stages)
     run_dir = _prepare_run_dir(args, s)
     _require_engine(s, stages)                # a missing engine is refused before anything is written
     _hold_run_lock(args, run_dir)             # one writer of RUN_DIR: generate, stages and post
@@ -564,10 +572,7 @@ def cmd_sweep(args) -> int:
     jobs = args.jobs
     if jobs is not None and jobs < 1:
         raise ScenarioError("--jobs", jobs, "must be an integer >= 1")
-    stages = study.STAGES if args.stages == "all" else tuple(x.strip() for x in args.stages.split(","))
-    for stage in stages:
-        if stage not in study.STAGES:
-            raise ScenarioError("--stages", stage, "must be among " + ", ".join(study.STAGES))
+    stages = parse_stages(args.stages)
     if args.variant is not None:
         if not args.scenario.is_dir():
             raise ScenarioError("--variant", args.variant, "needs a sweep directory as SCENARIO")

@@ -9,6 +9,7 @@ import json
 import math
 import tomllib
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,8 @@ import pyarrow.csv as pa_csv
 
 from . import fits, metrics, plots
 from demspec.generator.physics import TOUCH_TOLERANCE
-from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
+from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
+from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES  # noqa: F401  (HEADLINES: read here)
 from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
                                    ThermoError, read_packing, read_thermo, stage_folder)
 from .vtk import stage_wall_meshes, write_stage_series, write_vtk_points
@@ -28,9 +30,8 @@ from .vtk import stage_wall_meshes, write_stage_series, write_vtk_points
 #: message (file and line) goes to summary["errors"] and post() carries on with what can still be computed.
 READ_ERRORS = (ValueError, KeyError, OSError, TypeError)
 
-#: the headline results and the stage each comes from: missing from a COMPLETE stage -> summary["missing_headlines"]
-HEADLINES = {"D_transition": "compaction", "Z_after_bonding": "fragmentation", "distortion_percent": "stabilisation",
-             "E_macro_Pa": "compression", "nu_macro": "compression"}
+#: HEADLINES (demspec.pipeline): the headline results and the stage each comes from; one missing from a COMPLETE
+#: stage -> summary["missing_headlines"]
 
 #: end-wall pressure below LOAD_THRESHOLD x material.youngs_modulus does not count as loading the specimen
 LOAD_THRESHOLD = 1e-6
@@ -153,18 +154,18 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     summary["warnings"] = msgs
     summary["errors"] = errors.lines()
     summary = _clean(summary)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary_path(run_dir).write_text(json.dumps(summary, indent=2) + "\n")
     if report:
         from .report import write_report
         write_report(run_dir, summary, artefacts)
     return summary
 
 
-def missing_headlines(s: dict, why: dict[str, str], errors: _Errors) -> dict[str, str]:
+def missing_headlines(summary: dict, why: dict[str, str], errors: _Errors) -> dict[str, str]:
     """{headline key: why it is missing} for each :data:`HEADLINES` result a complete stage did not give."""
     out = {}
     for key, stage in HEADLINES.items():
-        if s["stage_status"].get(stage) != "complete" or s.get(key) is not None:
+        if summary["stage_status"].get(stage) != "complete" or summary.get(key) is not None:
             continue
         errs = [msg for msg, whats in errors.skipped.items() if any(w.startswith(stage) for w in whats)]
         damaged = f"not computed: {errs[0].split(': ')[0]} is damaged" if errs else None
@@ -195,43 +196,43 @@ def _stage_frames(d: Path, required=("id", "x", "y", "z", "radius")):
 
 def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope_tol, errors: _Errors,
           draw: bool = True):
-    mdir, pdir, vdir = run_dir / "metrics", run_dir / "plots", run_dir / "vtk"
+    mdir, pdir, vdir = run_dir / METRICS, run_dir / PLOTS, run_dir / VTK
     art: dict = {"metrics": [], "plots": {}, "vtk": [], "mdir": mdir}
-    s: dict = {"run_dir": str(run_dir.resolve()), "post_date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+    summary: dict = {"run_dir": str(run_dir.resolve()), "post_date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
     why: dict[str, str] = {}   # headline key -> why it is missing
 
-    scen_path = run_dir / "scenario.toml"
+    scen_path = scenario_path(run_dir)
     scenario = {}
     if scen_path.exists():
-        s["scenario_sha256"] = hashlib.sha256(scen_path.read_bytes()).hexdigest()
+        summary["scenario_sha256"] = hashlib.sha256(scen_path.read_bytes()).hexdigest()
         with errors.guard("scenario details"):
             try:
                 scenario = tomllib.loads(scen_path.read_text())
             except tomllib.TOMLDecodeError as exc:
                 warnings.warn(f"{scen_path}: not valid TOML ({exc}); scenario details skipped")
     else:
-        s["scenario_sha256"] = None
+        summary["scenario_sha256"] = None
         warnings.warn(f"{scen_path} missing: no scenario name, provenance hash or [reading]")
-    s["scenario_name"] = scenario.get("name")
-    s["material"] = material_kind(scenario)
-    s["stage_status"] = {}
+    summary["scenario_name"] = scenario.get("name")
+    summary["material"] = material_kind(scenario)
+    summary["stage_status"] = {}
 
     packing = None
     radii = None
-    if (run_dir / "packing.csv").exists():
+    if (run_dir / PACKING_CSV).exists():
         with errors.guard("packing density"):
             packing = read_packing(run_dir)
             radii = packing["radius"].to_numpy(dtype=float)
-            s["n_particles"] = int(len(packing))
-            s["solid_volume_m3"] = metrics.solid_volume(radii)
+            summary["n_particles"] = int(len(packing))
+            summary["solid_volume_m3"] = metrics.solid_volume(radii)
     if radii is None:
-        s["n_particles"] = None
-        if not (run_dir / "packing.csv").exists():
-            warnings.warn(f"{run_dir / 'packing.csv'} missing: no packing density")
-    gen = run_dir / "generate.json"
+        summary["n_particles"] = None
+        if not (run_dir / PACKING_CSV).exists():
+            warnings.warn(f"{run_dir / PACKING_CSV} missing: no packing density")
+    gen = run_dir / GENERATE_JSON
     if gen.exists():
-        s["generate"] = generate_summary(run_dir)     # achieved density, N, kind, honoured keys (under "packing")
-        if not s["generate"]:
+        summary["generate"] = generate_summary(run_dir)     # achieved density, N, kind, honoured keys (under "packing")
+        if not summary["generate"]:
             warnings.warn(f"{gen}: unreadable")
 
     # ---------------------------------------------------------------- stage.json
@@ -239,14 +240,14 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     dirs = {}
     for st in ALL_STAGES:
         d, status = stage_dir(run_dir, st)
-        s["stage_status"][st] = status
+        summary["stage_status"][st] = status
         dirs[st] = d
         if d is None:
             continue
         if status == "partial":
             warnings.warn(f"{d}: stage not complete; using what it holds")
-        js = read_json(d / "stage.json") or {}
-        if not js and (d / "stage.json").exists():
+        js = read_json(d / STAGE_JSON) or {}
+        if not js and (d / STAGE_JSON).exists():
             warnings.warn(f"{d / 'stage.json'}: unreadable stage record")
         info = {k: js.get(k) for k in STAGE_KEYS}
         if info["engine_version"] is None:
@@ -254,27 +255,28 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
         for k in ("started", "finished", "started_utc", "finished_utc", "date"):
             if k in js:
                 info[k] = js[k]
-        if (d / "stage.json").exists():
-            info["stage_json_mtime_utc"] = _dt.datetime.fromtimestamp((d / "stage.json").stat().st_mtime,
+        if (d / STAGE_JSON).exists():
+            info["stage_json_mtime_utc"] = _dt.datetime.fromtimestamp((d / STAGE_JSON).stat().st_mtime,
                                                                       _dt.timezone.utc).isoformat(timespec="seconds")
         stages[st] = info
-    s["stages"] = stages
+    summary["stages"] = stages
     engines = [v for v in (stages.get(st, {}).get("engine") for st in ENGINE_STAGES) if v]
-    s["engine"] = engines[0] if engines else None
+    summary["engine"] = engines[0] if engines else None
     versions = [v for v in (stages.get(st, {}).get("engine_version") for st in ENGINE_STAGES) if v]
-    s["engine_version"] = versions[0] if versions else None
+    summary["engine_version"] = versions[0] if versions else None
     ranks = [v for v in (stages.get(st, {}).get("ranks") for st in ENGINE_STAGES) if v is not None]
-    s["ranks"] = ranks[0] if ranks else None
+    summary["ranks"] = ranks[0] if ranks else None
     presets = [v for v in (stages.get(st, {}).get("speed_preset") for st in ENGINE_STAGES) if v]
-    s["speed_preset"] = presets[0] if presets else None   # speed.preset (docs/speed.md holds its verification)
+    summary["speed_preset"] = presets[0] if presets else None   # speed.preset (docs/speed.md holds its verification)
 
-    comp, frames, fit15, fit16, fit16_mask, comp_thermo = _post_compaction(
-        s, art, dirs["compaction"], packing, radii, tr_frac, tr_rows, rel_tol, errors, why)
-    _post_fragmentation(s, dirs["fragmentation"], why)
-    stab, robust, traj = _post_stabilisation(s, art, dirs["stabilisation"], comp_thermo, errors, why)
-    youngs = ((scenario.get("material") or {}).get("youngs_modulus"))
-    p_min = LOAD_THRESHOLD * float(youngs) if isinstance(youngs, (int, float)) and youngs > 0 else 0.0
-    mod, nu = _post_compression(s, art, dirs["compression"], e_window, r2_min, slope_tol, p_min, errors, why)
+    run = _PostRun(summary, art, errors, why, scenario, packing, radii,
+                   {"tr_frac": tr_frac, "tr_rows": tr_rows, "rel_tol": rel_tol, "e_window": e_window,
+                    "r2_min": r2_min, "slope_tol": slope_tol})
+    for st in ALL_STAGES:                     # each stage's post function, in pipeline order (POST)
+        run.results[st] = POST[st](run, dirs[st])
+    comp, frames, fit15, fit16, fit16_mask, comp_thermo = run.results["compaction"]
+    stab, robust, traj = run.results["stabilisation"]
+    mod, nu = run.results["compression"]
 
     # ---------------------------------------------------------------- VTK: final.dump, else the last frame of particles.dump
     if vtk:
@@ -291,7 +293,7 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
                             break
                 if fr is not None:
                     art["vtk"].append(write_vtk_points(fr, vdir / f"{st}_last.vtk",
-                                                       f"demspec {s['scenario_name']} {st} timestep {fr.timestep}"))
+                                                       f"demspec {summary['scenario_name']} {st} timestep {fr.timestep}"))
             # ParaView time series: vtk/<stage>.pvd over every frame (the frames themselves in vtk/<stage>/)
             with errors.guard(f"{st} VTK time series"):
                 th = read_thermo(d / "thermo.csv") if (d / "thermo.csv").exists() else None
@@ -302,8 +304,8 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     # ---------------------------------------------------------------- plots
     P = art["plots"]
     figures = {
-        "fig4": lambda: plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png") if comp is not None else None,
-        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, s, pdir / "fig5_coordination.png")
+        "fig4": lambda: plots.fig4_compaction(comp, summary, pdir / "fig4_compaction.png") if comp is not None else None,
+        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, summary, pdir / "fig5_coordination.png")
         if comp is not None else None,
         "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png")
         if comp is not None else None,
@@ -317,24 +319,42 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     for key, figure in figures.items() if draw else ():
         with errors.guard(f"plot {key}"):
             P[key] = figure()
-    s["plots"] = {k: str(v.relative_to(run_dir)) for k, v in P.items() if v is not None}
-    s["metrics_files"] = [str(p.relative_to(run_dir)) for p in art["metrics"]]
-    s["vtk_files"] = [str(p.relative_to(run_dir)) for p in art["vtk"]]
-    s["missing_headlines"] = missing_headlines(s, why, errors)
+    summary["plots"] = {k: str(v.relative_to(run_dir)) for k, v in P.items() if v is not None}
+    summary["metrics_files"] = [str(p.relative_to(run_dir)) for p in art["metrics"]]
+    summary["vtk_files"] = [str(p.relative_to(run_dir)) for p in art["vtk"]]
+    summary["missing_headlines"] = missing_headlines(summary, why, errors)
     art["scenario"] = scenario
     art["scenario_text"] = None
     with errors.guard("scenario [reading]"):
         art["scenario_text"] = scen_path.read_text() if scen_path.exists() else None
-    return s, art
+    return summary, art
 
 
-def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, errors, why):
+@dataclass
+class _PostRun:
+    """What the post functions of the stages (POST) share: the summary they fill, the artefacts they write, the
+    reader errors, why a headline is missing, the run's scenario and packing, post()'s options and each stage's
+    results (a later stage may read an earlier one's, e.g. stabilisation the compaction's thermo)."""
+    summary: dict
+    art: dict
+    errors: "_Errors"
+    why: dict
+    scenario: dict
+    packing: pd.DataFrame | None
+    radii: np.ndarray | None
+    options: dict
+    results: dict = field(default_factory=dict)
+
+
+def _post_compaction(run: _PostRun, d):
     """Compaction: metrics/compaction.csv, compaction_frames.csv, table2.csv, the transition and the fits."""
+    summary, art, errors, why, packing, radii = run.summary, run.art, run.errors, run.why, run.packing, run.radii
+    tr_frac, tr_rows, rel_tol = (run.options[k] for k in ("tr_frac", "tr_rows", "rel_tol"))
     mdir = art["mdir"]
     comp = frames = comp_thermo = None
     fit15 = fit16 = None
     fit16_mask = None
-    s["compaction"] = None
+    summary["compaction"] = None
     if d is not None and (d / "thermo.csv").exists():
         with errors.guard("compaction metrics"):
             comp_thermo = _stage_thermo(d / "thermo.csv")
@@ -355,9 +375,9 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
             art["metrics"].append(write_csv(frames, mdir / "compaction_frames.csv"))
     if comp is not None:
         cs = metrics.compaction_summary(comp, frames, threshold_fraction=tr_frac, k=tr_rows)
-        s["compaction"] = cs
-        s.update({k: cs[k] for k in ("D_initial", "D_transition", "T_transition", "Z_min", "Z_max")})
-        s["D_final"] = cs["D_final"]
+        summary["compaction"] = cs
+        summary.update({k: cs[k] for k in ("D_initial", "D_transition", "T_transition", "Z_min", "Z_max")})
+        summary["D_final"] = cs["D_final"]
         if cs["D_transition"] is None:
             why["D_transition"] = ("no sustained rise of the side-wall pressure: the compaction did not reach the "
                                    "solid phase" if "side_wall_pressure_Pa" in comp else
@@ -390,25 +410,26 @@ def _post_compaction(s, art, d, packing, radii, tr_frac, tr_rows, rel_tol, error
                     fit15["fit_rows"] = f"t >= T_1 ({src}); D_i fixed at D_1"
                 except ValueError as exc:
                     warnings.warn(f"Eq. (15) fit skipped: {exc}")
-    s["fit_eq15"] = fit15
-    s["fit_eq16"] = fit16
-    label = f"DEM {s['material'] or s['scenario_name'] or 'run'} (ours, p_c in Pa)"
+    summary["fit_eq15"] = fit15
+    summary["fit_eq16"] = fit16
+    label = f"DEM {summary['material'] or summary['scenario_name'] or 'run'} (ours, p_c in Pa)"
     t2 = pd.DataFrame(fits.table2_rows(label, fit16))
     art["metrics"].append(write_csv(t2, mdir / "table2.csv"))
     art["table2"] = t2
     return comp, frames, fit15, fit16, fit16_mask, comp_thermo
 
 
-def _post_fragmentation(s, d, why):
+def _post_fragmentation(run: _PostRun, d):
     """Fragmentation: Z before and after bonding from fragmentation.json."""
-    s["Z_before_bonding"] = s["Z_after_bonding"] = None
+    summary, why = run.summary, run.why
+    summary["Z_before_bonding"] = summary["Z_after_bonding"] = None
     if d is not None and (d / "fragmentation.json").exists():
         try:
             fj = json.loads((d / "fragmentation.json").read_text())
-            s["Z_before_bonding"] = fj.get("z_before")
-            s["Z_after_bonding"] = fj.get("z_after")
-            s["fragmentation"] = {k: v for k, v in fj.items() if not isinstance(v, (list, dict))}
-            if s["Z_after_bonding"] is None:
+            summary["Z_before_bonding"] = fj.get("z_before")
+            summary["Z_after_bonding"] = fj.get("z_after")
+            summary["fragmentation"] = {k: v for k, v in fj.items() if not isinstance(v, (list, dict))}
+            if summary["Z_after_bonding"] is None:
                 why["Z_after_bonding"] = f"{d / 'fragmentation.json'} has no z_after"
         except (json.JSONDecodeError, OSError, UnicodeDecodeError, AttributeError) as exc:
             warnings.warn(f"{d / 'fragmentation.json'}: unreadable ({exc})")
@@ -417,13 +438,15 @@ def _post_fragmentation(s, d, why):
         why["Z_after_bonding"] = f"{d / 'fragmentation.json'} missing"
 
 
-def _post_stabilisation(s, art, d, comp_thermo, errors, why):
+def _post_stabilisation(run: _PostRun, d):
     """Stabilisation: kinetic energies, bounding-box distortion (thermo), robust distortion (outer layers of the
     particle dumps), trajectories. metrics/stabilisation.csv, stabilisation_layers.csv, trajectories.csv."""
+    summary, art, errors, why = run.summary, run.art, run.errors, run.why
+    comp_thermo = run.results["compaction"][5]
     mdir = art["mdir"]
     stab = robust = traj = th = None
-    s["distortion_percent"] = s["ke_translational_final_J"] = s["ke_rotational_final_J"] = None
-    s["distortion_robust_percent"] = None
+    summary["distortion_percent"] = summary["ke_translational_final_J"] = summary["ke_rotational_final_J"] = None
+    summary["distortion_robust_percent"] = None
     if d is None:
         return stab, robust, traj
     if (d / "thermo.csv").exists():
@@ -433,22 +456,22 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
             # the final wall positions would add the particle-wall overlaps of the compaction (0.2 mm at
             # 100 MPa) to it
             stab = metrics.stabilisation_table(th, None, source=str(d / "thermo.csv"))
-            s["distortion_reference"] = "body bounding box at the start of stabilisation (the compacted body)"
+            summary["distortion_reference"] = "body bounding box at the start of stabilisation (the compacted body)"
             if comp_thermo is not None and len(metrics.compacted_box(comp_thermo)) == 6:
                 walls = metrics.stabilisation_table(th, metrics.compacted_box(comp_thermo),
                                                     source=str(d / "thermo.csv"))
                 if "distortion_percent" in walls:
-                    s["distortion_vs_compaction_walls_percent"] = float(walls["distortion_percent"].iloc[-1])
+                    summary["distortion_vs_compaction_walls_percent"] = float(walls["distortion_percent"].iloc[-1])
             art["metrics"].append(write_csv(stab, mdir / "stabilisation.csv"))
             for c, k in (("ke_translational_J", "ke_translational_final_J"),
                          ("ke_rotational_J", "ke_rotational_final_J")):
                 if c in stab:
-                    s[k] = float(stab[c].iloc[-1])
+                    summary[k] = float(stab[c].iloc[-1])
             if "distortion_percent" in stab:
-                s["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
-                s["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
+                summary["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
+                summary["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
                 last = stab.iloc[-1]
-                s["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
+                summary["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
             else:
                 msg = f"{d / 'thermo.csv'}: no bounding-box columns (xmin_m..zmax_m): no distortion"
                 warnings.warn(msg)
@@ -466,12 +489,12 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
                                                                           if c in robust]),
                                                  mdir / "stabilisation_layers.csv"))
                 last = robust.iloc[-1]
-                s["distortion_robust_percent"] = float(last["distortion_robust_percent"])
-                s["distortion_robust_max_during_percent"] = float(robust["distortion_robust_percent"].max())
-                s["distortion_robust_faces_percent"] = {f: float(last[f"distortion_robust_{f}_percent"])
+                summary["distortion_robust_percent"] = float(last["distortion_robust_percent"])
+                summary["distortion_robust_max_during_percent"] = float(robust["distortion_robust_percent"].max())
+                summary["distortion_robust_faces_percent"] = {f: float(last[f"distortion_robust_{f}_percent"])
                                                         for f in metrics.FACES}
-                s["distortion_robust_layers"] = info
-                s["distortion_robust_method"] = (
+                summary["distortion_robust_layers"] = info
+                summary["distortion_robust_method"] = (
                     "largest displacement of a face's outer particle layer (10 %-trimmed mean of its particles' "
                     "displacements; layers chosen in the first stabilisation frame, followed by atom id) from that "
                     "frame, in % of the body length between the opposite layers; dump frames steps "
@@ -483,17 +506,21 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
             traj = metrics.trajectories_long(d / "trajectories.dump", th)
             cols = ["id", "time_s", "x_m", "y_m", "z_m", "step"]
             art["metrics"].append(write_csv(traj[cols], mdir / "trajectories.csv"))
-            s["trajectory_particles"] = int(traj["id"].nunique()) if len(traj) else 0
+            summary["trajectory_particles"] = int(traj["id"].nunique()) if len(traj) else 0
     return stab, robust, traj
 
 
-def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why):
+def _post_compression(run: _PostRun, d):
     """Compression: E from the end-wall pressure (metrics/compression.csv) and nu from the outer layers of the
     particle dumps over the same window (metrics/compression_lateral.csv)."""
+    summary, art, errors, why = run.summary, run.art, run.errors, run.why
+    e_window, r2_min, slope_tol = (run.options[k] for k in ("e_window", "r2_min", "slope_tol"))
+    youngs = ((run.scenario.get("material") or {}).get("youngs_modulus"))
+    p_min = LOAD_THRESHOLD * float(youngs) if isinstance(youngs, (int, float)) and youngs > 0 else 0.0
     mdir = art["mdir"]
     mod = nu = None
-    s["E_macro_Pa"] = s["E_window_strain"] = s["E_r2"] = None
-    s["nu_macro"] = None
+    summary["E_macro_Pa"] = summary["E_window_strain"] = summary["E_r2"] = None
+    summary["nu_macro"] = None
     if d is None:
         return mod, nu
     th = None
@@ -508,11 +535,11 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
                 why["E_macro_Pa"] = f"compression metrics skipped: {exc}"
             if mod is not None:
                 art["metrics"].append(write_csv(mod["table"], mdir / "compression.csv"))
-                s["compression"] = {k: v for k, v in mod.items() if k != "table"}
-                s["E_macro_Pa"] = mod["E_Pa"]
-                s["E_window_strain"] = mod["window_strain"]
-                s["E_r2"] = mod["r2"]
-                s["E_rule"] = mod["rule"]
+                summary["compression"] = {k: v for k, v in mod.items() if k != "table"}
+                summary["E_macro_Pa"] = mod["E_Pa"]
+                summary["E_window_strain"] = mod["window_strain"]
+                summary["E_r2"] = mod["r2"]
+                summary["E_rule"] = mod["rule"]
                 if mod["E_Pa"] is None:
                     why["E_macro_Pa"] = mod["reason"]
     else:
@@ -533,13 +560,13 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
             nu["layers"] = info
             nu["bounding_box"] = metrics.poisson_ratio_bounding_box(mod["table"], th)
             art["metrics"].append(write_csv(nu["table"], mdir / "compression_lateral.csv"))
-            s["nu_macro"] = nu["nu"]
-            s["nu_r2"] = nu["r2"]
-            s["nu_frames"] = nu["n_frames"]
-            s["nu_window_step"] = nu["window_step"]
-            s["nu_method"] = nu["method"]
-            s["nu_bounding_box"] = nu["bounding_box"]
-            s["nu_layers"] = info
+            summary["nu_macro"] = nu["nu"]
+            summary["nu_r2"] = nu["r2"]
+            summary["nu_frames"] = nu["n_frames"]
+            summary["nu_window_step"] = nu["window_step"]
+            summary["nu_method"] = nu["method"]
+            summary["nu_bounding_box"] = nu["bounding_box"]
+            summary["nu_layers"] = info
             if nu["nu"] is None:
                 why["nu_macro"] = nu["reason"]
                 warnings.warn(f"{d}: no nu: {nu['reason']}")
@@ -547,3 +574,11 @@ def _post_compression(s, art, d, e_window, r2_min, slope_tol, p_min, errors, why
                 warnings.warn(f"{d}: nu from {nu['n_frames']} dump frames only (lower compression.strain_per_dump for "
                               f"a fit)")
     return mod, nu
+
+
+#: the post function of each stage, keyed by the stage table's names (demspec.pipeline.STAGES): post(run, folder)
+#: fills the summary from RUN_DIR/<stage>/ (None when the stage has not started) and returns what the plots need
+POST = {"compaction": _post_compaction, "fragmentation": _post_fragmentation,
+        "stabilisation": _post_stabilisation, "compression": _post_compression}
+if set(POST) != set(ALL_STAGES):
+    raise ImportError(f"postprocess.pipeline.POST: its stages {sorted(POST)} differ from demspec.pipeline.STAGES")

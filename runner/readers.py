@@ -36,7 +36,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from demspec.runner.rundir import END_WALLS, SIDE_WALLS, WALLS   # the wall names' owner
+from demspec.layout import END_WALLS, SIDE_WALLS, WALLS   # the wall names' owner
 
 __all__ = [
     "DumpFormatError", "TruncatedFrameWarning", "NonFiniteWarning", "ThermoError", "MissingColumnsError",

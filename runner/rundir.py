@@ -1,7 +1,7 @@
 """The run directory: the one owner of its layout, its records, its readers, its identities and its lock.
 
-Everything that reads or writes a run directory (runner.stages, runner.hpc, postprocess, the CLI) takes the names
-below from here; no other module spells a stage name list, a wall list or a path of the run directory.
+Everything that reads or writes a run directory (runner.stages, runner.chain, postprocess, the CLI) takes the names
+below from here (or from demspec.layout, where they are defined); no other module spells a path of the run directory.
 
     RUN_DIR/
       scenario.toml              the resolved scenario (every key, defaults filled in)          generate
@@ -14,21 +14,11 @@ below from here; no other module spells a stage name list, a wall list or a path
       <stage>/                   a completed stage (a folder, or a link into a stage store)       runner.stages
         stage.json               its record, written last: identity, inputs, steps, timing
       .lock                      the one writer of this run directory (see `lock`)
-      jobs/                      `demspec submit`: NN-<stage>.sh, their output, jobs.json         runner.hpc
+      jobs/                      `demspec submit`: NN-<stage>.sh, their output, jobs.json         runner.chain
       metrics/ plots/ vtk/ summary.json report.md report.html compare-<run>/                     postprocess
 
-Stages (STAGES, in order; STAGE_KINDS says who computes each):
-
-    compaction     engine   reads inputs/in.compaction, inputs/packing.data, inputs/meshes/
-    fragmentation  python   reads compaction/final.dump, compaction/thermo.csv; writes bonded.data, bonds.csv,
-                            fragmentation.json, parameters.json (what it computed from)
-    stabilisation  engine   reads fragmentation/bonded.data
-    compression    engine   reads its own specimen.data and meshes/ (made from stabilisation/final.dump and
-                            fragmentation/bonds.csv); LAMMPS also compaction/final.dump
-
-An engine stage folder holds in.<stage>, log.<engine>, stdout.txt, thermo.csv, particles.dump, final.restart,
-final.dump (compaction also final_walls_*.stl; stabilisation trajectories.dump; compression specimen.data and
-meshes/).
+Stages: the table demspec.pipeline.TABLE (name, kind, upstream stages, walls, outputs, template, metrics) is the
+one description; the names are re-exported here (STAGES, STAGE_KINDS, ENGINE_STAGES, UPSTREAM, ...).
 
 Stage identity: a stage is what it really consumes. `identity(parts)` hashes a dict {what: digest} built by
 runner.stages from the rendered deck (comments stripped, `deck_digest`), every existing file the deck names
@@ -62,26 +52,18 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-# the engine readers (dump, thermo) live in runner/readers.py; runner and postprocess import them from here
-# (looked up on first use: readers.py takes the wall names from this module)
-READERS = ("THERMO_REQUIREMENTS", "DumpFormatError", "Frame", "MissingColumnsError", "NonFiniteWarning", "ThermoError",
-           "TruncatedFrameWarning", "has_columns", "iter_dump", "read_last_frame", "read_thermo", "require_columns")
-
-
-def __getattr__(name: str):
-    if name in READERS:
-        from demspec.runner import readers
-
-        return getattr(readers, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-# ---- stages, walls, paths: the vocabulary lives in demspec.layout and the stage table in demspec.pipeline ---------
-from demspec.layout import (COMPACTION_DECK, END_WALLS, GENERATE_JSON, GENERATED, INPUT_MESHES, INPUTS,  # noqa: E402,F401
-                            JOBS, LOCK, PACKING_CSV, PACKING_DATA, SCENARIO, SIDE_WALLS, STAGE_JSON, SUMMARY_JSON,
-                            WALLS, deck_name, mesh_name, partial_dir, stage_dir, stage_json)
-from demspec.pipeline import (DESCRIPTIONS, ENGINE_STAGES, PYTHON_STAGES, STAGE_KINDS, STAGE_WALLS,  # noqa: E402,F401
+# the vocabulary (walls, file names) is demspec.layout's and the stage table demspec.pipeline's; the engine readers
+# (dump, thermo) live in runner/readers.py. Re-exported here: the run directory's readers and writers in one place.
+from demspec.errors import LockError, StageError  # noqa: F401
+from demspec.layout import (COMPACTION_DECK, END_WALLS, GENERATE_JSON, GENERATED, INPUT_MESHES, INPUTS,  # noqa: F401
+                            JOBS, JOBS_JSON, LOCK, PACKING_CSV, PACKING_DATA, SCENARIO, SIDE_WALLS, STAGE_JSON,
+                            SUMMARY_JSON, WALLS, deck_name, mesh_name, partial_dir, scenario_path, stage_dir,
+                            stage_json, summary_path)
+from demspec.pipeline import (DESCRIPTIONS, ENGINE_STAGES, PYTHON_STAGES, STAGE_KINDS, STAGE_WALLS,  # noqa: F401
                               STAGES, UPSTREAM)
-
+from demspec.runner.readers import (THERMO_REQUIREMENTS, DumpFormatError, Frame, MissingColumnsError,  # noqa: F401
+                                    NonFiniteWarning, ThermoError, TruncatedFrameWarning, has_columns, iter_dump,
+                                    read_last_frame, read_thermo, require_columns)
 
 def stage_folder(run_dir: Path, stage: str) -> tuple[Path | None, str | None]:
     """(folder, status): RUN_DIR/<stage>/ is "complete", RUN_DIR/<stage>.partial/ "partial" (running or aborted),
@@ -321,9 +303,6 @@ def place(run_dir: Path, stage: str, source: Path, link: bool) -> Path:
 
 
 # ---- the lock: one writer per run directory and per shared stage ----------------------------------------------------
-
-from demspec.errors import LockError, StageError  # noqa: E402,F401  (the error kinds: demspec.errors)
-
 
 STALE_EMPTY_LOCK_S = 30.0       # a lock file left empty (its writer died between create and write) for this long
 

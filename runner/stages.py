@@ -45,11 +45,11 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from demspec.errors import StageError  # noqa: F401  (part of this API)
+from demspec.pipeline import STAGE, STAGES, TABLE, UPSTREAM
 from demspec.runner import rundir
-from demspec.runner.engine import engine_version, failure_facts, run_engine
-from demspec.runner.rundir import STAGES, UPSTREAM, StageError  # noqa: F401  (StageError: part of this API)
+from demspec.runner.engine import engine_version, failure_facts, resolve_ranks, run_engine
 from demspec.runner.thermo import write_thermo_csv
-from demspec.runner.engine import resolve_ranks
 
 
 @dataclass
@@ -247,15 +247,21 @@ def _meta(deck_ctx: dict) -> dict:
     return {k: deck_ctx[k] for k in ("steps", "n_particles", "dt", "thermo_columns")}
 
 
-PREPARE: dict[str, Callable[[RunContext, Path], Prepared]] = {
+def _by_stage(registry: dict, what: str) -> dict:
+    """`registry` keyed by the stage table's names, in table order: a stage of demspec.pipeline.TABLE without an
+    entry (or an entry for a stage the table does not have) fails at import, not at run time."""
+    if set(registry) != set(STAGES):
+        raise ImportError(f"{what}: its stages {sorted(registry)} differ from demspec.pipeline.STAGES {list(STAGES)}")
+    return {stage: registry[stage] for stage in STAGES}
+
+
+#: how each stage renders what it consumes (the stage table names the stages; this layer owns the code)
+PREPARE: dict[str, Callable[[RunContext, Path], Prepared]] = _by_stage({
     "compaction": prepare_compaction, "fragmentation": prepare_fragmentation,
     "stabilisation": prepare_stabilisation, "compression": prepare_compression,
-}
-ENGINE_OUTPUTS = {
-    "compaction": ("final.dump", "final.restart", "particles.dump"),
-    "stabilisation": ("final.dump", "final.restart", "particles.dump", "trajectories.dump"),
-    "compression": ("final.dump", "final.restart", "particles.dump"),
-}
+}, "runner.stages.PREPARE")
+#: the files that make an engine stage complete (the table's Stage.outputs)
+ENGINE_OUTPUTS: dict[str, tuple[str, ...]] = {s.name: s.outputs for s in TABLE if s.is_engine}
 
 
 # ---- execute: run a prepared stage in its partial folder ---------------------------------------------------------
@@ -331,7 +337,7 @@ def run_python_stage(ctx: RunContext, prep: Prepared) -> dict:
 
 def execute(ctx: RunContext, prep: Prepared) -> dict:
     """Run a prepared stage and write its stage.json into its folder (last); the record."""
-    info = run_engine_stage(ctx, prep) if rundir.STAGE_KINDS[prep.stage] == "engine" else run_python_stage(ctx, prep)
+    info = run_engine_stage(ctx, prep) if STAGE[prep.stage].is_engine else run_python_stage(ctx, prep)
     info = dict(info, stage=prep.stage, identity=prep.identity, inputs=prep.parts,
                 made_in=str(ctx.run_dir.resolve()),
                 finished_at=datetime.now(timezone.utc).isoformat(timespec="seconds"))
@@ -438,7 +444,7 @@ def stage_states(run_dir: Path, scenario: dict | None = None, stage_store: Path 
     states: dict[str, dict] = {}
     for stage in STAGES:
         record = rundir.read_stage_record(run_dir, stage)
-        row = {"stage": stage, "kind": rundir.STAGE_KINDS[stage], "identity": None,
+        row = {"stage": stage, "kind": STAGE[stage].kind, "identity": None,
                "recorded": record.get("identity") if record else None, "source": rundir.stage_source(run_dir, stage),
                "in_store": False, "partial": rundir.partial_dir(run_dir, stage).is_dir(), "detail": ""}
         blocked = [up for up in UPSTREAM[stage] if states[up]["state"] != "done"]

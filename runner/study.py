@@ -39,23 +39,11 @@ import numpy as np
 
 from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario, parse_override, read_toml, \
     scenario_hash
-from demspec.runner.stages import STAGES, RunContext, StageError, current_identity, is_done, run_stages
+from demspec.layout import STORE, SWEEP_RECORD  # noqa: F401  (postprocess reads them from here)
+from demspec.pipeline import ENGINE_STAGES, METRIC_STAGE, STAGES  # noqa: F401  (METRIC_STAGE: the API reads it here)
+from demspec.runner.stages import RunContext, StageError, current_identity, is_done, run_stages
 
-SWEEP_RECORD = "sweep.json"
-STORE = ".stages"
 VARY_FORMS = "KEY=V1,V2,... (a list) or KEY=LO:HI:N (N evenly spaced values, N >= 2)"
-
-# the last stage each headline metric needs (calibration runs only up to it)
-METRIC_STAGE = {
-    "D_initial": "compaction", "D_transition": "compaction", "T_transition": "compaction", "D_final": "compaction",
-    "Z_min": "compaction", "Z_max": "compaction", "Z_before_bonding": "fragmentation",
-    "Z_after_bonding": "fragmentation", "distortion_percent": "stabilisation",
-    "distortion_max_during_percent": "stabilisation", "distortion_robust_percent": "stabilisation",
-    "ke_translational_final_J": "stabilisation",
-    "ke_rotational_final_J": "stabilisation", "E_macro_Pa": "compression", "E_r2": "compression",
-    "nu_macro": "compression",
-}
-
 
 class StudyError(Exception):
     """A study could not finish (a variant failed, the interval does not bracket the target): one line."""
@@ -957,20 +945,20 @@ def submit_sweep(study: Study, profile: Path | None = None, jobs: int | None = N
     rendered = []
     for i, wave in enumerate(STAGES + (COLLECT,)):
         name = f"{i + 1:02d}-{wave}.sh"
-        engine = wave in ("compaction", "stabilisation", "compression")
+        engine = wave in ENGINE_STAGES
         if wave == COLLECT:
             command = f"{demspec} compare {study.out}"
             seconds, reason = hpc.parse_walltime(times["post"][0]), times["post"][1]
             what = "sweep.csv, plots and sweep report of every variant"
         else:
-            post = "" if wave == "compression" else " --no-post"
+            post = "" if wave == STAGES[-1] else " --no-post"
             command = f"{demspec} sweep {study.out} --variant $SLURM_ARRAY_TASK_ID --stages {wave}{post}"
             # a task may first wait for another variant running the same (shared) stage: twice the estimate
             seconds = 2 * hpc.parse_walltime(times[wave][0]) + (hpc.parse_walltime(times["post"][0])
-                                                                if wave == "compression" else 0)
-            reason = f"2 x ({times[wave][1]})" + (" + post" if wave == "compression" else "")
+                                                                if wave == STAGES[-1] else 0)
+            reason = f"2 x ({times[wave][1]})" + (" + post" if wave == STAGES[-1] else "")
             what = (f"variant $SLURM_ARRAY_TASK_ID's {wave} (a stage another variant shares runs once, through "
-                    "SWEEP_DIR/.stages)" + (", then its post" if wave == "compression" else ""))
+                    "SWEEP_DIR/.stages)" + (", then its post" if wave == STAGES[-1] else ""))
         output, error = str(jobs_dir / f"{name[:-3]}.%A_%a.out"), str(jobs_dir / f"{name[:-3]}.%A_%a.err")
         context = {
             "scenario_name": f"{study.base['name']} sweep ({n} variants)", "stage": wave,
