@@ -51,7 +51,7 @@ def bench_sweep(sweep_file: Path, out: Path, jobs: int) -> dict:
 
 
 def bench_independent(sweep_file: Path, out: Path, jobs: int) -> dict:
-    from demspec.runner.study import load_sweep_file, make_study
+    from demspec.runner.sweep import load_sweep_file, make_study
 
     spec = load_sweep_file(sweep_file)
     study = make_study(spec["scenario"], spec["varies"], spec["overrides"], zipped=spec["zip"])

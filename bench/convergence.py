@@ -89,7 +89,7 @@ def variant_row(run_dir: Path) -> dict:
 def study_variants(specimen: str) -> list[tuple[str, dict]]:
     """(name, varied values) of the sweep file's rows, in its order: the study is the file, not whatever else an
     earlier version of it left listed in the sweep directory."""
-    from demspec.runner import study
+    from demspec.runner import sweep as study
 
     spec = study.load_sweep_file(HERE / f"convergence-{specimen}.sweep.toml")
     st = study.make_study(spec["scenario"], spec["varies"], spec["overrides"], zipped=spec["zip"])

@@ -37,8 +37,8 @@ import pandas as pd
 from demspec.generator.scenario import load_scenario
 from demspec.postprocess import reproduction
 from demspec.postprocess.report import PAPER_VALUES
-from demspec.postprocess.study import write_sweep_outputs
-from demspec.runner.study import value_text
+from demspec.postprocess.sweep_report import write_sweep_outputs
+from demspec.runner.vary import value_text
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -7,8 +7,9 @@
                                target={"Z_after_bonding": 8.0})
 
 Values of `set` and `vary` are Python values (numbers, strings, lists) or the text the command takes
-("1.0:1.5:6" for six evenly spaced values). Bad input raises demspec.generator.scenario.ScenarioError (one line,
-as the command prints it); an engine failure raises runner.engine.EngineError or runner.stages.StageError; a failed
+("1.0:1.5:6" for six evenly spaced values). Bad input raises demspec.errors.ScenarioError (an argument that is not
+a scenario key: its subclass UsageError; one line, as the command prints it); an engine failure raises
+demspec.errors.StageError (runner.engine.EngineError is one); a failed
 variant of a sweep is a warning and its row's status reads "failed".
 """
 from __future__ import annotations
@@ -18,7 +19,10 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
-from demspec.generator.scenario import ScenarioError, dumps_scenario, load_scenario
+from demspec.errors import ScenarioError, StudyError, UsageError  # noqa: F401  (ScenarioError: catches them all)
+from demspec.generator.scenario import load_scenario
+from demspec.layout import CALIBRATION_JSON
+from demspec.pipeline import METRIC_STAGE
 
 if TYPE_CHECKING:                      # pandas is imported by the functions that return tables (a fast `demspec`)
     import pandas as pd
@@ -26,7 +30,7 @@ if TYPE_CHECKING:                      # pandas is imported by the functions tha
 
 def _overrides(values: dict | list | None) -> list[str]:
     """{"section.key": value} (or a list of "section.key=value") as --set strings."""
-    from demspec.runner.study import value_text
+    from demspec.runner.vary import value_text
 
     if values is None:
         return []
@@ -36,10 +40,10 @@ def _overrides(values: dict | list | None) -> list[str]:
 
 
 def _varies(vary: dict) -> list:
-    from demspec.runner.study import parse_vary, value_text
+    from demspec.runner.vary import parse_vary, value_text
 
     if not isinstance(vary, dict) or not vary:
-        raise ScenarioError("vary", vary, 'a dict {"section.key": [values] or "LO:HI:N"}')
+        raise UsageError("vary", vary, 'a dict {"section.key": [values] or "LO:HI:N"}')
     out = []
     for key, spec in vary.items():
         if isinstance(spec, str):
@@ -47,7 +51,7 @@ def _varies(vary: dict) -> list:
         elif isinstance(spec, (list, tuple)) and spec:
             out.append(parse_vary(f"{key}=" + ",".join(value_text(v) for v in spec), "vary"))
         else:
-            raise ScenarioError(f"vary[{key!r}]", spec, 'a list of values or "LO:HI:N"')
+            raise UsageError(f"vary[{key!r}]", spec, 'a list of values or "LO:HI:N"')
     return out
 
 
@@ -57,14 +61,14 @@ def run(scenario: str | Path, out: str | Path | None = None, set: dict | list | 
     """Generate (if needed) and run the stages of one scenario, then post-process; returns summary.json as a dict
     ({} with post=False). Completed stages with the same inputs are skipped, as in `demspec run`."""
     from demspec import postprocess
-    from demspec.runner.stages import STAGES, RunContext, run_stages
-    from demspec.runner.study import ensure_generated
+    from demspec.pipeline import STAGES
+    from demspec.runner.current import ensure_generated, holds_other
+    from demspec.runner.stages import RunContext, run_stages
 
     s = load_scenario(scenario, _overrides(set))
     run_dir = Path(out) if out is not None else Path("runs") / s["name"]
-    existing = run_dir / "scenario.toml"
-    if existing.is_file() and existing.read_text() != dumps_scenario(s) and not force:
-        raise ScenarioError("out", str(run_dir), "holds a run of a different scenario; force=True to overwrite it")
+    if holds_other(run_dir, s) and not force:
+        raise UsageError("out", str(run_dir), "holds a run of a different scenario; force=True to overwrite it")
     chosen = tuple(stages) if stages else STAGES
     ensure_generated(s, run_dir)
     run_stages(RunContext(run_dir=run_dir, scenario=s, progress=False, log=log), chosen)
@@ -80,8 +84,9 @@ def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: 
           log: Callable[[str], None] = print) -> pd.DataFrame:
     """Run (or resume) a sweep as `demspec sweep` does; returns the sweep table (the rows of SWEEP_DIR/sweep.csv:
     variant, the varied keys, status, every scalar of each summary.json)."""
-    from demspec.postprocess.study import sweep_table
-    from demspec.runner.study import StudyError, make_study, run_sweep
+    from demspec.local import run_sweep
+    from demspec.postprocess.sweep_report import sweep_table
+    from demspec.runner.sweep import make_study
 
     study = make_study(Path(scenario), _varies(vary), _overrides(set), zipped=zip,
                        out=Path(out) if out is not None else None)
@@ -99,23 +104,23 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
     or two of each (in order: the first key meets the first target, e.g. {"material.youngs_modulus": (5e9, 30e9),
     "fragmentation.overlap_factor_alpha": (1.1, 1.6)} with {"E_macro_Pa": 3.7e9, "nu_macro": 0.2}).
     Returns the calibration record (DIR/calibration.json: key, value, metric, target, achieved, evaluations,
-    converged, ...; lists for two keys); raises runner.study.StudyError when an interval does not bracket its
+    converged, ...; lists for two keys); raises demspec.errors.StudyError when an interval does not bracket its
     target."""
-    from demspec.runner.study import METRIC_STAGE, calibrate_keys
+    from demspec.calibrate import calibrate_keys
 
     if not isinstance(vary, dict) or len(vary) not in (1, 2):
-        raise ScenarioError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")
+        raise UsageError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")
     keys = []
     for key, interval in vary.items():
         if not isinstance(interval, (list, tuple)) or len(interval) != 2 or not interval[0] < interval[1]:
-            raise ScenarioError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
+            raise UsageError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
         keys.append((key, float(interval[0]), float(interval[1])))
     if not isinstance(target, dict) or len(target) != len(keys):
-        raise ScenarioError("target", target, f"one metric and its value per key ({len(keys)}): "
+        raise UsageError("target", target, f"one metric and its value per key ({len(keys)}): "
                                               "{\"Z_after_bonding\": 10.3}")
     for metric in target:
         if metric not in METRIC_STAGE:
-            raise ScenarioError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
+            raise UsageError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
     return calibrate_keys(Path(scenario), keys, [(m, float(v)) for m, v in target.items()], tol=tol,
                           out=Path(out) if out is not None else None, base_overrides=_overrides(set),
                           max_evaluations=max_evaluations, log=log)
@@ -123,11 +128,11 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
 
 def read_sweep(sweep_dir: str | Path) -> pd.DataFrame:
     """The sweep table of an existing sweep directory (as sweep.csv)."""
-    from demspec.postprocess.study import sweep_table
+    from demspec.postprocess.sweep_report import sweep_table
 
     return sweep_table(Path(sweep_dir))
 
 
 def read_calibration(out: str | Path) -> dict[str, Any]:
     """DIR/calibration.json of an earlier calibration."""
-    return json.loads((Path(out) / "calibration.json").read_text())
+    return json.loads((Path(out) / CALIBRATION_JSON).read_text())

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
 from demspec import __version__
 from demspec.errors import ScenarioError, UsageError
 from demspec.generator.scenario import load_scenario
+from demspec.layout import scenario_path
 from demspec.pipeline import ENGINE_STAGES, STAGES
 
 EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
@@ -265,12 +265,12 @@ def _hold_run_lock(args, run_dir: Path) -> None:
         atexit.register(lock.release)
     else:
         stack.enter_context(lock)
-    from demspec.runner.hpc import refuse_foreign_chain
+    from demspec.runner.chain import refuse_foreign_chain
 
     refuse_foreign_chain(run_dir)             # nor beside a submitted chain (unless this is one of its jobs)
 
 
-def check_output_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None:
+def check_creatable_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None:
     """Refuse a run directory that cannot be made before anything is written: a path with a control character
     (it would break the job scripts' lines), an existing file, a path through a file, or (probe) a place where
     no directory can be created (e.g. under /proc, a read-only file system): a temporary directory is made and
@@ -281,46 +281,40 @@ def check_output_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None
 
     text = str(run_dir)
     if _control_characters(text) or any("\ud800" <= c <= "\udfff" for c in text):
-        raise ScenarioError(key, text, "a directory path on one line of UTF-8 text (no control characters)")
+        raise UsageError(key, text, "a directory path on one line of UTF-8 text (no control characters)")
     if run_dir.exists() and not run_dir.is_dir():
-        raise ScenarioError(key, text, "is a file, not a directory")
+        raise UsageError(key, text, "is a file, not a directory")
     ancestor = run_dir.absolute()
     while not ancestor.exists():
         if ancestor.parent == ancestor:
             break
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise ScenarioError(key, text, f"cannot be created: {ancestor} is a file, not a directory")
+        raise UsageError(key, text, f"cannot be created: {ancestor} is a file, not a directory")
     if probe:
         try:
             Path(tempfile.mkdtemp(prefix=".demspec-probe-", dir=ancestor)).rmdir()
         except OSError as exc:
-            raise ScenarioError(key, text, f"cannot be created in {ancestor} ({exc.strerror})") from None
-
-
-def _recorded_same(run_dir: Path, s: dict) -> bool:
-    """RUN_DIR/scenario.toml holds the scenario `s` (False when absent or unreadable)."""
-    from demspec.generator.scenario import same_scenario
-
-    return same_scenario(run_dir / "scenario.toml", s)
+            raise UsageError(key, text, f"cannot be created in {ancestor} ({exc.strerror})") from None
 
 
 def _prepare_run_dir(args, s: dict) -> Path:
     """The run directory of a writing command, checked before anything is written: it can be created
-    (check_output_dir) and does not hold a run of a different scenario (unless --force)."""
+    (check_creatable_dir) and does not hold a run of a different scenario (unless --force)."""
     from demspec.generator.scenario import read_toml
+    from demspec.runner.current import recorded_same
 
     run_dir = args.output or default_run_dir(s)
-    check_output_dir(run_dir)
-    existing = run_dir / "scenario.toml"
+    check_creatable_dir(run_dir)
+    existing = scenario_path(run_dir)
     if (existing.exists() or existing.is_symlink()) and not args.force:
         try:
             read_toml(existing, "recorded scenario")
         except ScenarioError as exc:
-            raise ScenarioError("-o", str(run_dir), f"holds a scenario.toml that cannot be read ({exc.allowed}); use "
+            raise UsageError("-o", str(run_dir), f"holds a scenario.toml that cannot be read ({exc.allowed}); use "
                                                     "--force to overwrite the run or -o another directory") from None
-        if not _recorded_same(run_dir, s):
-            raise ScenarioError("-o", str(run_dir), "holds a run of a different scenario; use --force to overwrite "
+        if not recorded_same(run_dir, s):
+            raise UsageError("-o", str(run_dir), "holds a run of a different scenario; use --force to overwrite "
                                                     "it or -o another directory")
     return run_dir
 
@@ -359,7 +353,7 @@ def _require_engine(s: dict, stages) -> None:
 
 
 def cmd_run(args) -> int:
-    from demspec.generator.generate import generate
+    from demspec.runner.current import ensure_generated
     from demspec.runner.stages import RunContext, run_stages
 
     s = load_scenario(args.scenario, args.overrides)
@@ -367,8 +361,7 @@ def cmd_run(args) -> int:
     run_dir = _prepare_run_dir(args, s)
     _require_engine(s, stages)                # a missing engine is refused before anything is written
     _hold_run_lock(args, run_dir)             # one writer of RUN_DIR: generate, stages and post
-    if not (_recorded_same(run_dir, s) and (run_dir / "inputs" / "in.compaction").is_file()):
-        generate(s, run_dir)
+    ensure_generated(s, run_dir)
     # with --json, stdout carries only the JSON: the stage messages go to stderr
     log = (lambda message: print(message, file=sys.stderr)) if args.json else print
     ctx = RunContext(run_dir=run_dir, scenario=s, progress=not args.no_progress, log=log,
@@ -398,7 +391,7 @@ def _post_and_print(run_dir: Path, e_window, as_json: bool) -> dict:
     from demspec.postprocess.report import format_headline, headline_numbers
 
     summary = postprocess.post(run_dir, e_window=e_window)
-    scenario = tomllib.loads((run_dir / "scenario.toml").read_text())
+    scenario = tomllib.loads(scenario_path(run_dir).read_text())
     numbers = headline_numbers(summary, scenario, run_dir)
     print(json.dumps(numbers, indent=2) if as_json else format_headline(numbers))
     return summary
@@ -408,12 +401,12 @@ def _require_recorded_scenario(run_dir: Path) -> None:
     """A run directory's scenario.toml must read as TOML (not binary, UTF-8): else exit 2 naming the file."""
     from demspec.generator.scenario import read_toml
 
-    read_toml(run_dir / "scenario.toml", "RUN_DIR/scenario.toml")
+    read_toml(scenario_path(run_dir), "RUN_DIR/scenario.toml")
 
 
 def cmd_post(args) -> int:
-    if not (args.run_dir / "scenario.toml").is_file():
-        raise ScenarioError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
+    if not scenario_path(args.run_dir).is_file():
+        raise UsageError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
     _require_recorded_scenario(args.run_dir)
     problem = _post_problem(_post_and_print(args.run_dir, tuple(args.e_window) if args.e_window else None,
                                             args.json))
@@ -434,7 +427,7 @@ def cmd_clean(args) -> int:
 
     run_dir = args.run_dir
     if not ((run_dir / rundir.SCENARIO).is_file() and (run_dir / rundir.GENERATE_JSON).is_file()):
-        raise ScenarioError("RUN_DIR", str(run_dir), f"is not a demspec run directory (no {rundir.SCENARIO} and "
+        raise UsageError("RUN_DIR", str(run_dir), f"is not a demspec run directory (no {rundir.SCENARIO} and "
                                                      f"{rundir.GENERATE_JSON} in it); nothing removed")
     with rundir.run_lock(run_dir):           # LockError (exit 1) while a run, generate or submit writes there
         entries = sorted(p for p in run_dir.iterdir() if p.name != rundir.LOCK)
@@ -512,50 +505,133 @@ def cmd_completion(args) -> int:
 
 
 def cmd_submit(args) -> int:
-    from demspec.runner import hpc, study
+    from demspec.runner import arrays, chain, sweep
 
-    if study.is_sweep_file(args.scenario):             # a study: one job per stage wave (runner/study.py)
-        spec = study.load_sweep_file(args.scenario)
-        st = study.make_study(spec["scenario"], spec["varies"], spec["overrides"] + args.overrides,
+    if sweep.is_sweep_file(args.scenario):             # a study: one job array per stage (runner/arrays.py)
+        spec = sweep.load_sweep_file(args.scenario)
+        st = sweep.make_study(spec["scenario"], spec["varies"], spec["overrides"] + args.overrides,
                               zipped=spec["zip"], out=args.output or spec["output"])
-        return study.submit_sweep(st, profile=args.profile, jobs=spec["jobs"], dry_run=args.dry_run, force=args.force)
+        return arrays.submit_sweep(st, profile=args.profile, jobs=spec["jobs"], dry_run=args.dry_run, force=args.force)
     s = load_scenario(args.scenario, args.overrides)
-    run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
-    check_output_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's
-    return hpc.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
-                      overrides=args.overrides, force=args.force, wait_lock=args.wait_lock)
+    run_dir = args.output or default_run_dir(s)   # chain.submit checks it against the scenario with the profile applied
+    check_creatable_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's
+    return chain.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
+                        overrides=args.overrides, force=args.force, wait_lock=args.wait_lock)
 
 
 def cmd_status(args) -> int:
-    from demspec.runner import hpc, study
+    from demspec.runner import sweep
 
-    if study.is_study_dir(args.run_dir):
-        return study.status(args.run_dir)
-    return hpc.status(args.run_dir)
+    if sweep.is_study_dir(args.run_dir):
+        return print_sweep_status(args.run_dir)
+    return print_chain_status(args.run_dir)
+
+
+def print_chain_status(run_dir: Path) -> int:
+    """Each job step's state; exit code 1 when a step failed, else 0."""
+    from demspec.runner import chain
+
+    state = chain.status(run_dir)
+    record = state["record"]
+    head = f"{run_dir}"
+    if record:
+        head += f": chain submitted {record['submitted_at']} (jobs {', '.join(j['job_id'] for j in record['jobs'])})"
+    else:
+        head += ": no jobs submitted (markers only)"
+    print(head)
+    print(f"  {'stage':<14} {'state':<14} {'job':<8} detail")
+    for r in state["rows"]:
+        print(f"  {r['stage']:<14} {r['state']:<14} {r['job_id']:<8} {r['detail']}")
+    for r in state["failed"]:
+        print(f"failed: {r['stage']} (job {r['job_id']}): {r['detail']}")
+    if not state["queryable"]:
+        print("(scontrol not found: states of jobs come from the output files only)")
+    return 1 if state["failed"] else 0
+
+
+def print_sweep_status(sweep_dir: Path) -> int:
+    """Each variant's state and stages; the sweep's Slurm arrays when it was submitted. Exit 1 when one failed."""
+    from demspec.runner.arrays import sweep_status
+
+    state = sweep_status(sweep_dir)
+    study, record, jobs = state["study"], state["record"], state["jobs"]
+    print(f"{sweep_dir}: sweep of {record['scenario_name']} over {', '.join(study.keys)}, "
+          f"{len(study.variants)} variant(s)" + (f"; submitted {jobs['submitted_at']}" if jobs else ""))
+    width = max(len(v.name) for v in study.variants)
+    print(f"  {'variant':<{width}} {'state':<8} stages done")
+    for v in state["variants"]:
+        print(f"  {v['name']:<{width}} {v['state']:<8} {', '.join(v['done']) or '-'}"
+              + (f"  ({v['error']})" if v["error"] else ""))
+    if jobs:
+        print(f"  {'array':<8} {'stage':<14} tasks")
+        for a in state["arrays"]:
+            summary = ", ".join(f"{c} {s}" for s, c in sorted(a["counts"].items())) or "finished (not in the queue)"
+            print(f"  {a['job_id']:<8} {a['stage']:<14} {summary}" + (f": {a['line']}" if a["line"] and a["bad"] else ""))
+    for name in state["failed"]:
+        print(f"failed: {name}")
+    return 1 if state["failed"] else 0
 
 
 def cmd_cancel(args) -> int:
-    from demspec.runner import hpc, study
+    from demspec.runner import chain, sweep
 
-    if study.is_study_dir(args.run_dir):
-        return study.cancel(args.run_dir)
-    return hpc.cancel(args.run_dir)
+    is_sweep = sweep.is_study_dir(args.run_dir)
+    cancelled = chain.cancel(args.run_dir, key="SWEEP_DIR" if is_sweep else "RUN_DIR")
+    if not cancelled:
+        what = "the sweep" if is_sweep else "the chain"
+        print(f"{args.run_dir}: no job of {what} is pending or running; nothing to cancel")
+        return 0
+    print("cancelled " + ", ".join(f"{j['job_id']} ({j['stage']})" for j in cancelled))
+    return 0
 
 
 def cmd_compare(args) -> int:
     from demspec.postprocess import compare
-    from demspec.runner import study
+    from demspec.runner import sweep
 
-    if study.is_study_dir(args.run_a) or study.is_study_dir(args.run_b):
-        return study.compare(args.run_a, args.run_b, args.output)
+    if sweep.is_study_dir(args.run_a) or sweep.is_study_dir(args.run_b):
+        return compare_sweeps(args.run_a, args.run_b, args.output)
     if args.run_b is None:
-        raise ScenarioError("RUN_B", None, "compare needs two run directories (or one sweep directory)")
+        raise UsageError("RUN_B", None, "compare needs two run directories (or one sweep directory)")
     for run_dir in (args.run_a, args.run_b):
-        if not (run_dir / "scenario.toml").is_file():
-            raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
+        if not scenario_path(run_dir).is_file():
+            raise UsageError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
         _require_recorded_scenario(run_dir)
     out = args.output or args.run_a / f"compare-{args.run_b.name}"
     return compare.compare(args.run_a, args.run_b, out)
+
+
+def compare_sweeps(a: Path, b: Path | None, out: Path | None) -> int:
+    """One sweep directory: its variants side by side (sweep.csv, plots, report; the table printed). Two sweep
+    directories: every variant they share compared as two runs (postprocess.compare) into OUT/<variant>/."""
+    from demspec.layout import REPORT_HTML, SWEEP_CSV
+    from demspec.postprocess import compare as run_compare
+    from demspec.postprocess.sweep_report import HEADLINE, write_sweep_outputs
+    from demspec.runner.sweep import is_study_dir, read_record
+
+    a = Path(a)
+    if b is None:
+        if not is_study_dir(a):
+            raise UsageError("RUN_A", str(a), "is not a sweep directory (no sweep.json)")
+        table = write_sweep_outputs(a)
+        keys = read_record(a)["keys"]
+        columns = ["variant", *keys, "status", *[m for m in HEADLINE if m in table]]
+        print(table[columns].to_string(index=False))
+        print(f"compare: {len(table)} variants of {a} in {a / SWEEP_CSV}, {a / REPORT_HTML}")
+        return 0
+    b = Path(b)
+    if not (is_study_dir(a) and is_study_dir(b)):
+        raise UsageError("RUN_B", str(b), "a sweep directory is compared alone (its variants) or with another "
+                                          "sweep directory (variant by variant), not with a run directory")
+    names_b = {v["name"] for v in read_record(b)["variants"]}
+    common = [v["name"] for v in read_record(a)["variants"] if v["name"] in names_b]
+    if not common:
+        raise UsageError("RUN_B", str(b), f"has no variant in common with {a}")
+    out = Path(out) if out is not None else a / f"compare-{b.name}"
+    for name in common:
+        run_compare.compare(a / name, b / name, out / name)
+    print(f"compare: {len(common)} common variant(s) of {a} and {b} in {out}/<variant>/")
+    return 0
 
 
 COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit": cmd_submit, "status": cmd_status,
@@ -564,56 +640,58 @@ COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit"
 
 
 def cmd_sweep(args) -> int:
-    from demspec.runner import study
+    from demspec import local
+    from demspec.runner import arrays, sweep, vary
 
     if args.output is not None:
-        check_output_dir(args.output, probe=not (args.submit and args.dry_run))
+        check_creatable_dir(args.output, probe=not (args.submit and args.dry_run))
 
     jobs = args.jobs
     if jobs is not None and jobs < 1:
-        raise ScenarioError("--jobs", jobs, "must be an integer >= 1")
+        raise UsageError("--jobs", jobs, "must be an integer >= 1")
     stages = parse_stages(args.stages)
     if args.variant is not None:
         if not args.scenario.is_dir():
-            raise ScenarioError("--variant", args.variant, "needs a sweep directory as SCENARIO")
-        return study.run_variant_task(args.scenario, args.variant, stages, post=not args.no_post)
+            raise UsageError("--variant", args.variant, "needs a sweep directory as SCENARIO")
+        return local.run_variant_task(args.scenario, args.variant, stages, post=not args.no_post)
     if args.scenario.is_dir():
         if args.vary or args.overrides:
-            raise ScenarioError("--vary", " ".join(args.vary + args.overrides),
-                                "a sweep directory is resumed as recorded (no --vary or --set)")
-        st = study.study_from_dir(args.scenario)
+            raise UsageError("--vary", " ".join(args.vary + args.overrides),
+                             "a sweep directory is resumed as recorded (no --vary or --set)")
+        st = sweep.study_from_dir(args.scenario)
         args.force = True            # its variants are checked against their own scenario.toml
-    elif study.is_sweep_file(args.scenario):
-        spec = study.load_sweep_file(args.scenario)
-        varies = spec["varies"] + [study.parse_vary(v, repeats=spec["zip"] or args.zip) for v in args.vary]
-        st = study.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
+    elif sweep.is_sweep_file(args.scenario):
+        spec = sweep.load_sweep_file(args.scenario)
+        varies = spec["varies"] + [vary.parse_vary(v, repeats=spec["zip"] or args.zip) for v in args.vary]
+        st = sweep.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
                               zipped=spec["zip"] or args.zip, out=args.output or spec["output"])
         jobs = jobs or spec["jobs"]
     else:
-        st = study.make_study(args.scenario, [study.parse_vary(v, repeats=args.zip) for v in args.vary], args.overrides,
-                              zipped=args.zip, out=args.output)
+        st = sweep.make_study(args.scenario, [vary.parse_vary(v, repeats=args.zip) for v in args.vary],
+                              args.overrides, zipped=args.zip, out=args.output)
     if args.submit:
-        return study.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
+        return arrays.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
     if args.dry_run:             # a local sweep: list the variants, run and write nothing
-        print(study.plan_text(st))
+        print(sweep.plan_text(st))
         return 0
-    study.run_sweep(st, jobs=jobs, force=args.force, stages=stages, post=not args.no_post)
+    local.run_sweep(st, jobs=jobs, force=args.force, stages=stages, post=not args.no_post)
     return 0
 
 
 def cmd_calibrate(args) -> int:
-    from demspec.runner import study
+    from demspec import calibrate
+    from demspec.runner import vary
 
     if args.output is not None:
-        check_output_dir(args.output)
+        check_creatable_dir(args.output)
 
-    keys = [study.parse_range(v) for v in args.vary]
-    targets = [study.parse_target(t) for t in args.target]
+    keys = [vary.parse_range(v) for v in args.vary]
+    targets = [vary.parse_target(t) for t in args.target]
     if args.max_evaluations < 2:
-        raise ScenarioError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
-    record = study.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
-                                  base_overrides=args.overrides, max_evaluations=args.max_evaluations)
-    print(study.calibration_answer(record))
+        raise UsageError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
+    record = calibrate.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
+                                      base_overrides=args.overrides, max_evaluations=args.max_evaluations)
+    print(calibrate.calibration_answer(record))
     return 0 if record["converged"] else 1
 
 
@@ -627,24 +705,23 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def main(argv=None) -> int:
+    """Run one command; every error demspec raises on purpose becomes one line and errors.exit_code (2 bad input, 1
+    a failure), here and nowhere else."""
+    import contextlib
     import warnings
 
+    from demspec.errors import DemspecError, exit_code
     from demspec.generator.packing import PackingError
-    from demspec.runner.engine import EngineError
-    from demspec.runner.stages import StageError
-    from demspec.runner.study import StudyError
-
-    import contextlib
 
     args = build_parser().parse_args(argv)
     warnings.showwarning = _one_line_warning
     try:
         with contextlib.ExitStack() as args.exit_stack:     # locks a command takes are released on return
             return COMMANDS[args.command](args)
-    except (ScenarioError, PackingError) as exc:
+    except PackingError as exc:                              # bad input from the generator (a ValueError)
         return _fail(str(exc), EXIT_BAD_INPUT)
-    except (EngineError, StageError, StudyError) as exc:
-        return _fail(str(exc), EXIT_FAILURE)
+    except DemspecError as exc:
+        return _fail(str(exc), exit_code(exc))
     except KeyboardInterrupt:
         return _fail("interrupted; completed stages are kept, rerun to finish", 130)
     except Exception as exc:   # the last resort: never a traceback, but one line that asks for a bug report

@@ -5,6 +5,7 @@
         UsageError            a flag or API argument that is not a scenario key (--jobs, --vary, --tol, RUN_B);
                               a ScenarioError so that API callers' `except ScenarioError` keeps catching it
     Failure (exit 1)          something that ran failed; completed stages are kept
+      StudyError              a sweep or calibration could not finish (a variant failed, no bracket)
       StageError              a stage could not run or its outputs are incomplete
         EngineError           the engine failed (its own ERROR line and the log's path): runner.engine
         SchedulerError        sbatch / squeue / scontrol / scancel failed or is missing
@@ -43,6 +44,10 @@ class UsageError(ScenarioError):
 class Failure(DemspecError, RuntimeError):
     """Something that ran failed (exit 1); completed stages are kept."""
     exit_code = 1
+
+
+class StudyError(Failure):
+    """A study could not finish (a variant failed, the interval does not bracket the target): one line."""
 
 
 class StageError(Failure):

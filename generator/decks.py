@@ -14,7 +14,8 @@ from demspec.generator import physics
 from demspec.generator.render import render_to
 from demspec.generator.scenario import scenario_hash
 from demspec.generator.walls import inward_direction, wall_axis
-from demspec.runner.rundir import END_WALLS, STAGE_WALLS, WALLS, mesh_name
+from demspec.layout import END_WALLS, WALLS, mesh_name
+from demspec.pipeline import STAGE_WALLS
 
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]

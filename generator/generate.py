@@ -26,9 +26,9 @@ from demspec.generator.decks import compaction_deck, dt_source
 from demspec.generator.packing import Packing, build_packing, write_packing_csv
 from demspec.generator.scenario import dumps_scenario, scenario_hash
 from demspec.generator.walls import write_wall_meshes
-from demspec.runner import rundir
+from demspec import layout
 
-GENERATED = rundir.GENERATED      # what generate writes (the run directory's owner, runner/rundir.py, names it)
+GENERATED = layout.GENERATED      # what generate writes (demspec.layout names it)
 
 
 def box_bounds(scenario: dict, margin_fraction: float = 0.05):
@@ -93,16 +93,16 @@ def generate(scenario: dict, run_dir: Path) -> dict:
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".generate-", dir=run_dir.parent))
     try:
-        (tmp / rundir.SCENARIO).write_text(dumps_scenario(scenario))
+        (tmp / layout.SCENARIO).write_text(dumps_scenario(scenario))
         write_packing_csv(packing, tmp / "packing.csv")
-        write_wall_meshes(tmp / rundir.INPUT_MESHES, [0.0, 0.0, 0.0],
+        write_wall_meshes(tmp / layout.INPUT_MESHES, [0.0, 0.0, 0.0],
                           [scenario["box"]["x"], scenario["box"]["y"], scenario["box"]["z"]])
         lo, hi = box_bounds(scenario)
-        write_granular_data(tmp / rundir.PACKING_DATA, packing.positions, packing.radii, classes.assign(packing.radii),
+        write_granular_data(tmp / layout.PACKING_DATA, packing.positions, packing.radii, classes.assign(packing.radii),
                             scenario["material"]["density"], lo, hi, classes.count + 1,
                             title=f"demspec {scenario['name']} packing ({packing.info.get('kind', '')})")
-        compaction_deck(scenario, classes, packing.radii, info["solid_volume_m3"], tmp / rundir.COMPACTION_DECK,
-                        data_file=f"../{rundir.PACKING_DATA}", mesh_dir=f"../{rundir.INPUT_MESHES}")
+        compaction_deck(scenario, classes, packing.radii, info["solid_volume_m3"], tmp / layout.COMPACTION_DECK,
+                        data_file=f"../{layout.PACKING_DATA}", mesh_dir=f"../{layout.INPUT_MESHES}")
         # generate.json must be byte-identical for the same scenario: the generator's timing is left out of it
         packing_info = {k: v for k, v in packing.info.items() if k != "seconds"}
         report = {"scenario": scenario["name"], "scenario_hash": scenario_hash(scenario),

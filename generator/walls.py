@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from demspec.runner.rundir import WALLS, mesh_name  # noqa: F401  (the wall names belong to the run directory)
+from demspec.layout import WALLS, mesh_name  # noqa: F401  (the wall names belong to the run directory's layout)
 
 AXIS = {"x": 0, "y": 1, "z": 2}
 

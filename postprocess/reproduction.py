@@ -63,7 +63,7 @@ def read_readings(sweep_dir: Path) -> dict[str, str] | None:
 
 
 def sweep_section(sweep_dir: Path, material: str) -> dict | None:
-    """The "closest reading" section of a reproduction sweep's report (postprocess/study.py): the readings table
+    """The "closest reading" section of a reproduction sweep's report (postprocess/sweep_report.py): the readings table
     and the closest reading per paper number, as markdown, plus the rows for HTML. None for other sweeps."""
     readings = read_readings(sweep_dir)
     if not readings:

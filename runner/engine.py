@@ -17,6 +17,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from demspec.errors import StageError
+
 ERROR_PATTERNS = (
     re.compile(r"^\s*(ERROR.*)$"),
     re.compile(r"^(.*Lost atoms.*)$", re.IGNORECASE),
@@ -26,7 +28,7 @@ ERROR_PATTERNS = (
 STEP_LINE = re.compile(r"^\s*(\d+)\s+[-+0-9.eE]")
 
 
-class EngineError(RuntimeError):
+class EngineError(StageError):
     """The engine failed: `line` is the engine's own error line, `log` the path of its full output."""
 
     def __init__(self, stage: str, line: str, log: Path | None, returncode: int | None):

@@ -41,7 +41,6 @@ import os
 import re
 import shutil
 import socket
-import subprocess
 import sys
 import time
 import uuid
@@ -327,17 +326,10 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _slurm_job_active(job_id: str) -> bool | None:
-    """True/False from scontrol, None when it cannot tell (no scontrol)."""
-    if shutil.which("scontrol") is None:
-        return None
-    try:
-        proc = subprocess.run(["scontrol", "-o", "show", "job", str(job_id)], capture_output=True, text=True,
-                              timeout=30)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    state = re.search(r"JobState=(\S+)", proc.stdout)
-    return bool(state) and state.group(1) in ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED",
-                                              "REQUEUED", "RESIZING", "SIGNALING", "STAGE_OUT", "STOPPED")
+    """True/False from the scheduler (runner.scheduler: the one list of active states), None when it cannot tell."""
+    from demspec.runner import scheduler
+
+    return scheduler.current().is_active(str(job_id))
 
 
 def holder_record() -> dict:

@@ -429,7 +429,7 @@ def is_done(ctx: RunContext, stage: str, identity: str) -> bool:
     return record is not None and record.get("identity") == identity
 
 
-inputs_hash = current_identity          # the former name (runner/study.py)
+inputs_hash = current_identity          # the former name
 
 
 def stage_states(run_dir: Path, scenario: dict | None = None, stage_store: Path | None = None) -> dict[str, dict]:

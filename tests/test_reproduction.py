@@ -42,7 +42,7 @@ def test_reading_table_means_and_sample_std_over_seeds(tmp_path):
 
 
 def test_sweep_section_reads_readings_json(tmp_path):
-    """A sweep with readings.json gets the "closest reading" section (postprocess/study.py's report)."""
+    """A sweep with readings.json gets the "closest reading" section (postprocess/sweep_report.py's report)."""
     make_run(tmp_path, "v1", 3.4e9, 11.7, [0.5, 0.5])
     make_run(tmp_path, "v2", 2.7e9, 10.3, [0.5, 0.5])
     assert reproduction.sweep_section(tmp_path, "poly") is None            # not a reproduction sweep

@@ -65,13 +65,13 @@ def jobs_of(run_dir: Path) -> list[dict]:
 
 def wait_for_chain(cluster: SlurmCluster, run_dir: Path, timeout: float = CHAIN_TIMEOUT_S) -> dict[str, dict]:
     """Wait until no job of the run's chain is pending or running; {stage: scontrol fields}."""
-    from demspec.runner.hpc import ACTIVE_STATES
+    from demspec.runner.scheduler import JobState
 
     jobs = jobs_of(run_dir)
     deadline = time.monotonic() + timeout
     while True:
         fields = {j["stage"]: cluster.scontrol_job(j["job_id"]) for j in jobs}
-        if not any(f.get("JobState") in ACTIVE_STATES for f in fields.values()):
+        if not any(JobState.parse(f.get("JobState")).active for f in fields.values()):
             return fields
         if time.monotonic() > deadline:
             demspec("cancel", run_dir)
@@ -246,8 +246,8 @@ def test_bad_profile_is_one_line_exit_2_and_writes_nothing(tmp_path, text, key):
 
 
 def test_done_stages_agrees_with_the_runner(local_tiny):
-    """runner.hpc.done_stages reads the runner's own markers: a finished local run is done but for post."""
-    from demspec.runner.hpc import done_stages
+    """runner.chain.done_stages reads the runner's own markers: a finished local run is done but for post."""
+    from demspec.runner.chain import done_stages
 
     assert done_stages(local_tiny) == {"compaction": True, "fragmentation": True, "stabilisation": True,
                                        "compression": True, "post": False}

@@ -236,8 +236,7 @@ def slurm_conf():
 def test_two_variant_sweep_through_slurm(slurm_conf, tmp_path, liggghts):
     """A compression-speed sweep: one job array per stage (task i = variant i, aftercorr chaining); the three stages
     before the compression are shared: one task runs each, the other waits for it and links it."""
-    from demspec.runner.hpc import ACTIVE_STATES
-    from demspec.runner.study import array_states
+    from demspec.runner import scheduler
 
     sweep_dir = tmp_path / "speed"
     proc = demspec("sweep", DECKS / "tiny.toml", "--vary", "compression.wall_velocity=0.4,0.5", "-o", sweep_dir,
@@ -249,9 +248,10 @@ def test_two_variant_sweep_through_slurm(slurm_conf, tmp_path, liggghts):
     assert f"--dependency=afterany:{jobs[-2]['job_id']}" in jobs[-1]["command"]
     deadline = time.monotonic() + 400
     while True:
-        states = array_states([j["job_id"] for j in jobs]) or {}
-        tasks = {(j["stage"], i): f["JobState"] for j in jobs for i, f in states.get(j["job_id"], {}).items()}
-        if len(tasks) == 9 and not any(s in ACTIVE_STATES for s in tasks.values()):
+        states = scheduler.current().states([j["job_id"] for j in jobs]) or {}
+        tasks = {(j["stage"], i): t.state.value for j in jobs if j["job_id"] in states
+                 for i, t in states[j["job_id"]].tasks.items()}
+        if len(tasks) == 9 and not any(scheduler.JobState(s).active for s in tasks.values()):
             break
         assert time.monotonic() < deadline, f"sweep jobs not finished: {tasks}"
         time.sleep(1)

@@ -35,7 +35,8 @@ def render_case(name: str, engine: str, out: Path) -> None:
     from demspec.generator.generate import generate
     from demspec.generator.scenario import load_scenario
     from demspec.runner import rundir
-    from demspec.runner.hpc import load_profile, render_jobs
+    from demspec.runner.chain import render_jobs
+    from demspec.runner.profile import load_profile
 
     s = load_scenario(ROOT / "decks" / f"{name}.toml", [f"engine.name='{engine}'"])
     out.mkdir(parents=True, exist_ok=True)

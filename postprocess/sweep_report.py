@@ -1,4 +1,4 @@
-"""The outputs of a sweep directory (runner/study.py): sweep.csv, one plot per headline metric and varied key, and
+"""The outputs of a sweep directory (runner/sweep.py): sweep.csv, one plot per headline metric and varied key, and
 the sweep report.
 
     SWEEP_DIR/sweep.csv              one row per variant: variant (its directory), the varied keys (column names =
@@ -21,6 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from demspec.layout import SWEEP_CSV, summary_path  # noqa: E402
+
 from .report import _img_b64  # noqa: E402
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -42,7 +44,7 @@ def _cell(value):
 
 def sweep_table(sweep_dir: Path) -> pd.DataFrame:
     """One row per variant of SWEEP_DIR/sweep.json (in its order)."""
-    from demspec.runner.study import read_record, variant_status
+    from demspec.runner.sweep import read_record, variant_status
 
     sweep_dir = Path(sweep_dir)
     record = read_record(sweep_dir)
@@ -56,7 +58,7 @@ def sweep_table(sweep_dir: Path) -> pd.DataFrame:
         row = {"variant": v["name"]}
         row.update({k: _cell(v["values"].get(k)) for k in keys})
         row["status"] = variant_status(run_dir, error=errors.get(v["name"], ""))
-        summary = run_dir / "summary.json"
+        summary = summary_path(run_dir)
         if summary.is_file():
             scalars = summary_scalars(json.loads(summary.read_text()))
             row.update({k: x for k, x in scalars.items() if k not in row})
@@ -96,7 +98,7 @@ def plot_metric(table: pd.DataFrame, metric: str, key: str, others: list[str], p
 def shared_stages(sweep_dir: Path, n_variants: int) -> list[dict]:
     """How many distinct runs of each stage the store holds, against the number of variants."""
     from demspec.runner.stages import STAGES
-    from demspec.runner.study import STORE
+    from demspec.layout import STORE
 
     rows = []
     for stage in STAGES:
@@ -116,14 +118,14 @@ def fmt(value) -> str:
 
 def write_sweep_outputs(sweep_dir: Path) -> pd.DataFrame:
     """sweep.csv, plots and report of SWEEP_DIR; returns the table."""
-    from demspec.runner.study import read_record
+    from demspec.runner.sweep import read_record
 
     from . import reproduction
 
     sweep_dir = Path(sweep_dir)
     record = read_record(sweep_dir)
     table = sweep_table(sweep_dir)
-    table.to_csv(sweep_dir / "sweep.csv", index=False, float_format="%.10g")
+    table.to_csv(sweep_dir / SWEEP_CSV, index=False, float_format="%.10g")
     keys = record["keys"]
     plots = []
     for metric in HEADLINE:
