@@ -106,7 +106,7 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
     Returns the calibration record (DIR/calibration.json: key, value, metric, target, achieved, evaluations,
     converged, ...; lists for two keys); raises demspec.errors.StudyError when an interval does not bracket its
     target."""
-    from demspec.calibrate import calibrate_keys
+    from demspec.calibration import calibrate_keys
 
     if not isinstance(vary, dict) or len(vary) not in (1, 2):
         raise UsageError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")

@@ -1,5 +1,5 @@
 """A study's model: the variants of one scenario (`demspec sweep`, `demspec calibrate`), their run directories and
-the record of the study directory. Runs nothing (the executors: demspec.local, demspec.calibrate, runner.arrays).
+the record of the study directory. Runs nothing (the executors: demspec.local, demspec.calibration, runner.arrays).
 
     SWEEP_DIR/sweep.json            the study: base scenario, --set, --vary, zip, the variants and their overrides
     SWEEP_DIR/<key=value,...>/      one complete run directory per variant (its resolved scenario.toml, stages, post)

@@ -120,3 +120,16 @@ def test_the_bottom_modules_import_nothing_of_demspec_but_each_other(module):
     others = [m for m in _loaded(module) if m not in ("demspec", "demspec.layout", "demspec.pipeline",
                                                         "demspec.errors")]
     assert others == []
+
+
+def test_no_module_of_the_demspec_package_shadows_an_api_function():
+    """demspec.calibrate, demspec.sweep ... stay the API's functions once every top-level module is imported."""
+    import importlib
+
+    import demspec
+
+    root = Path(demspec.__file__).parent
+    for path in root.glob("*.py"):
+        if path.stem != "__init__":
+            importlib.import_module(f"demspec.{path.stem}")
+    assert all(callable(getattr(demspec, name)) for name in demspec.API)
