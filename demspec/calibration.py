@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from demspec.errors import StudyError, UsageError
+from demspec.errors import DemspecError, StudyError, UsageError
 from demspec.generator.scenario import scenario_hash
 from demspec.layout import CALIBRATION_CSV, CALIBRATION_JSON, STORE, summary_path
 from demspec.local import run_variants
@@ -147,6 +147,8 @@ class Calibration:
                     raise _Converged(xs)
         except _Converged as hit:
             xs, converged = list(hit.args[0]), True
+        except DemspecError:                    # no bracket, a failed evaluation (DemspecError is a RuntimeError)
+            raise
         except (_Exhausted, RuntimeError):      # budget spent / brentq's own maxiter: the best evaluation is reported
             pass
         if not self.evaluations:
