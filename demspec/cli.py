@@ -1,15 +1,21 @@
 """The `demspec` command. Thin: each subcommand calls one function of generator/, runner/ or postprocess/;
-the parser below is the one description of the commands (--help, the bash completion and README follow it)."""
+the parser below is the one description of the commands (--help, the bash completion and README follow it).
+Longer than ~500 lines because the parser (every command and option, ~150 lines) lives here with the commands;
+the longer output (status tables, info, completion) is demspec/console.py. Errors become exit codes in main()."""
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
 from demspec import __version__
-from demspec.generator.scenario import ScenarioError, load_scenario
+from demspec.errors import ScenarioError, UsageError
+from demspec.generator.scenario import load_scenario
+from demspec.layout import scenario_path
+from demspec.pipeline import ENGINE_STAGES, STAGES
+from demspec.console import (bash_completion, compare_sweeps, info_lines, print_chain_status,  # noqa: F401
+                             print_sweep_status, speed_lines)   # speed_lines, print_*: read here by callers
 
 EXIT_FAILURE, EXIT_BAD_INPUT = 1, 2
 
@@ -88,8 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p, writes=True)
     p = sub.add_parser("run", help="run the stages in order (resumable)")
     _add_scenario_args(p, writes=True)
-    p.add_argument("--stages", default="all",
-                   help="comma-separated stages: compaction,fragmentation,stabilisation,compression (default all)")
+    p.add_argument("--stages", default="all", help=f"comma-separated stages: {','.join(STAGES)} (default all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--no-post", action="store_true", help="do not run `demspec post` after the last stage")
     p.add_argument("--stage-store", type=Path, default=None, metavar="STORE",
@@ -123,7 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zip", action="store_true", help="pair the --vary lists element by element (no product)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="variant stages run at a time (default: cores // engine.ranks)")
-    p.add_argument("--stages", default="all", help="comma-separated stages to run in every variant (default all)")
+    p.add_argument("--stages", default="all",
+                   help=f"comma-separated stages to run in every variant: {','.join(STAGES)} (default all)")
     p.add_argument("--no-post", action="store_true", help="do not post-process the variants")
     p.add_argument("--variant", type=int, default=None, metavar="I",
                    help="with a sweep directory: only its I-th variant (0-based; what a Slurm array task runs)")
@@ -167,28 +173,7 @@ def cmd_info(args) -> int:
     packing = build_packing(s["packing"], (s["box"]["x"], s["box"]["y"], s["box"]["z"]), s["seed"],
                             base_dir=args.scenario.parent)
     d = derived_physics(s, packing.radii, packing.positions)
-    c = d["size_classes"]
-    print(f"scenario            {s['name']}: {s['description']}")
-    print(f"particles           {d['n_particles']} ({s['packing']['kind']})")
-    print(f"initial density     D0 = {d['initial_packing_density']:.4f} (solid volume / box volume)")
-    print(f"size classes        {c['count']} (atom types 1..{c['count']}; walls type {c['count'] + 1}); "
-          f"k_n of any pair within {100 * c['kn_bound']:.2f} % of its exact Eq. (9) value "
-          f"(tolerance {100 * c['tolerance']:.1f} %)")
-    print(f"  {'class':>5} {'radius [m]':>12} {'k_n [N/m] Eq.9':>15} {'k_t [N/m] Eq.10':>16} {'k_n wall [N/m]':>15}")
-    for i in range(c["count"]):
-        print(f"  {i + 1:>5} {c['radii_m'][i]:>12.5g} {c['kn_N_per_m'][i]:>15.5g} {c['kt_N_per_m'][i]:>16.5g} "
-              f"{c['kn_wall_N_per_m'][i]:>15.5g}")
-    if d["dt_source"] == "Eq. (14)":
-        source = "Eq. (14), smallest particle"
-    else:
-        source = f"{d['dt_source']}; Eq. (14) would give {d['dt_eq14_s']:.5g} s"
-    print(f"time step           dt = {d['dt_s']:.5g} s ({source}; critical {d['dt_critical_s']:.5g} s)")
-    for stage, steps in d["stage_steps"].items():
-        # compression: the run measures the body after stabilisation; the packing's z-extent stands in for it here
-        note = " (estimated from the packing's length)" if stage == "compression" else ""
-        print(f"  {stage:<17} {d['stage_time_s'][stage]:.6g} s = {steps} steps{note}")
-    for line in speed_lines(d["speed"]):
-        print(line)
+    print("\n".join(info_lines(s, d)))
     if args.rate:
         rate = measure_rate(args.scenario, args.overrides, d["dt_s"])
         print(f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {resolve_ranks(s['engine']['ranks'])} rank(s), "
@@ -202,25 +187,6 @@ def resolve_ranks(ranks) -> int:
     from demspec.runner.engine import resolve_ranks as resolve
 
     return resolve(ranks)
-
-
-def speed_lines(speed: dict) -> list[str]:
-    """What speed.preset resolved to (generator/physics.py fast_speed), for `demspec info`."""
-    if speed["preset"] != "fast":
-        return ["speed preset        paper: the scenario's own wall speeds and time step"]
-    f, g, c = speed["fast"], speed["given"], speed["criteria"]
-    return [
-        f"speed preset        fast: p_ref = {f['reference_pressure_Pa']:.4g} Pa (k_n/(kappa d), kappa = "
-        f"{c['stiffness_level']:g}, d = {f['mean_diameter_m']:.4g} m)",
-        f"  compaction walls  x{f['compaction_speed_factor']:.4g}: {g['compaction.wall_velocity']} -> "
-        f"[{', '.join(f'{v:.4g}' for v in f['compaction_wall_velocity'])}] m/s, inertial number "
-        f"{f['compaction_inertial_number']['scenario']:.3g} -> {f['compaction_inertial_number']['fast']:.3g}",
-        f"  compression walls {g['compression.wall_velocity']:g} -> {f['compression_wall_velocity']:.4g} m/s, "
-        f"inertial number {f['compression_inertial_number']['scenario']:.3g} -> "
-        f"{f['compression_inertial_number']['fast']:.3g}",
-        f"  time step         {c['dt_fraction']:g} x the critical step (dt above); thermo every "
-        f"{f['thermo_interval']} steps (was {g['output.thermo_interval']})",
-    ]
 
 
 def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: int = 2000) -> float:
@@ -241,6 +207,15 @@ def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: in
         return run_stages(ctx, ("compaction",))["compaction"]["particle_steps_per_s"]
 
 
+def parse_stages(text: str) -> tuple[str, ...]:
+    """--stages: "all" or comma-separated names of the stage table (demspec.pipeline.STAGES)."""
+    stages = STAGES if text == "all" else tuple(x.strip() for x in text.split(","))
+    for stage in stages:
+        if stage not in STAGES:
+            raise UsageError("--stages", stage, "must be among " + ", ".join(STAGES))
+    return stages
+
+
 def _hold_run_lock(args, run_dir: Path) -> None:
     """Take RUN_DIR's lock (runner.rundir.run_lock) until the command returns (released by main)."""
     from demspec.runner.rundir import run_lock
@@ -254,12 +229,12 @@ def _hold_run_lock(args, run_dir: Path) -> None:
         atexit.register(lock.release)
     else:
         stack.enter_context(lock)
-    from demspec.runner.hpc import refuse_foreign_chain
+    from demspec.runner.chain import refuse_foreign_chain
 
     refuse_foreign_chain(run_dir)             # nor beside a submitted chain (unless this is one of its jobs)
 
 
-def check_output_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None:
+def check_creatable_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None:
     """Refuse a run directory that cannot be made before anything is written: a path with a control character
     (it would break the job scripts' lines), an existing file, a path through a file, or (probe) a place where
     no directory can be created (e.g. under /proc, a read-only file system): a temporary directory is made and
@@ -270,46 +245,40 @@ def check_output_dir(run_dir: Path, key: str = "-o", probe: bool = True) -> None
 
     text = str(run_dir)
     if _control_characters(text) or any("\ud800" <= c <= "\udfff" for c in text):
-        raise ScenarioError(key, text, "a directory path on one line of UTF-8 text (no control characters)")
+        raise UsageError(key, text, "a directory path on one line of UTF-8 text (no control characters)")
     if run_dir.exists() and not run_dir.is_dir():
-        raise ScenarioError(key, text, "is a file, not a directory")
+        raise UsageError(key, text, "is a file, not a directory")
     ancestor = run_dir.absolute()
     while not ancestor.exists():
         if ancestor.parent == ancestor:
             break
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise ScenarioError(key, text, f"cannot be created: {ancestor} is a file, not a directory")
+        raise UsageError(key, text, f"cannot be created: {ancestor} is a file, not a directory")
     if probe:
         try:
             Path(tempfile.mkdtemp(prefix=".demspec-probe-", dir=ancestor)).rmdir()
         except OSError as exc:
-            raise ScenarioError(key, text, f"cannot be created in {ancestor} ({exc.strerror})") from None
-
-
-def _recorded_same(run_dir: Path, s: dict) -> bool:
-    """RUN_DIR/scenario.toml holds the scenario `s` (False when absent or unreadable)."""
-    from demspec.generator.scenario import same_scenario
-
-    return same_scenario(run_dir / "scenario.toml", s)
+            raise UsageError(key, text, f"cannot be created in {ancestor} ({exc.strerror})") from None
 
 
 def _prepare_run_dir(args, s: dict) -> Path:
     """The run directory of a writing command, checked before anything is written: it can be created
-    (check_output_dir) and does not hold a run of a different scenario (unless --force)."""
+    (check_creatable_dir) and does not hold a run of a different scenario (unless --force)."""
     from demspec.generator.scenario import read_toml
+    from demspec.runner.current import recorded_same
 
     run_dir = args.output or default_run_dir(s)
-    check_output_dir(run_dir)
-    existing = run_dir / "scenario.toml"
+    check_creatable_dir(run_dir)
+    existing = scenario_path(run_dir)
     if (existing.exists() or existing.is_symlink()) and not args.force:
         try:
             read_toml(existing, "recorded scenario")
         except ScenarioError as exc:
-            raise ScenarioError("-o", str(run_dir), f"holds a scenario.toml that cannot be read ({exc.allowed}); use "
+            raise UsageError("-o", str(run_dir), f"holds a scenario.toml that cannot be read ({exc.allowed}); use "
                                                     "--force to overwrite the run or -o another directory") from None
-        if not _recorded_same(run_dir, s):
-            raise ScenarioError("-o", str(run_dir), "holds a run of a different scenario; use --force to overwrite "
+        if not recorded_same(run_dir, s):
+            raise UsageError("-o", str(run_dir), "holds a run of a different scenario; use --force to overwrite "
                                                     "it or -o another directory")
     return run_dir
 
@@ -338,7 +307,7 @@ def _require_engine(s: dict, stages) -> None:
     """`run` needs the engine's programs here (generate and submit do not: decks are also made for a cluster)."""
     from demspec.runner.engine import missing_programs
 
-    if not set(stages) & {"compaction", "stabilisation", "compression"}:
+    if not set(stages) & set(ENGINE_STAGES):
         return
     missing = missing_programs(s["engine"])
     if missing:
@@ -348,19 +317,15 @@ def _require_engine(s: dict, stages) -> None:
 
 
 def cmd_run(args) -> int:
-    from demspec.generator.generate import generate
-    from demspec.runner.stages import STAGES, RunContext, run_stages
+    from demspec.runner.current import ensure_generated
+    from demspec.runner.stages import RunContext, run_stages
 
     s = load_scenario(args.scenario, args.overrides)
-    stages = STAGES if args.stages == "all" else tuple(x.strip() for x in args.stages.split(","))
-    for stage in stages:
-        if stage not in STAGES:
-            raise ScenarioError("--stages", stage, "must be among " + ", ".join(STAGES))
+    stages = parse_stages(args.stages)
     run_dir = _prepare_run_dir(args, s)
     _require_engine(s, stages)                # a missing engine is refused before anything is written
     _hold_run_lock(args, run_dir)             # one writer of RUN_DIR: generate, stages and post
-    if not (_recorded_same(run_dir, s) and (run_dir / "inputs" / "in.compaction").is_file()):
-        generate(s, run_dir)
+    ensure_generated(s, run_dir)
     # with --json, stdout carries only the JSON: the stage messages go to stderr
     log = (lambda message: print(message, file=sys.stderr)) if args.json else print
     ctx = RunContext(run_dir=run_dir, scenario=s, progress=not args.no_progress, log=log,
@@ -390,7 +355,7 @@ def _post_and_print(run_dir: Path, e_window, as_json: bool) -> dict:
     from demspec.postprocess.report import format_headline, headline_numbers
 
     summary = postprocess.post(run_dir, e_window=e_window)
-    scenario = tomllib.loads((run_dir / "scenario.toml").read_text())
+    scenario = tomllib.loads(scenario_path(run_dir).read_text())
     numbers = headline_numbers(summary, scenario, run_dir)
     print(json.dumps(numbers, indent=2) if as_json else format_headline(numbers))
     return summary
@@ -400,12 +365,12 @@ def _require_recorded_scenario(run_dir: Path) -> None:
     """A run directory's scenario.toml must read as TOML (not binary, UTF-8): else exit 2 naming the file."""
     from demspec.generator.scenario import read_toml
 
-    read_toml(run_dir / "scenario.toml", "RUN_DIR/scenario.toml")
+    read_toml(scenario_path(run_dir), "RUN_DIR/scenario.toml")
 
 
 def cmd_post(args) -> int:
-    if not (args.run_dir / "scenario.toml").is_file():
-        raise ScenarioError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
+    if not scenario_path(args.run_dir).is_file():
+        raise UsageError("RUN_DIR", str(args.run_dir), "is not a demspec run directory (no scenario.toml)")
     _require_recorded_scenario(args.run_dir)
     problem = _post_problem(_post_and_print(args.run_dir, tuple(args.e_window) if args.e_window else None,
                                             args.json))
@@ -426,7 +391,7 @@ def cmd_clean(args) -> int:
 
     run_dir = args.run_dir
     if not ((run_dir / rundir.SCENARIO).is_file() and (run_dir / rundir.GENERATE_JSON).is_file()):
-        raise ScenarioError("RUN_DIR", str(run_dir), f"is not a demspec run directory (no {rundir.SCENARIO} and "
+        raise UsageError("RUN_DIR", str(run_dir), f"is not a demspec run directory (no {rundir.SCENARIO} and "
                                                      f"{rundir.GENERATE_JSON} in it); nothing removed")
     with rundir.run_lock(run_dir):           # LockError (exit 1) while a run, generate or submit writes there
         entries = sorted(p for p in run_dir.iterdir() if p.name != rundir.LOCK)
@@ -449,102 +414,58 @@ def cmd_clean(args) -> int:
     return 0
 
 
-def bash_completion(parser: argparse.ArgumentParser) -> str:
-    """A bash completion script for `demspec`, generated from the argument parser: commands, each command's
-    options, the choices of options that have them and the scenario keys after --set; files otherwise."""
-    from demspec.generator.scenario import SCHEMA
-
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    top = [o for a in parser._actions for o in a.option_strings]
-    lines = ["# bash completion for demspec, generated by `demspec completion bash`",
-             '# use: eval "$(demspec completion bash)"  (e.g. in ~/.bashrc)',
-             "_demspec() {",
-             '    local cur="${COMP_WORDS[COMP_CWORD]}" prev="${COMP_WORDS[COMP_CWORD-1]}" opts=""',
-             "    if [[ $COMP_CWORD -eq 1 ]]; then",
-             f'        COMPREPLY=($(compgen -W "{" ".join(list(sub.choices) + top)}" -- "$cur")); return',
-             "    fi",
-             '    case "$prev" in',
-             "        --set)",
-             "            compopt -o nospace 2>/dev/null",
-             f'            COMPREPLY=($(compgen -W "{" ".join(_set_keys(SCHEMA))}" -- "$cur")); return;;',
-             "    esac",
-             '    case "${COMP_WORDS[1]}" in']
-    for name, p in sub.choices.items():
-        opts = [o for a in p._actions for o in a.option_strings]
-        lines.append(f'        {name}) opts="{" ".join(opts)}"')
-        for a in p._actions:
-            if a.choices and a.option_strings:
-                lines.append(f'            [[ "$prev" == {a.option_strings[-1]} ]] && '
-                             f'{{ COMPREPLY=($(compgen -W "{" ".join(map(str, a.choices))}" -- "$cur")); return; }}')
-            elif a.choices and not a.option_strings:
-                lines.append(f'            [[ $COMP_CWORD -eq 2 ]] && '
-                             f'{{ COMPREPLY=($(compgen -W "{" ".join(map(str, a.choices))}" -- "$cur")); return; }}')
-        lines.append("            ;;")
-    lines += ["    esac",
-              '    if [[ "$cur" == -* ]]; then COMPREPLY=($(compgen -W "$opts" -- "$cur")); return; fi',
-              "    COMPREPLY=()   # files and folders (complete -o default)",
-              "}",
-              "complete -o default -F _demspec demspec", ""]
-    return "\n".join(lines)
-
-
-def _set_keys(schema: dict) -> list[str]:
-    """`section.key=` for every scalar key of the scenario schema (the values --set accepts)."""
-    keys = []
-    for section, entries in schema.items():
-        for key, spec in entries.items():
-            if getattr(spec, "kind", "") != "table":
-                keys.append(f"{section}.{key}=" if section else f"{key}=")
-    return keys
-
-
 def cmd_completion(args) -> int:
     print(bash_completion(build_parser()), end="")
     return 0
 
 
 def cmd_submit(args) -> int:
-    from demspec.runner import hpc, study
+    from demspec.runner import arrays, chain, sweep
 
-    if study.is_sweep_file(args.scenario):             # a study: one job per stage wave (runner/study.py)
-        spec = study.load_sweep_file(args.scenario)
-        st = study.make_study(spec["scenario"], spec["varies"], spec["overrides"] + args.overrides,
+    if sweep.is_sweep_file(args.scenario):             # a study: one job array per stage (runner/arrays.py)
+        spec = sweep.load_sweep_file(args.scenario)
+        st = sweep.make_study(spec["scenario"], spec["varies"], spec["overrides"] + args.overrides,
                               zipped=spec["zip"], out=args.output or spec["output"])
-        return study.submit_sweep(st, profile=args.profile, jobs=spec["jobs"], dry_run=args.dry_run, force=args.force)
+        return arrays.submit_sweep(st, profile=args.profile, jobs=spec["jobs"], dry_run=args.dry_run, force=args.force)
     s = load_scenario(args.scenario, args.overrides)
-    run_dir = args.output or default_run_dir(s)   # hpc.submit checks it against the scenario with the profile applied
-    check_output_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's
-    return hpc.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
-                      overrides=args.overrides, force=args.force, wait_lock=args.wait_lock)
+    run_dir = args.output or default_run_dir(s)   # chain.submit checks it against the scenario with the profile applied
+    check_creatable_dir(run_dir, probe=not args.dry_run)   # a dry run writes nothing: the path may be a cluster's
+    return chain.submit(s, run_dir, profile=args.profile, dry_run=args.dry_run, scenario_path=args.scenario,
+                        overrides=args.overrides, force=args.force, wait_lock=args.wait_lock)
 
 
 def cmd_status(args) -> int:
-    from demspec.runner import hpc, study
+    from demspec.runner import sweep
 
-    if study.is_study_dir(args.run_dir):
-        return study.status(args.run_dir)
-    return hpc.status(args.run_dir)
+    if sweep.is_study_dir(args.run_dir):
+        return print_sweep_status(args.run_dir)
+    return print_chain_status(args.run_dir)
 
 
 def cmd_cancel(args) -> int:
-    from demspec.runner import hpc, study
+    from demspec.runner import chain, sweep
 
-    if study.is_study_dir(args.run_dir):
-        return study.cancel(args.run_dir)
-    return hpc.cancel(args.run_dir)
+    is_sweep = sweep.is_study_dir(args.run_dir)
+    cancelled = chain.cancel(args.run_dir, key="SWEEP_DIR" if is_sweep else "RUN_DIR")
+    if not cancelled:
+        what = "the sweep" if is_sweep else "the chain"
+        print(f"{args.run_dir}: no job of {what} is pending or running; nothing to cancel")
+        return 0
+    print("cancelled " + ", ".join(f"{j['job_id']} ({j['stage']})" for j in cancelled))
+    return 0
 
 
 def cmd_compare(args) -> int:
     from demspec.postprocess import compare
-    from demspec.runner import study
+    from demspec.runner import sweep
 
-    if study.is_study_dir(args.run_a) or study.is_study_dir(args.run_b):
-        return study.compare(args.run_a, args.run_b, args.output)
+    if sweep.is_study_dir(args.run_a) or sweep.is_study_dir(args.run_b):
+        return compare_sweeps(args.run_a, args.run_b, args.output)
     if args.run_b is None:
-        raise ScenarioError("RUN_B", None, "compare needs two run directories (or one sweep directory)")
+        raise UsageError("RUN_B", None, "compare needs two run directories (or one sweep directory)")
     for run_dir in (args.run_a, args.run_b):
-        if not (run_dir / "scenario.toml").is_file():
-            raise ScenarioError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
+        if not scenario_path(run_dir).is_file():
+            raise UsageError("RUN_DIR", str(run_dir), "is not a demspec run directory (no scenario.toml)")
         _require_recorded_scenario(run_dir)
     out = args.output or args.run_a / f"compare-{args.run_b.name}"
     return compare.compare(args.run_a, args.run_b, out)
@@ -556,59 +477,58 @@ COMMANDS = {"info": cmd_info, "generate": cmd_generate, "run": cmd_run, "submit"
 
 
 def cmd_sweep(args) -> int:
-    from demspec.runner import study
+    from demspec import local
+    from demspec.runner import arrays, sweep, vary
 
     if args.output is not None:
-        check_output_dir(args.output, probe=not (args.submit and args.dry_run))
+        check_creatable_dir(args.output, probe=not (args.submit and args.dry_run))
 
     jobs = args.jobs
     if jobs is not None and jobs < 1:
-        raise ScenarioError("--jobs", jobs, "must be an integer >= 1")
-    stages = study.STAGES if args.stages == "all" else tuple(x.strip() for x in args.stages.split(","))
-    for stage in stages:
-        if stage not in study.STAGES:
-            raise ScenarioError("--stages", stage, "must be among " + ", ".join(study.STAGES))
+        raise UsageError("--jobs", jobs, "must be an integer >= 1")
+    stages = parse_stages(args.stages)
     if args.variant is not None:
         if not args.scenario.is_dir():
-            raise ScenarioError("--variant", args.variant, "needs a sweep directory as SCENARIO")
-        return study.run_variant_task(args.scenario, args.variant, stages, post=not args.no_post)
+            raise UsageError("--variant", args.variant, "needs a sweep directory as SCENARIO")
+        return local.run_variant_task(args.scenario, args.variant, stages, post=not args.no_post)
     if args.scenario.is_dir():
         if args.vary or args.overrides:
-            raise ScenarioError("--vary", " ".join(args.vary + args.overrides),
-                                "a sweep directory is resumed as recorded (no --vary or --set)")
-        st = study.study_from_dir(args.scenario)
+            raise UsageError("--vary", " ".join(args.vary + args.overrides),
+                             "a sweep directory is resumed as recorded (no --vary or --set)")
+        st = sweep.study_from_dir(args.scenario)
         args.force = True            # its variants are checked against their own scenario.toml
-    elif study.is_sweep_file(args.scenario):
-        spec = study.load_sweep_file(args.scenario)
-        varies = spec["varies"] + [study.parse_vary(v, repeats=spec["zip"] or args.zip) for v in args.vary]
-        st = study.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
+    elif sweep.is_sweep_file(args.scenario):
+        spec = sweep.load_sweep_file(args.scenario)
+        varies = spec["varies"] + [vary.parse_vary(v, repeats=spec["zip"] or args.zip) for v in args.vary]
+        st = sweep.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
                               zipped=spec["zip"] or args.zip, out=args.output or spec["output"])
         jobs = jobs or spec["jobs"]
     else:
-        st = study.make_study(args.scenario, [study.parse_vary(v, repeats=args.zip) for v in args.vary], args.overrides,
-                              zipped=args.zip, out=args.output)
+        st = sweep.make_study(args.scenario, [vary.parse_vary(v, repeats=args.zip) for v in args.vary],
+                              args.overrides, zipped=args.zip, out=args.output)
     if args.submit:
-        return study.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
+        return arrays.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
     if args.dry_run:             # a local sweep: list the variants, run and write nothing
-        print(study.plan_text(st))
+        print(sweep.plan_text(st))
         return 0
-    study.run_sweep(st, jobs=jobs, force=args.force, stages=stages, post=not args.no_post)
+    local.run_sweep(st, jobs=jobs, force=args.force, stages=stages, post=not args.no_post)
     return 0
 
 
 def cmd_calibrate(args) -> int:
-    from demspec.runner import study
+    from demspec import calibration
+    from demspec.runner import vary
 
     if args.output is not None:
-        check_output_dir(args.output)
+        check_creatable_dir(args.output)
 
-    keys = [study.parse_range(v) for v in args.vary]
-    targets = [study.parse_target(t) for t in args.target]
+    keys = [vary.parse_range(v) for v in args.vary]
+    targets = [vary.parse_target(t) for t in args.target]
     if args.max_evaluations < 2:
-        raise ScenarioError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
-    record = study.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
-                                  base_overrides=args.overrides, max_evaluations=args.max_evaluations)
-    print(study.calibration_answer(record))
+        raise UsageError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
+    record = calibration.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
+                                        base_overrides=args.overrides, max_evaluations=args.max_evaluations)
+    print(calibration.calibration_answer(record))
     return 0 if record["converged"] else 1
 
 
@@ -622,24 +542,23 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def main(argv=None) -> int:
+    """Run one command; every error demspec raises on purpose becomes one line and errors.exit_code (2 bad input, 1
+    a failure), here and nowhere else."""
+    import contextlib
     import warnings
 
+    from demspec.errors import DemspecError, exit_code
     from demspec.generator.packing import PackingError
-    from demspec.runner.engine import EngineError
-    from demspec.runner.stages import StageError
-    from demspec.runner.study import StudyError
-
-    import contextlib
 
     args = build_parser().parse_args(argv)
     warnings.showwarning = _one_line_warning
     try:
         with contextlib.ExitStack() as args.exit_stack:     # locks a command takes are released on return
             return COMMANDS[args.command](args)
-    except (ScenarioError, PackingError) as exc:
+    except PackingError as exc:                              # bad input from the generator (a ValueError)
         return _fail(str(exc), EXIT_BAD_INPUT)
-    except (EngineError, StageError, StudyError) as exc:
-        return _fail(str(exc), EXIT_FAILURE)
+    except DemspecError as exc:
+        return _fail(str(exc), exit_code(exc))
     except KeyboardInterrupt:
         return _fail("interrupted; completed stages are kept, rerun to finish", 130)
     except Exception as exc:   # the last resort: never a traceback, but one line that asks for a bug report
