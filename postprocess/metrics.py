@@ -18,7 +18,8 @@ Rules (also in postprocess/README.md):
   to absorb round-off for exactly touching spheres.
 * Shape distortion (stabilisation): for each face of the body's bounding box (xmin_m .. zmax_m), the
   deviation from the compacted box (final compaction wall positions) in % of the box length along that
-  axis; distortion = the largest of the six.
+  axis; distortion = the largest of the six. The headline (:func:`distortion_statistic`) is its mean over the
+  last tenth of the stabilisation, with the band (min to max) over that window.
 * Compression: L0 = zmax_m - zmin_m and A0 = (xmax_m - xmin_m)(ymax_m - ymin_m) at the first row of the
   stage; axial strain = (L0 - min(L0, wall_zhi - wall_zlo)) / L0 (0 until the walls touch the body),
   body strain = (L0 - (zmax_m - zmin_m)) / L0 as a second column; pressure = mean |F| of the two end
@@ -504,6 +505,29 @@ def stabilisation_table(thermo: pd.DataFrame, box: dict[str, float] | None,
             sign = 1.0 if f.endswith("max") else -1.0
             out[f"expansion_{f}_m"] = sign * (thermo[f"{f}_m"] - box[_FACE_WALL[f]])
     return out
+
+
+#: the headline shape distortion is the mean over the last DISTORTION_TAIL of the stabilisation time
+DISTORTION_TAIL = 0.1
+
+
+def distortion_statistic(stab: pd.DataFrame, tail: float = DISTORTION_TAIL) -> dict | None:
+    """The headline shape distortion (%) of a :func:`stabilisation_table`: the mean of ``distortion_percent`` over
+    the rows with stage_time_s >= (1 - tail) x the stage's duration (the last tenth by default), with its band
+    over that window (min, max, sample std) and the last sample. The signal swings with the body's vibration
+    (0 to ~0.01 % in tiny), so one sample is not a statistic. None without the column or rows."""
+    if stab is None or "distortion_percent" not in stab or not len(stab):
+        return None
+    t = stab["stage_time_s"].to_numpy(float)
+    d = stab["distortion_percent"].to_numpy(float)
+    t_from = (1.0 - tail) * float(t[-1])
+    w = d[t >= t_from]
+    return {"mean_percent": float(np.mean(w)), "min_percent": float(np.min(w)), "max_percent": float(np.max(w)),
+            "std_percent": float(np.std(w, ddof=1)) if len(w) > 1 else 0.0, "last_percent": float(d[-1]),
+            "window_s": [t_from, float(t[-1])], "rows": int(len(w)), "tail": tail,
+            "definition": (f"mean of the bounding-box distortion over the last {tail:.0%} of the stabilisation "
+                           f"(stage time {t_from:.4g} to {float(t[-1]):.4g} s, {len(w)} thermo rows); band = min "
+                           f"to max over that window")}
 
 
 def trajectories_long(dump_path: str | Path, thermo: pd.DataFrame | None) -> pd.DataFrame:

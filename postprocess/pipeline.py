@@ -16,7 +16,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from . import fits, metrics, plots
+from . import fits, marks, metrics
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.runner.rundir import ENGINE_STAGES, STAGES as ALL_STAGES  # noqa: F401  (the run directory's owner)
 from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
@@ -299,19 +299,32 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
                                             stage_wall_meshes(run_dir, d, th), vdir, st)
                 art["vtk"] += series[:1]
 
+    # ---------------------------------------------------------------- what the figures and report say beside the paper
+    from .reproduction import wall_speed_factor           # the one owner of the speed preset's wall factor
+    with errors.guard("wall-speed factor"):
+        s["compaction_wall_speed_factor"] = wall_speed_factor(run_dir) if scenario else 1.0
+    s["T_transition_paper_speed"] = marks.t1_at_paper_speed(s.get("T_transition"),
+                                                            s.get("compaction_wall_speed_factor") or 1.0)
+    s["ke_rotational_inert"] = marks.ke_rotational_inert(stab, scenario)
+    paper = marks.paper_for(s["material"])
+
     # ---------------------------------------------------------------- plots
+    from . import plots
     P = art["plots"]
     figures = {
-        "fig4": lambda: plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png") if comp is not None else None,
-        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, s, pdir / "fig5_coordination.png")
+        "fig4": lambda: plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png", paper)
         if comp is not None else None,
-        "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png")
+        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, s, pdir / "fig5_coordination.png", paper)
         if comp is not None else None,
-        "fig7": lambda: plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png"),
-        "fig8": lambda: plots.fig8_distortion(stab, pdir / "fig8_distortion.png", robust),
+        "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png",
+                                                    paper) if comp is not None else None,
+        "fig7": lambda: plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png", s["ke_rotational_inert"]),
+        "fig8": lambda: plots.fig8_distortion(stab, pdir / "fig8_distortion.png", robust,
+                                              s.get("distortion_statistic"), paper),
         "fig9": lambda: plots.fig9_trajectories(traj, pdir / "fig9_trajectories.png"),
         "fig9b": lambda: plots.fig9_displacements(traj, pdir / "fig9b_displacements.png"),
-        "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png") if mod else None,
+        "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png", paper)
+        if mod else None,
         "fig11": lambda: plots.fig11_poisson(nu["table"], nu, pdir / "fig11_poisson.png") if nu else None,
     }
     for key, figure in figures.items() if draw else ():
@@ -445,7 +458,9 @@ def _post_stabilisation(s, art, d, comp_thermo, errors, why):
                 if c in stab:
                     s[k] = float(stab[c].iloc[-1])
             if "distortion_percent" in stab:
-                s["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
+                stat = metrics.distortion_statistic(stab)          # the headline: mean over the last tenth
+                s["distortion_percent"] = stat["mean_percent"]
+                s["distortion_statistic"] = stat
                 s["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
                 last = stab.iloc[-1]
                 s["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}

@@ -8,21 +8,9 @@ from pathlib import Path
 
 import jinja2
 
-from .fits import PAPER_EQ15, PAPER_TABLE2
+from .marks import F_UNIT, PAPER_VALUES  # noqa: F401  (PAPER_VALUES: its owner is marks.py)
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
-
-#: Values the paper reports (Maknickas, Kacianauskas & Kutas 2008), per material. None = not reported.
-PAPER_VALUES = {
-    "mono": {"D_transition": 0.60, "T_transition": 0.349, "Z_min": 5.72, "Z_max": 6.9,
-             "Z_before_bonding": 8.0, "Z_after_bonding": 10.49, "distortion_percent": 0.11, "E_macro_Pa": 1.78e9,
-             "D_c": PAPER_TABLE2["DEM mono"]["D_c"], "p_c": PAPER_TABLE2["DEM mono"]["p_c"],
-             "f": PAPER_TABLE2["DEM mono"]["f"], **{f"eq15_{k}": v for k, v in PAPER_EQ15["mono"].items()}},
-    "poly": {"D_transition": 0.61, "T_transition": 0.137, "Z_min": 4.292, "Z_max": None,
-             "Z_before_bonding": 6.9, "Z_after_bonding": 10.3, "distortion_percent": 0.07, "E_macro_Pa": 3.7e9,
-             "D_c": PAPER_TABLE2["DEM poly"]["D_c"], "p_c": PAPER_TABLE2["DEM poly"]["p_c"],
-             "f": PAPER_TABLE2["DEM poly"]["f"], **{f"eq15_{k}": v for k, v in PAPER_EQ15["poly"].items()}},
-}
 
 # (key in summary / paper dict, label, unit, scale for display, note). Labels and notes are format strings: the
 # scenario's own values fill them ({alpha}, {stabilisation_time}, see scenario_labels), never a paper value.

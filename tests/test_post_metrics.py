@@ -3,8 +3,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from demspec.postprocess.metrics import (compression_modulus, detect_transition, frame_times, linear_segment,
-                                         outer_layers, stabilisation_table)
+from demspec.postprocess.metrics import (compression_modulus, detect_transition, distortion_statistic, frame_times,
+                                         linear_segment, outer_layers, stabilisation_table)
 
 E = 3.7e9
 
@@ -134,6 +134,22 @@ def test_stabilisation_distortion_and_energy():
     assert st["distortion_ymin_percent"].iloc[-1] == pytest.approx(0.05)
     assert st["stage_time_s"].iloc[0] == 0 and st["stage_time_s"].iloc[-1] == pytest.approx(0.04)
     assert st["expansion_zmax_m"].iloc[-1] == pytest.approx(8e-5)
+
+
+def test_headline_distortion_is_the_mean_over_the_last_tenth_of_the_stabilisation_with_its_band():
+    """The signal swings (a vibrating body): the headline is the mean over stage time >= 0.9 T (the rows of the
+    last tenth), the band its min and max there; the last sample stays available as last_percent."""
+    t = np.linspace(0.0, 1.0, 101)                                     # rows at 0, 0.01, ..., 1.0 s
+    d = 0.01 * (1 + np.sin(2 * np.pi * 7.3 * t))                       # swings 0 .. 0.02 %
+    stat = distortion_statistic(pd.DataFrame({"stage_time_s": t, "distortion_percent": d}))
+    tail = d[90:]                                                      # t = 0.90 .. 1.00: 11 rows
+    assert stat["rows"] == 11 and stat["window_s"] == pytest.approx([0.9, 1.0])
+    assert stat["mean_percent"] == pytest.approx(tail.mean(), rel=1e-12)
+    assert (stat["min_percent"], stat["max_percent"]) == (pytest.approx(tail.min()), pytest.approx(tail.max()))
+    assert stat["std_percent"] == pytest.approx(tail.std(ddof=1))
+    assert stat["last_percent"] == d[-1] and stat["mean_percent"] != pytest.approx(d[-1], rel=1e-3)
+    assert "last 10%" in stat["definition"]
+    assert distortion_statistic(pd.DataFrame({"stage_time_s": t})) is None
 
 
 # ------------------------------------------------------------------ a compression that never loads: no E (issue 10)
