@@ -72,7 +72,7 @@ def draw_fig4_compaction(comp, summary: dict, paper: dict | None = None) -> Figu
     axis is the time at the paper's wall speed (t x k) and the paper's T_1 sits at T_1 / k on this run's axis."""
     if comp is None or not len(comp):
         return None
-    fig, (a, b) = _figure(11, 4.6, 2)
+    fig, (a, b) = _figure(11, 5.6, 2)
     t = comp["time_s"]
     if "side_wall_pressure_Pa" in comp:
         a.plot(t, comp["side_wall_pressure_Pa"] / 1e6, label="side walls (mean of 4)")
@@ -90,7 +90,7 @@ def draw_fig4_compaction(comp, summary: dict, paper: dict | None = None) -> Figu
     if T1 is not None:
         lab = f"T_1 = {T1:.4g} s (ours)"
         if k != 1:
-            lab = f"T_1 = {T1:.4g} s (ours; x {k:.4g} = {T1 * k:.3g} s at the paper's wall speed)"
+            lab = f"T_1 = {T1:.4g} s (ours; = {T1 * k:.3g} s at the paper's wall speed)"
         for ax in (a, b):
             ax.axvline(T1, color="r", ls="--", lw=1, label=lab)
         if D1 is not None:
@@ -101,7 +101,7 @@ def draw_fig4_compaction(comp, summary: dict, paper: dict | None = None) -> Figu
         if T1p is not None:
             lab = f"{_tag(paper)}: T_1 = {T1p:.4g} s"
             if k != 1:
-                lab += f" at its wall speed (= {T1p / k:.3g} s at this run's x {k:.4g} walls)"
+                lab += f" (top axis; = {T1p / k:.3g} s on this run's)"
             for ax in (a, b):
                 if _within(T1p / k, tmin, tmax):
                     ax.axvline(T1p / k, color=PAPER_COLOUR, ls=PAPER_LS, lw=1.2, label=lab)
@@ -114,7 +114,7 @@ def draw_fig4_compaction(comp, summary: dict, paper: dict | None = None) -> Figu
             top = ax.secondary_xaxis("top", functions=(lambda x, k=k: x * k, lambda x, k=k: x / k))
             top.set_xlabel(f"time at the paper's wall speed (s) = t x {k:.4g}", fontsize=8)
     fig.suptitle("Fig. 4: compaction" + (f" (walls {k:.4g} x the paper's speed)" if k != 1 else ""), fontsize=11)
-    return _finish(fig, a, b, legend_kw={"fontsize": 7})
+    return _finish(fig, a, b, legend_kw={"fontsize": 7, "loc": "upper center", "bbox_to_anchor": (0.5, -0.14)})
 
 
 def fig4_compaction(comp, summary: dict, path: Path, paper: dict | None = None) -> Path | None:
@@ -222,7 +222,7 @@ def draw_fig7_kinetic_energy(stab, inert: dict | None = None):
         ax.text(0.02, 0.03, "central bonds, contacts excluded: no torque on any particle, so the rotational KE\n"
                 "stays what the compaction left. fragmentation.bond_model = \"rotational\" (LAMMPS) damps it.",
                 transform=ax.transAxes, fontsize=7, va="bottom", bbox={"fc": "w", "ec": "0.7", "alpha": 0.9})
-    return _finish(fig, ax)
+    return _finish(fig, ax, legend_kw={"fontsize": 8, "loc": "center right"})
 
 
 def fig7_kinetic_energy(stab, path: Path, inert: dict | None = None) -> Path | None:
@@ -350,8 +350,8 @@ def fig9_trajectories(traj, path: Path) -> Path | None:
 
 
 def draw_fig9_displacements(traj):
-    """Fig. 9b: the distance |r(t) - r(0)| of each sampled particle from its start vs time (um), with the median
-    and the largest over the particles: how far and how fast the particles settle."""
+    """Fig. 9b: the distance |r(t) - r(0)| of the sampled particles from their start vs time (um): the band of 10 to
+    90 % of the particles, the median and the largest: how far and how fast the particles settle."""
     if traj is None or not len(traj):
         return None
     fig, ax = _figure(6.8, 4.6)
@@ -361,14 +361,16 @@ def draw_fig9_displacements(traj):
     for g in groups:
         u = g[["x_m", "y_m", "z_m"]].to_numpy() - g[["x_m", "y_m", "z_m"]].to_numpy()[0]
         dist.append(np.column_stack([g["time_s"].to_numpy() - t0, np.linalg.norm(u, axis=1) * 1e6]))
-    _lines(ax, dist, colours=["0.75"] * len(dist), lw=0.6)
-    same = len({len(d) for d in dist}) == 1
-    if same:
+    if len({len(d) for d in dist}) == 1:                   # one time axis: the spread over the particles
         tt = dist[0][:, 0]
         stack = np.stack([d[:, 1] for d in dist])
-        ax.plot(tt, np.median(stack, axis=0), "k-", lw=1.8, label="median over the particles")
-        ax.plot(tt, stack.max(axis=0), "r-", lw=1.0, label="largest")
-    ax.plot([], [], color="0.75", lw=0.6, label=f"each of {len(groups)} sampled particles")
+        lo, hi = np.percentile(stack, [10, 90], axis=0)
+        ax.fill_between(tt, lo, hi, color="0.8", label=f"10-90 % of the {len(groups)} sampled particles")
+        ax.plot(tt, np.median(stack, axis=0), "k-", lw=1.5, label="median")
+        ax.plot(tt, stack.max(axis=0), "r-", lw=0.8, label="largest")
+    else:
+        _lines(ax, dist, colours=["0.6"] * len(dist), lw=0.6)
+        ax.plot([], [], color="0.6", lw=0.6, label=f"each of {len(groups)} sampled particles")
     ax.set_xlabel("time since fragmentation t (s)")
     ax.set_ylabel("distance from its start |r(t) - r(0)| (um)")
     ax.set_title("Fig. 9b: displacement of the sampled particles during stabilisation", fontsize=10)

@@ -18,6 +18,8 @@ ROWS = [
     ("D_initial", "initial packing density D_0", "1", 1, ""),
     ("D_transition", "transition packing density D_1", "1", 1, "Section 4.1: D_1M ~ 0.60, D_1P ~ 0.61"),
     ("T_transition", "transition time T_1", "s", 1, "T_1M = 0.349 s, T_1P = 0.137 s"),
+    ("T_transition_paper_speed", "T_1 at the paper's wall speed (T_1 x {wall_factor})", "s", 1,
+     "this run's walls moved {wall_factor} x the paper's speed (speed preset): its T_1 x {wall_factor} compares"),
     ("Z_min", "coordination number at transition Z_min", "1", 1, ""),
     ("Z_max", "final coordination number Z_max", "1", 1, "paper: mono 6.9; poly not reported"),
     ("eq15_Z_0", "Eq. (15) Z_0", "1", 1, "D_i fixed at D_1 (only two constants are identifiable)"),
@@ -25,13 +27,14 @@ ROWS = [
     ("eq15_D_i", "Eq. (15) D_i", "1", 1, ""),
     ("D_c", "Eq. (16) D_c", "1", 1, "Table 2"),
     ("p_c", "Eq. (16) p_c", "Pa (ours); paper: unit not stated", 1, "Table 2"),
-    ("f", "Eq. (17)-(18) quality factor f", "depends on the unit of p", 1,
-     "ours with p in Pa; delta^2 of Eq. 18 has the unit of p"),
+    ("f_MPa", "Eq. (17)-(18) quality factor f, p in MPa", "1 (p in " + F_UNIT + ")", 1,
+     "delta^2 of Eq. 18 has the unit of p and the paper states none; with p in MPa ours compares (p in Pa: {f_Pa})"),
     ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
     ("Z_after_bonding", "Z after bonding (alpha = {alpha})", "1", 1, "paper: alpha = 1.4"),
-    ("distortion_percent", "final shape distortion (after {stabilisation_time} s)", "%", 1,
-     "largest face deviation from the compacted body, % of its length; paper: after 0.06 s"),
-    ("distortion_robust_percent", "final shape distortion, robust (outer particle layers)", "%", 1,
+    ("distortion_percent", "shape distortion, mean over the last 10 % of {stabilisation_time} s", "%", 1,
+     "largest face deviation from the compacted body, % of its length; band over that window {distortion_band} %; "
+     "paper: after 0.06 s"),
+    ("distortion_robust_percent", "shape distortion at the end, robust (outer particle layers)", "%", 1,
      "largest displacement of the mean of a face's outer layer; one particle cannot drive it"),
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
@@ -47,9 +50,13 @@ def ours_flat(summary: dict) -> dict:
     for k in ("Z_0", "C", "D_i"):
         out[f"eq15_{k}"] = f15.get(k)
     f16 = summary.get("fit_eq16") or {}
-    for k in ("D_c", "p_c", "f"):
+    for k in ("D_c", "p_c", "f", "f_MPa"):
         out[k] = f16.get(k)
     return out
+
+
+#: report rows whose paper value has another key
+PAPER_KEY = {"T_transition_paper_speed": "T_transition", "f_MPa": "f"}
 
 
 def fmt(v, scale=1.0) -> str:
@@ -88,22 +95,32 @@ def reading_section(scenario_text: str | None) -> str | None:
     return "\n".join(block)
 
 
-def scenario_labels(scenario: dict | None) -> dict:
-    """The scenario values that report labels show: {alpha}, {stabilisation_time} ("?" when unknown)."""
+def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
+    """The run's values that report labels show: {alpha}, {stabilisation_time} from the scenario ("?" when
+    unknown); {wall_factor}, {f_Pa}, {distortion_band} from the summary ("—" when absent)."""
     frag = (scenario or {}).get("fragmentation") or {}
+    s = summary or {}
+    stat = s.get("distortion_statistic") or {}
+    band = (f"{stat['min_percent']:.3g} to {stat['max_percent']:.3g}" if stat.get("min_percent") is not None
+            else "—")
     return {"alpha": fmt(frag.get("overlap_factor_alpha", "?")),
-            "stabilisation_time": fmt(frag.get("stabilisation_time", "?"))}
+            "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
+            "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
+            "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band}
 
 
 def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
     """Rows of the ours-beside-the-paper table; labels filled from the run's scenario (RUN_DIR/scenario.toml)."""
     ours = ours_flat(summary)
     paper = PAPER_VALUES.get(summary.get("material") or "", {})
-    values = scenario_labels(scenario)
+    values = scenario_labels(scenario, summary)
     rows = []
     for key, label, unit, scale, note in ROWS:
+        if key == "T_transition_paper_speed" and (summary.get("compaction_wall_speed_factor") or 1.0) == 1.0:
+            continue                                           # the paper's wall speed: T_1 itself compares
         rows.append({"label": label.format(**values), "unit": unit, "ours": fmt(ours.get(key), scale),
-                     "paper": fmt(paper.get(key), scale) if paper else "—", "note": note.format(**values)})
+                     "paper": fmt(paper.get(PAPER_KEY.get(key, key)), scale) if paper else "—",
+                     "note": note.format(**values)})
     return rows
 
 
@@ -121,7 +138,9 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "Z_before_bonding": summary.get("Z_before_bonding"),
         "Z_after_bonding": summary.get("Z_after_bonding"),
         "overlap_factor_alpha": frag.get("overlap_factor_alpha"),
-        "distortion_percent": summary.get("distortion_percent"),
+        "distortion_percent": summary.get("distortion_percent"),   # mean over the last tenth (metrics.py)
+        "distortion_band_percent": [(summary.get("distortion_statistic") or {}).get(k)
+                                    for k in ("min_percent", "max_percent")],
         "stabilisation_time_s": frag.get("stabilisation_time"),
         "E_Pa": summary.get("E_macro_Pa"),
         "E_r2": summary.get("E_r2"),
@@ -148,8 +167,10 @@ def format_headline(h: dict) -> str:
     lines.append(f"  D_1 (transition)    {num(h['D_transition'])} at T_1 = {num(h['T_transition_s'])} s")
     lines.append(f"  Z bonding           {num(h['Z_before_bonding'])} before -> {num(h['Z_after_bonding'])} after "
                  f"(alpha = {num(h['overlap_factor_alpha'])})")
-    lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % after "
-                 f"{num(h['stabilisation_time_s'])} s of stabilisation")
+    band = h.get("distortion_band_percent") or (None, None)
+    lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
+                 f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
+                 f"{num(band[1], '.3g')} %)")
     if h["E_Pa"] is None:
         lines.append("  E                   — (no linear segment or no compression stage)")
     else:
@@ -175,25 +196,50 @@ def _img_b64(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
+#: one caption per figure key of summary["plots"] (format strings filled by :func:`figure_caption`)
 FIGURE_CAPTIONS = {
-    "fig4": "Fig. 4 — side- and end-wall pressure (a) and packing density (b) vs time during compaction; "
-            "dashed line: detected transition T_1.",
-    "fig5": "Fig. 5 — coordination number vs packing density: engine contact count, dump c_contacts, "
-            "geometric overlap count, and the Eq. (15) fit.",
-    "fig6": "Fig. 6 — side-wall pressure vs packing density with the Eq. (16) fit.",
-    "fig7": "Fig. 7 — translational and rotational kinetic energy during stabilisation (log scale).",
-    "fig8": "Shape distortion of each face vs time during stabilisation.",
-    "fig9": "Fig. 9 — trajectories of the sampled particles during stabilisation (x-z and y-z projections).",
-    "fig9b": "Displacements of the sampled particles from their start, magnified.",
-    "fig10": "Fig. 10 — end-wall pressure vs axial strain in compression; fitted linear segment highlighted.",
+    "fig4": "Fig. 4 — compaction: mean side- and end-wall pressure (a) and packing density (b) vs time; red dashed: "
+            "our transition T_1 and D_1; green: the paper's T_1 and D_1 ({material}){speed}.",
+    "fig5": "Fig. 5 — coordination number vs packing density: engine contact count (thermo), dump c_contacts, "
+            "geometric overlap count, our Eq. (15) fit (D_i fixed at our D_1) and the paper's Eq. (15) curve with "
+            "its Z_0, C, D_i ({material}).",
+    "fig6": "Fig. 6 — side-wall pressure vs packing density with our Eq. (16) fit and the paper's Eq. (16) curve "
+            "({material}, its p_c read in MPa). f of Eqs. (17)–(18) is given with p in MPa, the unit in which ours "
+            "compares with the paper's (it states none; with p in Pa our f is {f_Pa}).",
+    "fig7": "Fig. 7 — translational and rotational kinetic energy during stabilisation (log scale).{inert}",
+    "fig8": "Fig. 8 — shape distortion during stabilisation: each face of the bounding box, the largest (black), "
+            "the robust outer-layer counterpart (red), the headline statistic (mean over the last 10 % of the "
+            "stage, purple, with its min–max band) and the paper's final value ({material}, green). Log axis when "
+            "the paper's value is more than 5x ours.",
+    "fig9": "Fig. 9 — trajectories of sampled particles during stabilisation (x-z and y-z projections): each "
+            "particle's path from its start (dot) to its end (cross), displacements magnified by the factor in "
+            "the title so that they show at mm scale.",
+    "fig9b": "Fig. 9b — distance of the sampled particles from their start vs time during stabilisation: 10–90 % "
+             "band, median and largest.",
+    "fig10": "Fig. 10 — end-wall pressure vs axial strain in compression: the fitted linear segment and our E "
+             "(red), and a line of the paper's E ({material}) through the start of our segment (green).",
+    "fig11": "Fig. 11 (not in the paper) — lateral vs axial strain of the body's outer particle layers per "
+             "compression dump frame; the frames inside the E window and the fitted Poisson ratio nu.",
 }
+
+
+def figure_caption(key: str, summary: dict) -> str:
+    """The report's caption of figure ``key``, filled from the summary (specimen, wall factor, Fig. 7 note)."""
+    k = summary.get("compaction_wall_speed_factor") or 1.0
+    inert = summary.get("ke_rotational_inert")
+    values = {"material": summary.get("material") or "no paper specimen",
+              "speed": (f"; walls {k:.4g} x the paper's speed, top axis = time at the paper's speed, on which the "
+                        f"paper's T_1 is drawn" if k != 1 else ""),
+              "f_Pa": fmt((summary.get("fit_eq16") or {}).get("f")),
+              "inert": f" {inert['note'][0].upper()}{inert['note'][1:]}." if inert else ""}
+    return FIGURE_CAPTIONS[key].format(**values) if key in FIGURE_CAPTIONS else f"Figure {key}"
 
 
 def write_report(run_dir: Path, summary: dict, artefacts: dict) -> tuple[Path, Path]:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), autoescape=False,
                              keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
     env.filters["fmt"] = fmt
-    figures = [{"key": k, "path": p, "caption": FIGURE_CAPTIONS.get(k, k)}
+    figures = [{"key": k, "path": p, "caption": figure_caption(k, summary)}
                for k, p in (summary.get("plots") or {}).items()]
     t2 = artefacts.get("table2")
     table2 = [] if t2 is None else t2.to_dict("records")
