@@ -5,7 +5,10 @@ the sweep report.
                                      the full keys as given), status, then every scalar of its summary.json
     SWEEP_DIR/plots/<metric>_vs_<key>.png      E_macro_Pa, nu_macro, Z_after_bonding, D_transition,
                                      distortion_percent against each varied key (one line per combination of the
-                                     other keys)
+                                     other keys; the paper's value of the variants' specimen as a line). A metric
+                                     flat against the key (relative spread below FLAT_SPREAD in every line: D_1
+                                     against alpha, whose compaction is shared) gets no plot but a line in the
+                                     report saying so
     SWEEP_DIR/report.md, report.html the table of headline metrics, the plots, which stages were shared
 """
 from __future__ import annotations
@@ -15,13 +18,11 @@ import math
 from pathlib import Path
 
 import jinja2
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from .report import _img_b64  # noqa: E402
+from .marks import PAPER_VALUES
+from .report import _img_b64
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 HEADLINE = ("E_macro_Pa", "nu_macro", "Z_after_bonding", "D_transition", "distortion_percent")
@@ -29,6 +30,8 @@ LABELS = {"E_macro_Pa": ("E (GPa)", 1e-9), "nu_macro": ("Poisson ratio nu", 1.0)
           "Z_after_bonding": ("Z after bonding", 1.0), "D_transition": ("transition density D_1", 1.0),
           "distortion_percent": ("shape distortion (%)", 1.0)}
 DPI = 110
+#: a metric whose (max - min) / |mean| is below this along the key, in every line of the other keys, is flat
+FLAT_SPREAD = 0.005
 
 
 def summary_scalars(summary: dict) -> dict:
@@ -68,28 +71,71 @@ def _numeric(series: pd.Series) -> bool:
     return pd.api.types.is_numeric_dtype(series) and series.notna().any()
 
 
-def plot_metric(table: pd.DataFrame, metric: str, key: str, others: list[str], path: Path) -> Path | None:
-    """metric against key, one line per combination of the other varied keys."""
+def flat_spread(table: pd.DataFrame, metric: str, key: str, others: list[str]) -> float | None:
+    """The largest relative spread (max - min) / |mean| of metric along key over the lines of the other keys
+    (None without two values in any line)."""
+    if metric not in table or not _numeric(table[metric]):
+        return None
+    groups = table.groupby(others, sort=True) if others else [((), table)]
+    spreads = []
+    for _, group in groups:
+        v = group[metric].dropna().to_numpy(float)
+        if len(v) >= 2:
+            mean = abs(float(np.mean(v)))
+            spreads.append(0.0 if np.ptp(v) == 0 else float(np.ptp(v) / mean) if mean > 0 else np.inf)
+    return max(spreads) if spreads else None
+
+
+def _material(table: pd.DataFrame) -> str | None:
+    kinds = set(table["material"].dropna()) if "material" in table else set()
+    return kinds.pop() if len(kinds) == 1 else None
+
+
+def draw_metric(table: pd.DataFrame, metric: str, key: str, others: list[str]):
+    """The Figure of metric against key: one line per combination of the other varied keys, the title naming both,
+    and the paper's value for the variants' specimen (all mono or all poly) as a labelled line."""
+    from matplotlib.figure import Figure
+
     if metric not in table or not _numeric(table[metric]):
         return None
     label, scale = LABELS.get(metric, (metric, 1.0))
     numeric_x = _numeric(table[key])
-    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    fig = Figure(figsize=(5.6, 4.0))
+    ax = fig.subplots()
     groups = table.groupby(others, sort=True) if others else [((), table)]
     for name, group in groups:
         group = group.sort_values(key) if numeric_x else group
         x = group[key] if numeric_x else group[key].astype(str)
         tag = ", ".join(f"{k}={v}" for k, v in zip(others, name if isinstance(name, tuple) else (name,)))
-        ax.plot(x, group[metric] * scale, marker="o", label=tag or None)
+        ax.plot(x, group[metric] * scale, marker="o", label=tag or "variants")
+    material = _material(table)
+    paper = (PAPER_VALUES.get(material) or {}).get(metric) if material else None
+    if paper is not None:
+        v = table[metric].dropna().to_numpy(float) * scale
+        lo, hi = float(v.min()), float(v.max())
+        span = max(hi - lo, abs(hi) * 0.05, 1e-300)
+        unit = label[label.rfind("(") + 1:-1] if label.endswith(")") else ""
+        text = f"paper, {material}: {paper * scale:.3g} {unit}".rstrip()
+        if lo - 3 * span <= paper * scale <= hi + 3 * span:
+            ax.axhline(paper * scale, color="C2", ls="-.", lw=1.2, label=text)
+        else:
+            ax.plot([], [], color="C2", ls="-.", label=f"{text} (beyond the axis)")
     ax.set_xlabel(key)
     ax.set_ylabel(label)
+    ax.set_title(f"{label} vs {key}", fontsize=10)
     ax.grid(alpha=0.3)
-    if others:
-        ax.legend(fontsize=7)
+    ax.legend(fontsize=7)
     fig.tight_layout()
+    return fig
+
+
+def plot_metric(table: pd.DataFrame, metric: str, key: str, others: list[str], path: Path) -> Path | None:
+    """metric against key (:func:`draw_metric`) as a PNG."""
+    fig = draw_metric(table, metric, key, others)
+    if fig is None:
+        return None
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
 
 
@@ -125,11 +171,18 @@ def write_sweep_outputs(sweep_dir: Path) -> pd.DataFrame:
     table = sweep_table(sweep_dir)
     table.to_csv(sweep_dir / "sweep.csv", index=False, float_format="%.10g")
     keys = record["keys"]
-    plots = []
+    plots, flat = [], []
     for metric in HEADLINE:
         for key in keys:
-            path = plot_metric(table, metric, key, [k for k in keys if k != key],
-                               sweep_dir / "plots" / f"{metric}_vs_{key.replace('.', '_')}.png")
+            others = [k for k in keys if k != key]
+            path = sweep_dir / "plots" / f"{metric}_vs_{key.replace('.', '_')}.png"
+            spread = flat_spread(table, metric, key, others)
+            if spread is not None and spread < FLAT_SPREAD:
+                flat.append(f"{LABELS.get(metric, (metric,))[0]} is flat against {key} (relative spread "
+                            f"{spread:.2g} < {FLAT_SPREAD:g} in every line): no plot")
+                path.unlink(missing_ok=True)               # an earlier sweep's plot of it
+                continue
+            path = plot_metric(table, metric, key, others, path)
             if path is not None:
                 plots.append(path)
     columns = ["variant", *keys, "status", *[m for m in HEADLINE if m in table]]
@@ -138,6 +191,7 @@ def write_sweep_outputs(sweep_dir: Path) -> pd.DataFrame:
     headers = [LABELS[c][0] if c in LABELS else c for c in columns]
     ctx = {"record": record, "sweep_dir": sweep_dir, "headers": headers, "rows": rows,
            "shared": shared_stages(sweep_dir, len(table)), "plots": [p.relative_to(sweep_dir) for p in plots],
+           "flat": flat,
            "images": {str(p.relative_to(sweep_dir)): _img_b64(p) for p in plots},
            "statuses": table["status"].value_counts().to_dict() if len(table) else {},
            # a reproduction study (bench/reproduce.py writes readings.json): the closest reading per paper number

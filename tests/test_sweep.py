@@ -82,9 +82,12 @@ def test_sweep_csv_has_a_row_per_variant_and_bonds_grow_with_alpha(alpha_sweep):
     assert bonds[0] < bonds[1] < bonds[2], bonds
     z = table["Z_after_bonding"].to_numpy()
     assert np.allclose(z, 2 * np.array(bonds) / table["n_particles"].to_numpy())   # Z = 2 bonds / N
-    for metric in ("E_macro_Pa", "Z_after_bonding", "D_transition", "distortion_percent"):
+    for metric in ("E_macro_Pa", "Z_after_bonding", "distortion_percent"):
         assert (sweep_dir / "plots" / f"{metric}_vs_fragmentation_overlap_factor_alpha.png").is_file(), metric
+    # D_1 comes from the one shared compaction: flat against alpha, no plot but a line in the report
+    assert not (sweep_dir / "plots" / "D_transition_vs_fragmentation_overlap_factor_alpha.png").exists()
     report = (sweep_dir / "report.md").read_text()
+    assert "D_1 is flat against fragmentation.overlap_factor_alpha" in report
     assert "| compaction | 1 | 3 |" in report and (sweep_dir / "report.html").is_file()
 
 
