@@ -46,7 +46,6 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
-from scipy.stats import trim_mean
 
 from demspec.generator.physics import TOUCH_TOLERANCE   # the one definition of touching
 from demspec.runner.rundir import END_WALLS, SIDE_WALLS, iter_dump, require_columns
@@ -163,8 +162,19 @@ def _matching(frame_ids, want) -> tuple[np.ndarray, np.ndarray]:
     return k[hit], hit
 
 
-#: fraction of a layer's particle displacements cut at EACH end before averaging (scipy.stats.trim_mean)
+#: fraction of a layer's particle displacements cut at EACH end before averaging (:func:`trim_mean`)
 LAYER_TRIM = 0.1
+
+
+def trim_mean(u: np.ndarray, cut: float) -> float:
+    """Mean of the 1-D array u after cutting int(cut n) values at each end: scipy.stats.trim_mean's rule and
+    arithmetic (np.partition, then the mean of the middle), without importing scipy.stats (0.4 s)."""
+    n = len(u)
+    lo = int(cut * n)
+    hi = n - lo
+    if lo >= hi:
+        raise ValueError("trim_mean: nothing left after cutting")
+    return float(np.mean(np.partition(u, (lo, hi - 1))[lo:hi]))
 
 
 def layer_displacement(u, thickness: float, trim: float = LAYER_TRIM) -> tuple[float, int]:

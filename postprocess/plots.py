@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import TightLayoutEngine
 from matplotlib.lines import Line2D
 
 from .fits import coordination_arzt, pressure_power_law
@@ -61,7 +62,9 @@ def _finish(fig: Figure, *axes, legend_kw: dict | None = None) -> Figure:
     for ax in axes:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(**(legend_kw or {"fontsize": 8}))
-    fig.tight_layout()
+    # laid out once, without setting a layout engine on the figure (fig.tight_layout() leaves one, and savefig
+    # then draws the whole figure twice)
+    TightLayoutEngine().execute(fig)
     return fig
 
 

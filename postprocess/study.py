@@ -95,6 +95,7 @@ def draw_metric(table: pd.DataFrame, metric: str, key: str, others: list[str]):
     """The Figure of metric against key: one line per combination of the other varied keys, the title naming both,
     and the paper's value for the variants' specimen (all mono or all poly) as a labelled line."""
     from matplotlib.figure import Figure
+    from matplotlib.layout_engine import TightLayoutEngine
 
     if metric not in table or not _numeric(table[metric]):
         return None
@@ -125,7 +126,7 @@ def draw_metric(table: pd.DataFrame, metric: str, key: str, others: list[str]):
     ax.set_title(f"{label} vs {key}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
+    TightLayoutEngine().execute(fig)          # once, and no layout engine left for savefig to run again
     return fig
 
 

@@ -275,3 +275,15 @@ def test_poisson_ratio_of_an_affine_deformation_over_the_e_window():
     res = poisson_ratio(lat, comp, (3500, 4000))
     assert res["nu"] is None and "strain_per_dump" in res["reason"]
     assert poisson_ratio(lat, comp, None)["nu"] is None
+
+
+def test_layer_trim_mean_is_scipys_to_the_last_bit():
+    from scipy.stats import trim_mean as scipy_trim_mean
+
+    from demspec.postprocess.metrics import trim_mean
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 5, 10, 11, 37, 1001):
+        u = rng.normal(size=n)
+        for cut in (0.0, 0.1, 0.25):
+            assert trim_mean(u, cut) == scipy_trim_mean(u, cut), (n, cut)
