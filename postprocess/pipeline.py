@@ -301,15 +301,19 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
 
     # ---------------------------------------------------------------- what the figures and report say beside the paper
     from .reproduction import wall_speed_factor           # the one owner of the speed preset's wall factor
-    with errors.guard("wall-speed factor"):
+    try:
         s["compaction_wall_speed_factor"] = wall_speed_factor(run_dir) if scenario else 1.0
+    except (ValueError, OSError) as exc:                  # a scenario.toml today's validation refuses
+        s["compaction_wall_speed_factor"] = 1.0
+        warnings.warn(f"{scen_path}: no speed-preset wall factor ({exc}); T_1 is not rescaled")
     s["T_transition_paper_speed"] = marks.t1_at_paper_speed(s.get("T_transition"),
                                                             s.get("compaction_wall_speed_factor") or 1.0)
     s["ke_rotational_inert"] = marks.ke_rotational_inert(stab, scenario)
     paper = marks.paper_for(s["material"])
 
     # ---------------------------------------------------------------- plots
-    from . import plots
+    if draw:
+        from . import plots                              # matplotlib only when drawing
     P = art["plots"]
     figures = {
         "fig4": lambda: plots.fig4_compaction(comp, s, pdir / "fig4_compaction.png", paper)
