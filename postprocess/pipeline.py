@@ -17,7 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from . import fits, metrics, plots
+from . import fits, marks, metrics
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
 from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES  # noqa: F401  (HEADLINES: read here)
@@ -301,19 +301,31 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
                                             stage_wall_meshes(run_dir, d, th), vdir, st)
                 art["vtk"] += series[:1]
 
+    # ---------------------------------------------------------------- what the figures and report say beside the paper
+    summary["compaction_wall_speed_factor"] = marks.wall_speed_factor(run_dir) if scenario else 1.0
+    summary["T_transition_paper_speed"] = marks.t1_at_paper_speed(summary.get("T_transition"),
+                                                                  summary["compaction_wall_speed_factor"])
+    summary["ke_rotational_inert"] = marks.ke_rotational_inert(stab, scenario)
+    paper = marks.paper_for(summary["material"])
+
     # ---------------------------------------------------------------- plots
+    if draw:
+        from . import plots                              # matplotlib only when drawing
     P = art["plots"]
     figures = {
-        "fig4": lambda: plots.fig4_compaction(comp, summary, pdir / "fig4_compaction.png") if comp is not None else None,
-        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, summary, pdir / "fig5_coordination.png")
+        "fig4": lambda: plots.fig4_compaction(comp, summary, pdir / "fig4_compaction.png", paper)
         if comp is not None else None,
-        "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png")
+        "fig5": lambda: plots.fig5_coordination(comp, frames, fit15, summary, pdir / "fig5_coordination.png", paper)
         if comp is not None else None,
-        "fig7": lambda: plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png"),
-        "fig8": lambda: plots.fig8_distortion(stab, pdir / "fig8_distortion.png", robust),
+        "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png",
+                                                    paper) if comp is not None else None,
+        "fig7": lambda: plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png", summary["ke_rotational_inert"]),
+        "fig8": lambda: plots.fig8_distortion(stab, pdir / "fig8_distortion.png", robust,
+                                              summary.get("distortion_statistic"), paper),
         "fig9": lambda: plots.fig9_trajectories(traj, pdir / "fig9_trajectories.png"),
         "fig9b": lambda: plots.fig9_displacements(traj, pdir / "fig9b_displacements.png"),
-        "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png") if mod else None,
+        "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png", paper)
+        if mod else None,
         "fig11": lambda: plots.fig11_poisson(nu["table"], nu, pdir / "fig11_poisson.png") if nu else None,
     }
     for key, figure in figures.items() if draw else ():
@@ -468,7 +480,9 @@ def _post_stabilisation(run: _PostRun, d):
                 if c in stab:
                     summary[k] = float(stab[c].iloc[-1])
             if "distortion_percent" in stab:
-                summary["distortion_percent"] = float(stab["distortion_percent"].iloc[-1])
+                stat = metrics.distortion_statistic(stab)          # the headline: mean over the last tenth
+                summary["distortion_percent"] = stat["mean_percent"]
+                summary["distortion_statistic"] = stat
                 summary["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
                 last = stab.iloc[-1]
                 summary["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}

@@ -102,15 +102,10 @@ def energy_decays(run_dir: Path) -> dict[str, float | None]:
 
 
 def wall_speed_factor(run_dir: Path) -> float:
-    """The factor by which the speed preset multiplied the compaction's wall speeds (1 at the paper's rates), from
-    the run directory's scenario.toml."""
-    from demspec.generator.scenario import load_scenario
+    """The speed preset's compaction wall-speed factor of a run (postprocess.marks owns the rule)."""
+    from demspec.postprocess.marks import wall_speed_factor as factor
 
-    path = Path(run_dir) / "scenario.toml"
-    if not path.is_file():
-        return 1.0
-    fast = (load_scenario(path).get("speed_resolution") or {}).get("fast") or {}
-    return float(fast.get("compaction_speed_factor", 1.0))
+    return factor(run_dir)
 
 
 def variant_values(run_dir: Path) -> dict:
