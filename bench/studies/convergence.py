@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The speed convergence study of issue 12 (docs/speed.md section 2), for both paper specimens.
+"""The speed convergence study (docs/speed.md), for both paper specimens.
 
     python -m bench.studies.convergence [--out DIR] [--specimens poly,mono] [--no-run] [--jobs N]
 

@@ -1,4 +1,4 @@
-"""Issue 13, readings 2 and 3: what Eq. (8)'s linearisation and the central bonds change (docs/lammps.md, "Model
+"""Readings 2 and 3 of the reproduction: what Eq. (8)'s linearisation and the central bonds change (docs/lammps.md, "Model
 options").
 
     .venv/bin/python -m bench.studies.model_options overlaps RUN_DIR [RUN_DIR ...]   # h/R_ij at the end of compaction

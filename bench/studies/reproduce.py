@@ -195,7 +195,7 @@ def specimen_study(args, specimen: str) -> dict:
     sweep_file = out.parent / f"reproduce-{specimen}.sweep.toml"
     if not args.no_run and wanted(rows):
         write_sweep_file(sweep_file, specimen, wanted(rows), args.preset,
-                         f"{specimen}: the paper-reproduction study (issue 13)", keys=keys)
+                         f"{specimen}: the paper-reproduction study", keys=keys)
         run_sweep(sweep_file, out, args.jobs)
     names = variant_names(out) if (out / "sweep.json").is_file() else {}
     alpha_rows = {n: v.get("fragmentation.overlap_factor_alpha", base["fragmentation"]["overlap_factor_alpha"])
@@ -208,7 +208,7 @@ def specimen_study(args, specimen: str) -> dict:
         rows = sweep_rows(specimen, counts, alpha_star)
         if not args.no_run and any(r[0] == "alpha matched to Z" for r in wanted(rows)):
             write_sweep_file(sweep_file, specimen, wanted(rows), args.preset,
-                             f"{specimen}: the paper-reproduction study (issue 13)", keys=keys)
+                             f"{specimen}: the paper-reproduction study", keys=keys)
             run_sweep(sweep_file, out, args.jobs)
         names = variant_names(out)
     readings = {}

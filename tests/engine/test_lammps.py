@@ -249,7 +249,7 @@ def test_compare_writes_table_and_plots(runs, tmp_path):
         assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG", name
 
 
-# ---- a small polydisperse specimen (issue 10) ---------------------------------------------------------------------
+# ---- a small polydisperse specimen ---------------------------------------------------------------------
 # decks/tiny.toml with a jiang packing: 205 spheres, radii 1-2 mm (normal law) in 4 size classes (atom types 1-4),
 # a 15 x 15 x 30 mm box, compacted by the fast walls for 4 ms (D 0.45 -> 0.595, Z 5.4), compressed at 0.1 m/s
 # (at tiny's 0.5 m/s the E fit of this specimen is dynamic: R^2 0.995 and twice the seed scatter).
@@ -346,7 +346,7 @@ def test_poly_same_packing_within_seed_scatter(poly):
     Over five seeds the engine pairs differed by at most 2.5 sd in E and 1.2 sd in Z; the distortion has a heavy
     tail (one LAMMPS seed: 0.72 %, a surface particle held by two central bonds swinging out 0.24 mm; LIGGGHTS
     gives the same 0.72 % from that compacted state). Before the fix the same-state LAMMPS body (tests above)
-    gave E 12 % low and 6x the distortion; at paper scale E was 10 seed deviations off (issue 10)."""
+    gave E 12 % low and 6x the distortion; at paper scale E was 10 seed deviations off."""
     a, b, _ = poly
     sa, sb = (json.loads((r / "summary.json").read_text()) for r in (a, b))
     assert sa["D_final"] == pytest.approx(sb["D_final"], rel=1e-9)      # the walls move identically

@@ -1,4 +1,4 @@
-"""Model options of issue 13 (readings 2 and 3), in the real engines.
+"""Model options of the reproduction (readings 2 and 3), in the real engines.
 
 - material.tangential_model = "mindlin" (LAMMPS only): Eq. (8) with Eq. (10) exactly, LAMMPS `tangential mindlin`
   with k_m = 8/3 G/(2 - nu). Checked on two spheres in LAMMPS: the tangential force of a sheared contact is

@@ -1,4 +1,4 @@
-"""A compression that never loads the specimen gives no E, in both engines (issue 10).
+"""A compression that never loads the specimen gives no E, in both engines.
 
 decks/tiny.toml with compression.final_strain = 1e-6: the end walls travel their start gap (1 % of the radius,
 19 um) and then shorten the body by 1e-6 of its length (~15 nm), so they touch it only in the last thermo row or

@@ -176,7 +176,7 @@ def test_engine_error_is_reported_with_its_line_and_log(tmp_path, liggghts):
 def test_missing_executable_is_reported(tmp_path):
     proc = demspec("run", DECKS / "tiny.toml", "-o", tmp_path / "x", "--set", "engine.executable='no-such-liggghts'",
                    "--no-progress", "--no-post")
-    # refused as bad input before anything is written (issue 9, class 6)
+    # refused as bad input before anything is written (the fault corpus, class 6)
     assert proc.returncode == 2
     assert "engine.executable = 'no-such-liggghts'" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()

@@ -1,4 +1,4 @@
-"""The fault corpus (issue 9): every bad input and fault gets the answer README.md promises.
+"""The fault corpus: every bad input and fault gets the answer README.md promises.
 
 - bad input: exit 2, ONE stderr line naming the key or file, the value and what is allowed, nothing written, no
   warning before it;

@@ -302,7 +302,7 @@ def test_min_gap_and_density():
         build_packing({"kind": "hexagonal"}, (1, 1, 1), 1)
 
 
-# ---- touching is one definition (issue 9, class 4) -----------------------------------------------------------------
+# ---- touching is one definition (fault corpus class 4) -----------------------------------------------------------------
 
 def _fcc_block(n: int, radius: float):
     """Centres of an n x n x n FCC block of touching spheres (lattice constant 2 sqrt(2) R, numpy-built) and the

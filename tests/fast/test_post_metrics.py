@@ -152,7 +152,7 @@ def test_headline_distortion_is_the_mean_over_the_last_tenth_of_the_stabilisatio
     assert distortion_statistic(pd.DataFrame({"stage_time_s": t})) is None
 
 
-# ------------------------------------------------------------------ a compression that never loads: no E (issue 10)
+# ------------------------------------------------------------------ a compression that never loads: no E
 
 def test_no_e_when_the_walls_never_reach_the_specimen():
     th = compression_thermo()
@@ -203,7 +203,7 @@ def test_no_e_from_a_constant_force():
     assert mod["E_Pa"] is None
 
 
-# ------------------------------------------------------------------ outer layers, robust distortion, nu (issues 11, 12)
+# ------------------------------------------------------------------ outer layers, robust distortion, nu
 
 def cubic_block(n=(6, 6, 12), R=0.002):
     g = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3)

@@ -144,7 +144,7 @@ def test_missing_columns_skip_metric_with_warning(tmp_path):
     assert s["D_transition"] is not None
 
 
-# ------------------------------------------------------------------ post on a damaged run (issue 9, class 9)
+# ------------------------------------------------------------------ post on a damaged run (fault corpus class 9)
 
 def _lines(path):
     return path.read_text().splitlines()
@@ -354,7 +354,7 @@ def test_demspec_post_on_a_damaged_run_exits_1_with_one_line(tmp_path, clean_run
 
 
 def test_unloaded_compression_gives_no_e_and_post_exits_1(tmp_path, clean_run_template):
-    """The end walls close but the specimen carries no force (issue 10): no E, no nu, why, exit 1."""
+    """The end walls close but the specimen carries no force: no E, no nu, why, exit 1."""
     from conftest import demspec
     run = tmp_path / "run"
     shutil.copytree(clean_run_template, run)

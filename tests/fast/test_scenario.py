@@ -96,7 +96,7 @@ def test_existing_run_of_other_scenario_is_not_overwritten(tmp_path):
     assert "friction = 0.5" in (run_dir / "scenario.toml").read_text()
 
 
-# ---- what demspec writes, it reads back (issue 9, class 11): property-based round trip ---------------------------
+# ---- what demspec writes, it reads back (fault corpus class 11): property-based round trip ---------------------------
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402

@@ -1,4 +1,4 @@
-"""packing.size_basis = "mass" (grading curves are by mass) and N + D0 honoured together (issue 13, reading 1)."""
+"""packing.size_basis = "mass" (grading curves are by mass) and N + D0 honoured together (reading 1 of the reproduction)."""
 from __future__ import annotations
 
 import json

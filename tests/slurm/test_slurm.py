@@ -208,7 +208,7 @@ def test_cancel_cancels_the_pending_chain(slurm, tmp_path):
     assert proc.returncode == 0 and proc.stdout.count(" pending ") == 5, proc.stdout
     again = demspec("submit", DECKS / "tiny.toml", "-o", run_dir, "--profile", tmp_path / "profile.toml", "--force")
     assert again.returncode == 1 and "still in the queue" in again.stderr, again.stderr
-    # nor does a local run write beside the queued chain (one writer per run directory, issue 9)
+    # nor does a local run write beside the queued chain (one writer per run directory)
     local = demspec("run", DECKS / "tiny.toml", "-o", run_dir, "--no-progress", "--no-post")
     assert local.returncode == 1 and "belongs to a Slurm chain still in the queue" in local.stderr, local.stderr
     assert not (run_dir / "compaction").exists()
