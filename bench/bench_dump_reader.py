@@ -1,7 +1,7 @@
 """Benchmark of runner.readers.iter_dump against a plain line-by-line Python reader.
 
 Writes a synthetic multi-frame LIGGGHTS-style dump (default 8 frames x 50 000 atoms, 65 MB, the 13 columns of
-docs/ARCHITECTURE.md, shuffled ids), reads it with both readers in the same run (alternated, best of --repeat),
+docs/run-directory.md, shuffled ids), reads it with both readers in the same run (alternated, best of --repeat),
 checks they agree and prints MB/s of both in wall and CPU time, the ratios and the load average.
 
     .venv/bin/python -m bench.bench_dump_reader [--frames 8] [--atoms 50000] [--out bench/out] [--repeat 3]

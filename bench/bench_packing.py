@@ -1,4 +1,4 @@
-"""Time the jiang packing builder (generator/packing.py) for 3.5k, 1e5 and 1e6 spheres.
+"""Time the jiang packing builder (generator/jiang.py) for 3.5k, 1e5 and 1e6 spheres.
 
 The poly scenario's size law (decks/poly.toml: truncated normal, r 0.918-3.925 mm, sd = range/6, gap 0.001,
 8 layers, linear under-compaction 0.02 -> 0) is kept; for each N the box keeps the poly aspect ratio

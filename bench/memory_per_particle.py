@@ -1,4 +1,4 @@
-"""Peak memory per particle of the packing builders (the basis of generator/physics.py's MAX_PARTICLES).
+"""Peak memory per particle of the packing builders (the basis of generator/limits.py's MAX_PARTICLES).
 
     .venv/bin/python -m bench.memory_per_particle lattice 1000000 [bottom-up|random|centred]
     .venv/bin/python -m bench.memory_per_particle jiang 20000

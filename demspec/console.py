@@ -10,7 +10,7 @@ from demspec.errors import UsageError
 
 
 def speed_lines(speed: dict) -> list[str]:
-    """What speed.preset resolved to (generator/physics.py fast_speed), for `demspec info`."""
+    """What speed.preset resolved to (generator/speed.py fast_speed), for `demspec info`."""
     if speed["preset"] != "fast":
         return ["speed preset        paper: the scenario's own wall speeds and time step"]
     f, g, c = speed["fast"], speed["given"], speed["criteria"]

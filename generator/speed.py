@@ -15,7 +15,7 @@ __all__ = ["FAST_CRITERIA", "SPEED_KEYS", "reference_pressure", "fast_speed", "a
 # speed.preset = "fast" replaces the scenario's wall speeds and time step by the values of three criteria. The
 # criteria are dimensionless, so they carry over to other materials, sizes and boxes; their values live here only
 # (the scenario's [speed] keys default to them). Each value is the largest that met the acceptance bounds of the
-# convergence study (bench/convergence.py) on both paper specimens, poly and mono, against their paper-rate runs:
+# convergence study (bench/studies/convergence.py) on both paper specimens, poly and mono, against their paper-rate runs:
 # E and nu within 2 %, the transition density D_1 within 0.005, the coordination number Z after bonding within 1 %.
 FAST_CRITERIA = {
     # largest inertial number I of the compaction's wall motion at the reference pressure (GDR MiDi 2004 and

@@ -683,7 +683,7 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
                         source: str = "compression/thermo.csv") -> dict:
     """Macroscopic Young's modulus E (Pa) = slope of end-wall pressure vs axial strain.
 
-    thermo : the compression stage's thermo DataFrame (columns of docs/ARCHITECTURE.md).
+    thermo : the compression stage's thermo DataFrame (columns of docs/run-directory.md).
     L0, A0 : specimen length (m) and cross-section (m^2); default from the first row's bounding box.
     e_window : (strain_lo, strain_hi) -> fit the points in that strain range (inclusive) instead of the
         automatic rule (:func:`linear_segment`).

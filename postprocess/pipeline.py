@@ -120,7 +120,7 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
 
     Parameters
     ----------
-    run_dir : the run directory (layout of docs/ARCHITECTURE.md).
+    run_dir : the run directory (its files: docs/run-directory.md).
     e_window : (strain_lo, strain_hi) to fit E on that axial-strain range instead of the automatic rule
         (``demspec post RUN_DIR --e-window 0.001 0.003``).
     plots : draw plots/*.png (off for quick checks of many runs; the report then has no figures).

@@ -7,7 +7,7 @@ Dump reader
 (``ITEM: TIMESTEP / ITEM: NUMBER OF ATOMS / ITEM: BOX BOUNDS ... / ITEM: ATOMS id type x y z ...``).
 Columns are found by name (any order); every frame is returned with its columns sorted by atom id.
 Memory is one frame (the one being parsed, while the caller holds the last) plus at most ``chunk_size`` bytes of
-mapped file, whatever the number of frames (tests/test_post_readers.py measures it).
+mapped file, whatever the number of frames (tests/fast/test_post_readers.py measures it).
 
 Speed: the file is memory-mapped; the end of a frame's atom block is found by one substring search for the
 next ``ITEM:`` line (starting 3/4 of the expected block in) and the whole block, without a copy, is parsed in one

@@ -1,5 +1,5 @@
-"""Readings 2 and 3 of the reproduction: what Eq. (8)'s linearisation and the central bonds change (docs/lammps.md, "Model
-options").
+"""Readings 2 and 3 of the reproduction: what Eq. (8)'s linearisation and the central bonds change
+(docs/reproduction.md, "Model options"; the measurements: docs/results/2026-12-14-model-options.md).
 
     .venv/bin/python -m bench.studies.model_options overlaps RUN_DIR [RUN_DIR ...]   # h/R_ij at the end of compaction
     .venv/bin/python -m bench.studies.model_options table RUN_DIR [RUN_DIR ...]      # headline numbers side by side

@@ -49,7 +49,8 @@ FRICTIONS = [0.0, 0.1, 0.3, 0.6, 1.0]                              # particle-pa
 
 #: reading label -> (scenario overrides, seed group, specimens it applies to). The seed groups are the first
 #: --seeds (default), --reading-seeds (the other LIGGGHTS readings), --lammps-seeds, --lammps-reading-seeds and
-#: --rotational-seeds seeds (bpm/rotational costs ~23x bpm/spring per bond and step: docs/reproduction.md).
+#: --rotational-seeds seeds (bpm/rotational costs ~23x bpm/spring per bond and step:
+#: docs/results/2026-12-14-model-options.md, "Cost of rotational bonds").
 READINGS = {
     "default": ({}, "seeds", ("poly", "mono")),
     "mass basis, N = 3499": ({"packing.size_basis": "mass", "packing.n_particles": 3499}, "reading_seeds", ("poly",)),

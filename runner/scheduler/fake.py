@@ -1,6 +1,6 @@
 """A scheduler that submits nothing: it records and prints what it would submit, hands out job ids (1001, 1002 ...)
 and lets a test set each job's (or array task's) state. Most Slurm logic (chains, arrays, status, cancel, the lock
-of a run directory held by a job) is tested with it, without a cluster; tests/test_slurm.py keeps the real one."""
+of a run directory held by a job) is tested with it, without a cluster; tests/slurm/test_slurm.py keeps the real one."""
 from __future__ import annotations
 
 import sys

@@ -1,4 +1,5 @@
-"""generator/packing.py: lattice, jiang (layered contact-free) and file packings; CSV round trip; errors."""
+"""generator/packing.py and its builders (lattice.py, jiang.py, packing_csv.py): lattice, jiang (layered
+contact-free) and file packings; CSV round trip; errors."""
 from __future__ import annotations
 
 import math

@@ -1,5 +1,5 @@
 """The Slurm logic against the fake scheduler (runner/scheduler/fake.py): a run's chain, a sweep's arrays, status,
-cancel and the run-directory lock, with no cluster. tests/test_slurm.py runs the same commands on a real Slurm."""
+cancel and the run-directory lock, with no cluster. tests/slurm/test_slurm.py runs the same commands on a real Slurm."""
 from __future__ import annotations
 
 import json

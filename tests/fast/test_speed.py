@@ -77,7 +77,8 @@ def test_fast_dt_halves_its_bound_when_contacts_are_kept():
 
 def test_fast_preset_on_poly_is_what_the_convergence_study_verified():
     """The criteria resolve on the paper's poly deck to walls ~x10 and beta ~5 (dt 0.3 of the critical step): the
-    fast rows of bench/studies/convergence-*.sweep.toml that met the issue's bounds (docs/speed.md section 2)."""
+    fast rows of bench/studies/convergence-*.sweep.toml that met the preset's bounds
+    (docs/results/2026-12-15-convergence.md)."""
     fast = load_scenario(DECKS / "poly.toml", ["speed.preset=fast"])
     res = fast["speed_resolution"]["fast"]
     assert 8 < res["compaction_speed_factor"] < 13

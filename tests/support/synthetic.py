@@ -1,6 +1,6 @@
 """Writers of synthetic engine output (dumps, thermo CSVs, run directories) for tests and benchmarks.
 
-They follow docs/ARCHITECTURE.md, so a file written here is what the reader expects from the engine.
+They follow docs/run-directory.md, so a file written here is what the reader expects from the engine.
 """
 from __future__ import annotations
 
