@@ -20,6 +20,11 @@ Errors: anything that would give a wrong number raises :class:`DumpFormatError` 
 index, its timestep and the line. A truncated LAST frame (the engine was killed or is still writing) is
 skipped with a :class:`TruncatedFrameWarning` naming the file and timestep. Non-finite values (nan/inf,
 which an exploding simulation writes) are kept and reported with a :class:`NonFiniteWarning`.
+
+Size: about 600 lines, over the project's ~500, on purpose: the memory-mapped frame scanner, the batched pyarrow
+parse, its whitespace fallback and the line-naming error scan are one algorithm whose invariants (one frame in
+memory, no Python per atom line, every wrong number an error with its line) hold only together; the thermo-CSV
+reader at the end shares its error classes.
 """
 from __future__ import annotations
 
