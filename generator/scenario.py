@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import tomli_w
 
-from demspec.generator import estimates, limits, physics
+from demspec.generator import estimates, limits, physics, plausibility
 from demspec.generator.packing_types import FILL_ORDERS, PACKING_KINDS, PROFILES, SCENARIO_SIZE_LAWS, SIZE_BASES
 from demspec.generator.speed import FAST_CRITERIA, apply_speed_preset
 
@@ -92,6 +92,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "seed": Key("int", 10007, _is_seed,
                     f"must be a prime > 10000 and <= {SEED_MAX} (LIGGGHTS seeds are primes > 10000, read as a C int), "
                     "e.g. 10007, 10009, 15485863"),
+        # "check": refuse values a unit slip gives (generator/plausibility.py) | "off": the rare real case.
+        # Written to scenario.toml (and hashed) only when "off", so the default changes no deck and no identity.
+        "plausibility": Key("str", "check", choices=plausibility.PLAUSIBILITY_CHOICES),
     },
     "reading": {},  # free-form: how the scenario reads the paper's ambiguous points (strings)
     "box": {
@@ -271,8 +274,10 @@ def _apply_override(raw: dict, section: str, key: str, value: Any) -> None:
     target[key] = value
 
 
-def validate(raw: dict, base_dir: Path | None = None) -> dict:
-    """Check every key of a raw scenario dict and return the resolved scenario (all keys present)."""
+def validate(raw: dict, base_dir: Path | None = None, set_keys: tuple[str, ...] = ()) -> dict:
+    """Check every key of a raw scenario dict and return the resolved scenario (all keys present). set_keys: the
+    dotted keys set by overrides (--set, --vary), in order; an error about a derived quantity names the one it
+    follows from (plausibility.blame)."""
     resolved: dict[str, Any] = {}
     top_keys = set(SCHEMA[""])
     for key, value in raw.items():
@@ -303,14 +308,18 @@ def validate(raw: dict, base_dir: Path | None = None) -> dict:
                 if spec.default is None:
                     raise ScenarioError(_qualified(section, key), None, "is required")
                 out[key] = list(spec.default) if isinstance(spec.default, list) else spec.default
-    _cross_checks(resolved, base_dir)
+    plausibility.check_units(resolved)           # unit slips first: named before what they imply
+    _cross_checks(resolved, base_dir, set_keys)
+    plausibility.check_packing(resolved, set_keys)
+    plausibility.check_reachable(resolved)
     apply_speed_preset(resolved)   # speed.preset = "fast": wall speeds and dt from the criteria (generator/speed.py)
+    plausibility.check_time_step(resolved, set_keys)
     _check_time_step(resolved)
-    _check_stage_sizes(resolved)
+    _check_stage_sizes(resolved, set_keys)
     return resolved
 
 
-def _cross_checks(s: dict, base_dir: Path | None) -> None:
+def _cross_checks(s: dict, base_dir: Path | None, set_keys: tuple[str, ...] = ()) -> None:
     """Checks that involve more than one key (geometry, size bounds, time step)."""
     box = s["box"]
     p = s["packing"]
@@ -350,10 +359,11 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
                                 "(the spread that honours both is solved for)")
         n_estimate = estimates.estimated_particle_count(s)
         if n_estimate > limits.MAX_PARTICLES:
-            key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
-            raise ScenarioError(key, p["n_particles"] if p["n_particles"] > 0 else p["target_density"],
-                                f"~{n_estimate:.3g} particles in this box, more than the limit {limits.MAX_PARTICLES} "
-                                "(memory; generator/limits.py)")
+            count_key = "packing.n_particles" if p["n_particles"] > 0 else "packing.target_density"
+            key, value = plausibility.blame(set_keys, count_key, p[count_key.split(".")[1]], s, ("box", "packing"))
+            raise ScenarioError(key, value, f"gives ~{n_estimate:.3g} particles ({count_key} = "
+                                f"{p[count_key.split('.')[1]]:g} in a {box['x']:g} x {box['y']:g} x {box['z']:g} m "
+                                f"box), more than the limit {limits.MAX_PARTICLES} (memory; generator/limits.py)")
         if p["n_layers"] > max(n_estimate, 1):
             raise ScenarioError("packing.n_layers", p["n_layers"],
                                 f"more layers than particles (~{n_estimate}): every layer must hold one")
@@ -453,7 +463,12 @@ def _check_time_step(s: dict) -> None:
                                         f"{dt_crit:.3g} s ({why})")
 
 
-def _check_stage_sizes(s: dict) -> None:
+# what stage lengths, thermo rows and dump volumes follow from (an error names the key set among them)
+_STAGE_SIZE_SECTIONS = ("box", "packing", "material", "timestep", "compaction", "fragmentation", "compression",
+                        "output", "speed")
+
+
+def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
     """Stage lengths in steps, thermo rows and dump volume within the limits of generator/limits.py, checked
     before anything is built or run."""
     dt = estimates.stage_time_step(s)
@@ -467,14 +482,16 @@ def _check_stage_sizes(s: dict) -> None:
         key = keys[stage]
         value = s[key.split(".")[0]][key.split(".")[1]]
         if n_steps > limits.MAX_STAGE_STEPS:
+            key, value = plausibility.blame(set_keys, key, value, s, _STAGE_SIZE_SECTIONS)
             raise ScenarioError(key, value, f"the {stage} would take {n_steps:.3g} steps of dt = {dt:.3g} s "
-                                            f"({duration:.3g} s), more than the engines' limit {limits.MAX_STAGE_STEPS} "
+                                            f"({duration:.3g} s; {keys[stage]} = {s[keys[stage].split('.')[0]][keys[stage].split('.')[1]]:g}), more than the engines' limit {limits.MAX_STAGE_STEPS} "
                                             "steps of one run")
         rows = n_steps / s["output"]["thermo_interval"]
         if rows > limits.MAX_THERMO_ROWS:
-            raise ScenarioError("output.thermo_interval", s["output"]["thermo_interval"],
+            raise ScenarioError(*plausibility.blame(set_keys, "output.thermo_interval", s["output"]["thermo_interval"],
+                                                    s, _STAGE_SIZE_SECTIONS),
                                 f"gives {rows:.3g} thermo rows in the {stage} ({n_steps:.3g} steps), more than the "
-                                f"limit {limits.MAX_THERMO_ROWS}; must be >= "
+                                f"limit {limits.MAX_THERMO_ROWS}; output.thermo_interval must be >= "
                                 f"{math.ceil(n_steps / limits.MAX_THERMO_ROWS)}")
         dumps = n_steps / s["output"]["dump_interval"]
         dump_key = ("output.dump_interval", s["output"]["dump_interval"])
@@ -484,9 +501,9 @@ def _check_stage_sizes(s: dict) -> None:
                 dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])
         dump_bytes = (dumps + 1) * n * limits.DUMP_BYTES_PER_PARTICLE
         if dump_bytes > limits.MAX_DUMP_BYTES:
-            raise ScenarioError(*dump_key,
+            raise ScenarioError(*plausibility.blame(set_keys, *dump_key, s, _STAGE_SIZE_SECTIONS),
                                 f"the {stage} would dump ~{dump_bytes / 2**30:.3g} GiB ({n} particles, "
-                                f"{n_steps:.3g} steps), more than the limit {limits.MAX_DUMP_BYTES / 2**30:.0f} GiB")
+                                f"{n_steps:.3g} steps, {dump_key[0]} = {dump_key[1]:g}), more than the limit {limits.MAX_DUMP_BYTES / 2**30:.0f} GiB")
 
 
 MAX_TOML_BYTES = 16 * 2**20   # a scenario or profile is a page of keys; 16 MiB leaves room for long readings
@@ -527,9 +544,12 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
     """Read a scenario TOML file, apply `section.key=value` overrides and validate."""
     path = Path(path)
     raw = read_toml(path, "scenario")
+    set_keys = []
     for text in overrides:
-        _apply_override(raw, *parse_override(text))
-    return validate(raw, base_dir=path.parent)
+        section, key, value = parse_override(text)
+        _apply_override(raw, section, key, value)
+        set_keys.append(_qualified(section, key))
+    return validate(raw, base_dir=path.parent, set_keys=tuple(set_keys))
 
 
 # ---- writing the resolved scenario ---------------------------------------------------------------------------------
@@ -538,13 +558,18 @@ def scenario_document(s: dict) -> dict:
     """The resolved scenario as the nested dict that is written: SCHEMA's key order, every key present (a speed
     preset's resolved keys as the scenario gave them, so the file resolves to the same numbers again)."""
     given = s.get("speed_resolution", {}).get("given", {})
-    doc: dict[str, Any] = {k: s[k] for k in SCHEMA[""]}
+    doc: dict[str, Any] = {k: s[k] for k in _written_top_keys(s)}
     for section in SCHEMA:
         if not section:
             continue
         keys = s[section].keys() if section == "reading" else SCHEMA[section].keys()
         doc[section] = {k: given.get(f"{section}.{k}", s[section][k]) for k in keys}
     return doc
+
+
+def _written_top_keys(s: dict) -> list[str]:
+    """The top-level keys written and hashed: plausibility only when "off" (its default changes no file)."""
+    return [k for k in SCHEMA[""] if k != "plausibility" or s.get(k, "check") != "check"]
 
 
 def dumps_scenario(s: dict) -> str:
@@ -570,7 +595,7 @@ def section_hash(s: dict, *sections: str) -> str:
     """Hash of some sections only (a stage's inputs), so that a change elsewhere does not invalidate it."""
     parts = []
     for sec in sections:
-        items = [(k, s[k]) for k in SCHEMA[""]] if sec == "" else sorted(s[sec].items())
+        items = [(k, s[k]) for k in _written_top_keys(s)] if sec == "" else sorted(s[sec].items())
         parts.append(f"[{sec}]\n{items!r}")
     text = "\n".join(parts)
     return hashlib.sha256(text.encode()).hexdigest()

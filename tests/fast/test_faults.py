@@ -154,14 +154,14 @@ BAD_INPUT = [
      ["timestep.size_class_tolerance", "size classes", "limit 500"]),
     ("size-class-tolerance-1e-30", lambda ws: ["info", POLY, *S("timestep.size_class_tolerance=1e-30")],
      ["timestep.size_class_tolerance", "size classes", "limit 500"]),
-    ("stabilisation-time-1e30", lambda ws: ["run", TINY, "-o", "OUT", *S("fragmentation.stabilisation_time=1e30")],
+    ("stabilisation-time-1e30", lambda ws: ["run", TINY, "-o", "OUT", *S("fragmentation.stabilisation_time=1e30", "plausibility=off")],
      ["fragmentation.stabilisation_time", "steps", "2147483647"]),
     ("compaction-time-steps", lambda ws: ["generate", TINY, "-o", "OUT",
-                                          *S("compaction.wall_velocity=[1e-9,1e-9,1e-9]", "compaction.time=1000")],
+                                          *S("compaction.wall_velocity=[1e-9,1e-9,1e-9]", "compaction.time=1000", "plausibility=off")],
      ["compaction.time", "steps"]),
     ("compression-speed-steps", lambda ws: ["generate", TINY, "-o", "OUT", *S("compression.wall_velocity=1e-12")],
      ["compression.wall_velocity", "steps"]),
-    ("dt-1e-15-steps", lambda ws: ["generate", TINY, "-o", "OUT", *S("timestep.dt=1e-15")],
+    ("dt-1e-15-steps", lambda ws: ["generate", TINY, "-o", "OUT", *S("timestep.dt=1e-15", "plausibility=off")],
      ["compaction.time", "steps of dt = 1e-15"]),
     ("thermo-rows", lambda ws: ["generate", TINY, "-o", "OUT", *S("output.thermo_interval=1",
                                                                  "fragmentation.stabilisation_time=10")],
@@ -443,7 +443,7 @@ def test_lost_atoms_names_dt_wall_speed_and_cause(tmp_path, liggghts):
     out = tmp_path / "run"
     proc = demspec("run", TINY, "-o", out, "--stages", "compaction", "--no-progress", "--no-post",
                    "--set", "timestep.dt=2.7e-6", "--set", "compaction.wall_velocity=[150,150,150]",
-                   "--set", "compaction.time=6e-5", cwd=tmp_path)
+                   "--set", "compaction.time=6e-5", "--set", "plausibility=off", cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
     err = proc.stderr.strip().splitlines()[-1]
     assert "Traceback" not in proc.stderr

@@ -119,7 +119,9 @@ def scenarios(draw):
     m["youngs_modulus"] = draw(st.floats(1e6, 1e12))
     m["poisson_ratio"] = draw(st.floats(-0.99, 0.49))
     m["friction"] = draw(st.floats(0.0, 2.0))
-    raw["gravity"]["acceleration"] = draw(st.lists(FINITE, min_size=3, max_size=3))
+    raw["plausibility"] = draw(st.sampled_from(["check", "off"]))    # "off": any finite gravity is plausible
+    bound = st.floats(-50.0, 50.0) if raw["plausibility"] == "check" else FINITE
+    raw["gravity"]["acceleration"] = draw(st.lists(bound, min_size=3, max_size=3))
     raw["output"]["thermo_interval"] = draw(st.integers(1, 10**6))
     raw["engine"]["executable"] = draw(st.sampled_from(["liggghts", "/opt/LIGGGHTS 3.8/bin/lmp_auto",
                                                         "'my engine' -sf omp", 'env "A=b c" liggghts']))
