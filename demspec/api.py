@@ -110,11 +110,13 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
 
     if not isinstance(vary, dict) or len(vary) not in (1, 2):
         raise UsageError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")
+    from demspec.runner.vary import check_range
+
     keys = []
     for key, interval in vary.items():
-        if not isinstance(interval, (list, tuple)) or len(interval) != 2 or not interval[0] < interval[1]:
+        if not isinstance(interval, (list, tuple)) or len(interval) != 2:
             raise UsageError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
-        keys.append((key, float(interval[0]), float(interval[1])))
+        keys.append((key, *check_range(f"vary[{key!r}]", *interval, text=str(interval))))
     if not isinstance(target, dict) or len(target) != len(keys):
         raise UsageError("target", target, f"one metric and its value per key ({len(keys)}): "
                                               "{\"Z_after_bonding\": 10.3}")

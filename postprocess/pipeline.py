@@ -139,6 +139,8 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"run directory {run_dir} does not exist")
+    if e_window is not None:
+        check_e_window(run_dir, e_window)   # a window that cannot be met: refused before anything is written
     errors = _Errors()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -159,6 +161,36 @@ def post(run_dir: str | Path, e_window: tuple[float, float] | None = None, *, vt
         from .report import write_report
         write_report(run_dir, summary, artefacts)
     return summary
+
+
+def check_e_window(run_dir: Path, e_window) -> tuple[float, float]:
+    """A requested E window (strain_lo, strain_hi), checked before post writes anything, so that a request that
+    cannot be met keeps the previous summary.json, report and figures: two finite strains, 0 <= lo < hi (the one
+    rule of ranges: runner.vary.check_range), and, once the compression has a thermo.csv, a window that holds
+    enough loaded rows to fit (metrics.compression_modulus's own rule). UsageError (exit 2) otherwise."""
+    from demspec.errors import UsageError
+    from demspec.runner.vary import check_range
+
+    lo, hi = check_range("--e-window", *e_window, low=0.0)
+    d, _ = stage_folder(run_dir, "compression")
+    if d is None or not (d / "thermo.csv").is_file():
+        return lo, hi
+    kept = "; the previous summary.json and report are kept" if summary_path(run_dir).is_file() else ""
+    try:
+        th = _stage_thermo(d / "thermo.csv")
+        scenario = tomllib.loads(scenario_path(run_dir).read_text())
+        youngs = (scenario.get("material") or {}).get("youngs_modulus")
+        p_min = LOAD_THRESHOLD * float(youngs) if isinstance(youngs, (int, float)) and youngs > 0 else 0.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mod = metrics.compression_modulus(th, e_window=(lo, hi), p_min_Pa=p_min, source=str(d / "thermo.csv"))
+    except READ_ERRORS + (MissingColumnsError, ThermoError, tomllib.TOMLDecodeError):
+        return lo, hi                      # a damaged file: post itself reports it
+    if mod["E_Pa"] is None:
+        eps = mod["table"]["axial_strain"]
+        span = f" (the compression's axial strain reaches {float(eps.max()):.4g})" if len(eps) else ""
+        raise UsageError("--e-window", f"{lo:g} {hi:g}", f"cannot be met: {mod['reason']}{span}{kept}")
+    return lo, hi
 
 
 def missing_headlines(summary: dict, why: dict[str, str], errors: _Errors) -> dict[str, str]:

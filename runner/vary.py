@@ -62,6 +62,27 @@ def rounded(value: float) -> float:
     return float(f"{value:.12g}")
 
 
+RANGE_RULE = "LO < HI, both finite (one rule for every range: sweep --vary LO:HI:N, calibrate --vary LO:HI, " \
+             "post --e-window; a descending sweep is a list, KEY=V1,V2,...)"
+
+
+def check_range(option: str, lo, hi, low: float | None = None, text: str | None = None) -> tuple[float, float]:
+    """THE rule of a range argument: two finite numbers with LO < HI (not swapped, not equal), LO >= low when given.
+    UsageError naming the option and the range as written otherwise."""
+    shown = text if text is not None else f"{lo} {hi}"
+    try:
+        lo, hi = float(lo), float(hi)
+    except (TypeError, ValueError):
+        raise UsageError(option, shown, f"must be two numbers, {RANGE_RULE}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise UsageError(option, shown, f"must be finite (no nan or inf): {RANGE_RULE}")
+    if not lo < hi:
+        raise UsageError(option, shown, f"needs {RANGE_RULE}; got LO = {lo:g} >= HI = {hi:g}")
+    if low is not None and lo < low:
+        raise UsageError(option, shown, f"LO = {lo:g} must be >= {low:g}")
+    return lo, hi
+
+
 def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
     """'KEY=LO:HI' (calibrate) -> (key, lo, hi)."""
     key, sep, rest = text.partition("=")
@@ -69,8 +90,7 @@ def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
     if not sep or not key.strip() or len(parts) != 2:
         raise UsageError(option, text, "is written KEY=LO:HI (the interval to search)")
     lo, hi = (_number(p.strip(), option, text, w, "KEY=LO:HI") for p, w in zip(parts, ("LO", "HI")))
-    if not lo < hi:
-        raise UsageError(option, text, "needs LO < HI")
+    lo, hi = check_range(option, lo, hi, text=text)
     return key.strip(), lo, hi
 
 
@@ -86,6 +106,7 @@ def parse_vary(text: str, option: str = "--vary", repeats: bool = False) -> Vary
         if len(parts) != 3:
             raise UsageError(option, text, f"a range is written KEY=LO:HI:N; {VARY_FORMS}")
         lo, hi = (_number(p.strip(), option, text, w) for p, w in zip(parts[:2], ("LO", "HI")))
+        check_range(option, lo, hi, text=text)
         try:
             n = int(parts[2])
         except ValueError:
