@@ -57,9 +57,10 @@ def _varies(vary: dict) -> list:
 
 def run(scenario: str | Path, out: str | Path | None = None, set: dict | list | None = None,
         stages: tuple | list | None = None, post: bool = True, force: bool = False,
-        log: Callable[[str], None] = print) -> dict:
+        log: Callable[[str], None] = print, stage_store: str | Path | None = None) -> dict:
     """Generate (if needed) and run the stages of one scenario, then post-process; returns summary.json as a dict
-    ({} with post=False). Completed stages with the same inputs are skipped, as in `demspec run`."""
+    ({} with post=False). Completed stages with the same inputs are skipped, as in `demspec run`; stage_store:
+    as `--stage-store` (shared with sweeps and calibrations given the same store)."""
     from demspec import postprocess
     from demspec.pipeline import STAGES
     from demspec.runner.current import ensure_generated, holds_other
@@ -71,7 +72,8 @@ def run(scenario: str | Path, out: str | Path | None = None, set: dict | list | 
         raise UsageError("out", str(run_dir), "holds a run of a different scenario; force=True to overwrite it")
     chosen = tuple(stages) if stages else STAGES
     ensure_generated(s, run_dir)
-    run_stages(RunContext(run_dir=run_dir, scenario=s, progress=False, log=log), chosen)
+    run_stages(RunContext(run_dir=run_dir, scenario=s, progress=False, log=log,
+                          stage_store=Path(stage_store) if stage_store is not None else None), chosen)
     if not post:
         return {}
     with warnings.catch_warnings():
@@ -81,7 +83,7 @@ def run(scenario: str | Path, out: str | Path | None = None, set: dict | list | 
 
 def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: dict | list | None = None,
           zip: bool = False, jobs: int | None = None, force: bool = False,
-          log: Callable[[str], None] = print) -> pd.DataFrame:
+          log: Callable[[str], None] = print, stage_store: str | Path | None = None) -> pd.DataFrame:
     """Run (or resume) a sweep as `demspec sweep` does; returns the sweep table (the rows of SWEEP_DIR/sweep.csv:
     variant, the varied keys, status, every scalar of each summary.json)."""
     from demspec.local import run_sweep
@@ -89,7 +91,7 @@ def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: 
     from demspec.runner.sweep import make_study
 
     study = make_study(Path(scenario), _varies(vary), _overrides(set), zipped=zip,
-                       out=Path(out) if out is not None else None)
+                       out=Path(out) if out is not None else None, stage_store=stage_store)
     try:
         run_sweep(study, jobs=jobs, force=force, log=log)
     except StudyError as exc:
@@ -99,13 +101,13 @@ def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: 
 
 def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02, out: str | Path | None = None,
               set: dict | list | None = None, max_evaluations: int = 12,
-              log: Callable[[str], None] = print) -> dict:
+              log: Callable[[str], None] = print, stage_store: str | Path | None = None, force: bool = False) -> dict:
     """Solve METRIC(KEY) = VALUE as `demspec calibrate` does: vary = {key: (lo, hi)}, target = {metric: value};
     or two of each (in order: the first key meets the first target, e.g. {"material.youngs_modulus": (5e9, 30e9),
     "fragmentation.overlap_factor_alpha": (1.1, 1.6)} with {"E_macro_Pa": 3.7e9, "nu_macro": 0.2}).
     Returns the calibration record (DIR/calibration.json: key, value, metric, target, achieved, evaluations,
     converged, ...; lists for two keys); raises demspec.errors.StudyError when an interval does not bracket its
-    target."""
+    target, UsageError when `out` holds another calibration (force=True replaces it)."""
     from demspec.calibration import calibrate_keys
 
     if not isinstance(vary, dict) or len(vary) not in (1, 2):
@@ -125,7 +127,8 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
             raise UsageError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
     return calibrate_keys(Path(scenario), keys, [(m, float(v)) for m, v in target.items()], tol=tol,
                           out=Path(out) if out is not None else None, base_overrides=_overrides(set),
-                          max_evaluations=max_evaluations, log=log)
+                          max_evaluations=max_evaluations, log=log,
+                          stage_store=Path(stage_store) if stage_store is not None else None, force=force)
 
 
 def read_sweep(sweep_dir: str | Path) -> pd.DataFrame:

@@ -1,9 +1,11 @@
 """`demspec calibrate`: solve METRIC(KEY) = TARGET with scipy.optimize.brentq, every evaluation a variant run.
 
-Every evaluation is a variant in DIR/ sharing DIR/.stages/, and only the stages the metric needs are run
-(Z_after_bonding: compaction and fragmentation; demspec.pipeline.METRIC_STAGE). Two targets from two keys: block
-Gauss-Seidel of brentq solves (calibrate_keys). DIR/calibration.csv holds each evaluation, DIR/calibration.json the
-answer. Sits on top (it runs variants through demspec.local, which post-processes them).
+Every evaluation is a variant in DIR/ sharing DIR/.stages/ (or the --stage-store given), and only the stages the
+metric needs are run (Z_after_bonding: compaction and fragmentation; demspec.pipeline.METRIC_STAGE). Two targets from
+two keys: block Gauss-Seidel of brentq solves (calibrate_keys). DIR/calibration.csv holds each evaluation,
+DIR/calibration.json the answer. A directory holds one calibration: another question into a DIR that holds an answer
+is refused (`check_same_question`; --force replaces it), so an earlier answer is never overwritten by another one.
+Sits on top (it runs variants through demspec.local, which post-processes them).
 """
 from __future__ import annotations
 
@@ -41,8 +43,9 @@ class Calibration:
     values as run) and the files it writes."""
 
     def __init__(self, scenario_path: Path, keys, targets, tol: float, out: Path, base_overrides, base: dict,
-                 max_evaluations: int, log: Callable[[str], None]):
+                 max_evaluations: int, log: Callable[[str], None], store: Path | None = None):
         self.scenario_path, self.keys, self.tol, self.out = scenario_path, keys, tol, out
+        self.store = Path(store) if store is not None else out / STORE
         self.base_overrides, self.base, self.max_evaluations, self.log = list(base_overrides), base, max_evaluations, log
         self.names = [k for k, _, _ in keys]
         self.metrics = [m for m, _ in targets]
@@ -83,7 +86,7 @@ class Calibration:
         v = make_study(self.scenario_path, [Vary(k, (x,)) for k, x in zip(self.names, xs)], self.base_overrides,
                        out=self.out).variants[0]
         start = time.monotonic()
-        failed = run_variants([v], self.out / STORE, stages=self.stages, jobs=1, report=False, log=self.log)[v.name]
+        failed = run_variants([v], self.store, stages=self.stages, jobs=1, report=False, log=self.log)[v.name]
         where = ", ".join(f"{k} = {x:g}" for k, x in zip(self.names, xs))
         if failed:
             raise StudyError(f"calibrate: the evaluation at {where} failed: {failed}")
@@ -180,9 +183,38 @@ def calibrate(scenario_path: Path, key: str, lo: float, hi: float, metric: str, 
                           max_evaluations, log)
 
 
+def question(keys, targets, tol: float, base: dict, base_overrides) -> dict:
+    """What a calibration asks, as calibration.json records it (one key: scalars): two calibrations with the same
+    question may share a directory (a rerun resumes it), others may not."""
+    fields = {"key": [k for k, _, _ in keys], "interval": [[float(lo), float(hi)] for _, lo, hi in keys],
+              "metric": [m for m, _ in targets], "target": [float(v) for _, v in targets]}
+    if len(keys) == 1:
+        fields = {k: v[0] for k, v in fields.items()}
+    return {**fields, "tol": float(tol), "set": list(base_overrides), "base_scenario_sha256": scenario_hash(base)}
+
+
+def check_same_question(out: Path, asked: dict, force: bool = False) -> None:
+    """Refuse (UsageError, exit 2) a DIR whose calibration.json records another question, unless force."""
+    path = Path(out) / CALIBRATION_JSON
+    if force or not path.is_file():
+        return
+    try:
+        recorded = json.loads(path.read_text())
+    except (OSError, ValueError):
+        raise UsageError("-o", str(out), f"holds a {CALIBRATION_JSON} that cannot be read; -o another directory or "
+                                         "--force to replace it") from None
+    differ = [k for k in asked if recorded.get(k) != asked[k]]
+    if differ:
+        was = ", ".join(f"{k} = {json.dumps(recorded.get(k))}" for k in differ)
+        raise UsageError("-o", str(out), f"holds another calibration ({was}; its answer is kept): -o another "
+                                         "directory (--stage-store " + f"{Path(out) / STORE} reuses its evaluations) "
+                                         "or --force to replace it")
+
+
 def calibrate_keys(scenario_path: Path, keys: list[tuple[str, float, float]], targets: list[tuple[str, float]],
                    tol: float = 0.02, out: Path | None = None, base_overrides: list[str] = (),
-                   max_evaluations: int = 12, log: Callable[[str], None] = print, max_rounds: int = 4) -> dict:
+                   max_evaluations: int = 12, log: Callable[[str], None] = print, max_rounds: int = 4,
+                   stage_store: Path | None = None, force: bool = False) -> dict:
     """One target per key (the i-th target is met by the i-th key), one or two of them.
 
     One key: brentq on [lo, hi]. Two keys (e.g. E from material.youngs_modulus and nu from
@@ -206,10 +238,11 @@ def calibrate_keys(scenario_path: Path, keys: list[tuple[str, float, float]], ta
                          out=out)
     out = Path(out) if out is not None else Path("runs") / f"{corners.base['name']}-calibrate"
     corners.out = out
-    check_study_dir(corners)
+    check_study_dir(corners, force)
+    check_same_question(out, question(keys, targets, tol, corners.base, base_overrides), force)
     out.mkdir(parents=True, exist_ok=True)
     return Calibration(scenario_path, keys, targets, tol, out, base_overrides, corners.base, max_evaluations,
-                       log).solve(max_rounds)
+                       log, store=stage_store).solve(max_rounds)
 
 
 def calibration_answer(record: dict) -> str:

@@ -68,13 +68,24 @@ def default_run_dir(scenario: dict) -> Path:
     return Path("runs") / scenario["name"]
 
 
-def _add_scenario_args(p: argparse.ArgumentParser, writes: bool) -> None:
+STAGE_STORE_HELP = ("keep finished stages in STORE/<stage>/<identity>/ and link them from the run directories; a stage "
+                    "whose identity is already there is reused. The same STORE given to run, sweep and calibrate "
+                    "shares their stages (e.g. --stage-store runs/.stages); `demspec clean --stages STORE` drops the "
+                    "entries no run directory links to")
+
+
+def _add_stage_store(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--stage-store", type=Path, default=None, metavar="STORE", help=f"{STAGE_STORE_HELP} ({default})")
+
+
+def _add_scenario_args(p: argparse.ArgumentParser, writes: bool, default_dir: str = "runs/<scenario name>/",
+                       metavar: str = "RUN_DIR") -> None:
     p.add_argument("scenario", type=Path, help="scenario file (decks/*.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scenario key (repeatable), validated like the file")
     if writes:
-        p.add_argument("-o", "--output", type=_output_path, default=None, metavar="RUN_DIR",
-                       help="run directory (default runs/<scenario name>/)")
+        p.add_argument("-o", "--output", type=_output_path, default=None, metavar=metavar,
+                       help=f"output directory (default {default_dir})")
         p.add_argument("--force", action="store_true",
                        help="overwrite a run directory made from a different scenario")
         p.add_argument("--wait-lock", action="store_true",
@@ -97,9 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stages", default="all", help=f"comma-separated stages: {','.join(STAGES)} (default all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--no-post", action="store_true", help="do not run `demspec post` after the last stage")
-    p.add_argument("--stage-store", type=Path, default=None, metavar="STORE",
-                   help="keep finished stages in STORE/<stage>/<identity>/ and link them from RUN_DIR; a stage "
-                        "whose identity is already there is reused (sweeps share stages this way)")
+    _add_stage_store(p, "default: none, the stages are folders of RUN_DIR")
     p.add_argument("--json", action="store_true",
                    help="print the headline numbers as JSON on stdout (stage messages go to stderr)")
     p = sub.add_parser("submit", help="submit the stages as chained Slurm jobs (one job per stage)")
@@ -122,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "stages whose inputs are identical run once and are shared. SCENARIO may be a "
                                    "sweep file (decks/*.sweep.toml) holding scenario, [set], [vary], zip and jobs, or a "
                                    "sweep directory (resumed as recorded). -o default: runs/<scenario name>-sweep/.")
-    _add_scenario_args(p, writes=True)
+    _add_scenario_args(p, writes=True, default_dir="runs/<scenario name>-sweep/", metavar="SWEEP_DIR")
+    _add_stage_store(p, "default: SWEEP_DIR/.stages")
     p.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...|KEY=LO:HI:N",
                    help="a key and its values: a list, or N evenly spaced values from LO to HI (repeatable)")
     p.add_argument("--zip", action="store_true", help="pair the --vary lists element by element (no product)")
@@ -141,8 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Solve METRIC(KEY) = VALUE on [LO, HI]; every evaluation is a variant run "
                                    "(DIR/<key=value>/, stages shared). Writes DIR/calibration.csv and "
                                    "DIR/calibration.json; the last line printed is the answer. -o default: "
-                                   "runs/<scenario name>-calibrate/.")
-    _add_scenario_args(p, writes=True)
+                                   "runs/<scenario name>-calibrate/. A directory holds one calibration: another "
+                                   "question (keys, intervals, targets, --tol, --set) into it is refused unless "
+                                   "--force.")
+    _add_scenario_args(p, writes=True, default_dir="runs/<scenario name>-calibrate/", metavar="DIR")
+    _add_stage_store(p, "default: DIR/.stages")
     p.add_argument("--vary", required=True, action="append", metavar="KEY=LO:HI",
                    help="the key and the interval to search (twice for two targets: the i-th --vary meets the "
                         "i-th --target)")
@@ -156,8 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--e-window", nargs=2, type=float, default=None, metavar=("STRAIN_LO", "STRAIN_HI"),
                    help="fit E on this axial-strain window instead of the automatic linear segment")
     p.add_argument("--json", action="store_true", help="print the headline numbers as JSON")
-    p = sub.add_parser("clean", help="delete a run directory (after checking that demspec made it)")
-    p.add_argument("run_dir", type=Path)
+    p = sub.add_parser("clean", help="delete a run directory (after checking that demspec made it), or --stages: "
+                                     "the entries of a stage store no run directory links to")
+    p.add_argument("run_dir", type=Path, nargs="?", default=None)
+    p.add_argument("--stages", type=Path, default=None, metavar="STORE",
+                   help="instead of a run directory: drop the entries of the stage store STORE that no run directory "
+                        "links to (those listed in the entry's .users file or found under STORE's parent)")
     p.add_argument("--dry-run", action="store_true", help="list what would be deleted, delete nothing")
     p = sub.add_parser("completion", help="print a bash completion script",
                        description="print a bash completion script; use: eval \"$(demspec completion bash)\"")
@@ -176,10 +193,9 @@ def cmd_info(args) -> int:
     print("\n".join(info_lines(s, d)))
     if args.rate:
         rate = measure_rate(args.scenario, args.overrides, d["dt_s"])
-        print(f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {resolve_ranks(s['engine']['ranks'])} rank(s), "
-              f"first 2000 steps of compaction: the gas phase, dense stages run slower)")
-        for stage, steps in d["stage_steps"].items():
-            print(f"  {stage:<17} ~{steps * d['n_particles'] / rate / 60:.1f} min at that rate")
+        from demspec.console import rate_lines
+
+        print("\n".join(rate_lines(s, d, rate, resolve_ranks(s["engine"]["ranks"]))))
     return 0
 
 
@@ -389,6 +405,11 @@ def cmd_clean(args) -> int:
     other demspec holds (its lock). A stage linked from a stage store loses its link, the store keeps the stage."""
     from demspec.runner import rundir
 
+    if (args.run_dir is None) == (args.stages is None):
+        raise UsageError("RUN_DIR", " ".join(str(x) for x in (args.run_dir, args.stages) if x is not None) or None,
+                         "clean takes a RUN_DIR or --stages STORE (one of them)")
+    if args.stages is not None:
+        return clean_store(args.stages, args.dry_run)
     run_dir = args.run_dir
     if not ((run_dir / rundir.SCENARIO).is_file() and (run_dir / rundir.GENERATE_JSON).is_file()):
         raise UsageError("RUN_DIR", str(run_dir), f"is not a demspec run directory (no {rundir.SCENARIO} and "
@@ -411,6 +432,25 @@ def cmd_clean(args) -> int:
                 rundir.remove_path(p)
     if not args.dry_run:
         run_dir.rmdir()
+    return 0
+
+
+def clean_store(store: Path, dry_run: bool) -> int:
+    """`demspec clean --stages STORE`: drop the store entries no run directory links to (runner.store)."""
+    from demspec.runner import store as stage_store
+
+    if not store.is_dir() or not any((store / s).is_dir() for s in STAGES):
+        raise UsageError("--stages", str(store), "is not a stage store (no <stage>/ folder in it)")
+    drop = stage_store.unreferenced_entries(store)
+    kept = len(stage_store.store_entries(store)) - len(drop)
+    sizes = {entry: _tree_size(entry) for _, _, entry in drop}
+    verb = "would remove" if dry_run else "removing"
+    print(f"{verb} {len(drop)} entr{'y' if len(drop) == 1 else 'ies'} of {store}/ that no run directory links to "
+          f"({sum(sizes.values()) / 1e6:.3g} MB); {kept} linked entr{'y' if kept == 1 else 'ies'} kept")
+    for stage, ident, entry in drop:
+        print(f"  {stage}/{ident}/  {sizes[entry] / 1e6:.3g} MB")
+        if not dry_run:
+            stage_store.drop_entry(store, stage, ident)
     return 0
 
 
@@ -496,16 +536,19 @@ def cmd_sweep(args) -> int:
             raise UsageError("--vary", " ".join(args.vary + args.overrides),
                              "a sweep directory is resumed as recorded (no --vary or --set)")
         st = sweep.study_from_dir(args.scenario)
+        if args.stage_store is not None:
+            st.stage_store = args.stage_store.resolve()
         args.force = True            # its variants are checked against their own scenario.toml
     elif sweep.is_sweep_file(args.scenario):
         spec = sweep.load_sweep_file(args.scenario)
         varies = spec["varies"] + [vary.parse_vary(v, repeats=spec["zip"] or args.zip) for v in args.vary]
         st = sweep.make_study(spec["scenario"], varies, spec["overrides"] + args.overrides,
-                              zipped=spec["zip"] or args.zip, out=args.output or spec["output"])
+                              zipped=spec["zip"] or args.zip, out=args.output or spec["output"],
+                              stage_store=args.stage_store)
         jobs = jobs or spec["jobs"]
     else:
         st = sweep.make_study(args.scenario, [vary.parse_vary(v, repeats=args.zip) for v in args.vary],
-                              args.overrides, zipped=args.zip, out=args.output)
+                              args.overrides, zipped=args.zip, out=args.output, stage_store=args.stage_store)
     if args.submit:
         return arrays.submit_sweep(st, profile=args.profile, jobs=jobs, dry_run=args.dry_run, force=args.force)
     if args.dry_run:             # a local sweep: list the variants, run and write nothing
@@ -527,7 +570,8 @@ def cmd_calibrate(args) -> int:
     if args.max_evaluations < 2:
         raise UsageError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
     record = calibration.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
-                                        base_overrides=args.overrides, max_evaluations=args.max_evaluations)
+                                        base_overrides=args.overrides, max_evaluations=args.max_evaluations,
+                                        stage_store=args.stage_store, force=args.force)
     print(calibration.calibration_answer(record))
     return 0 if record["converged"] else 1
 

@@ -2,7 +2,7 @@
 
 Variants run in "waves": for each stage the variants that still need it are grouped by the stage's identity; one
 variant per group runs it (up to --jobs groups at a time, in separate processes), then the others of its group take
-it from the shared store (SWEEP_DIR/.stages). An alpha sweep therefore runs one compaction; a compression-speed
+it from the shared store (SWEEP_DIR/.stages, or the --stage-store given). An alpha sweep therefore runs one compaction; a compression-speed
 sweep one compaction, one fragmentation and one stabilisation. A killed sweep resumes where it stopped (completed
 stages are kept by their markers); an unchanged rerun runs nothing. Each variant is then post-processed.
 
@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from demspec.errors import ScenarioError, StageError, StudyError, UsageError
-from demspec.layout import SWEEP_CSV
+from demspec.layout import REPORT_HTML, SWEEP_CSV
 from demspec.pipeline import STAGES
 from demspec.runner.current import ensure_generated
 from demspec.runner.stages import RunContext, run_stages
@@ -58,13 +58,18 @@ def run_scenario(scenario: dict, jobs: int) -> dict:
     return dict(scenario, engine=engine)
 
 
-def _stage_task(run_dir: str, scenario: dict, stage: str, store: str, prefix: str) -> tuple[str, str]:
-    """Run one stage of one variant (in a worker process): ('ok', '') or ('failed', the one-line error)."""
+def _print_flushed(message: str) -> None:
+    print(message, flush=True)
+
+
+def _stage_task(run_dir: str, scenario: dict, stage: str, store: str, prefix: str,
+                log: Callable[[str], None] = _print_flushed) -> tuple[str, str]:
+    """Run one stage of one variant: ('ok', '') or ('failed', the one-line error). Its messages go to `log`,
+    prefixed with the variant's name (in a worker process: printed, the parent's log cannot cross over)."""
     from demspec.runner.engine import EngineError
 
     try:
-        run_variant_stages(Path(run_dir), scenario, (stage,), Path(store), log=lambda m: print(f"[{prefix}] {m}",
-                                                                                               flush=True))
+        run_variant_stages(Path(run_dir), scenario, (stage,), Path(store), log=lambda m: log(f"[{prefix}] {m}"))
         return "ok", ""
     except (EngineError, StageError, ScenarioError) as exc:
         message = str(exc)
@@ -113,8 +118,11 @@ def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, j
         log(f"{stage}: {len(alive)} variant(s) need it, {len(groups)} distinct (run once each, {min(jobs, len(groups))} "
             f"at a time)")
         leaders = [g[0] for g in groups.values()]
-        results = _map([(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name) for v in leaders],
-                       _stage_task, jobs)
+        tasks = [(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name) for v in leaders]
+        if jobs <= 1 or len(tasks) <= 1:          # in this process: the caller's log gets the messages
+            results = [_stage_task(*task, log=log) for task in tasks]
+        else:
+            results = _map(tasks, _stage_task, jobs)
         followers = []
         for (state, message), group in zip(results, groups.values()):
             if state != "ok":
@@ -124,7 +132,8 @@ def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, j
             else:
                 followers += group[1:]
         for v in followers:                      # from the store: quick, in this process
-            state, message = _stage_task(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name)
+            state, message = _stage_task(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name,
+                                         log=log)
             if state != "ok":
                 errors[v.name] = message
     last = [s for s in STAGES if s in stages][-1]
@@ -158,6 +167,8 @@ def run_sweep(study: Study, jobs: int | None = None, force: bool = False, log: C
     table = write_sweep_outputs(study.out)
     log(f"sweep {study.out}: {sum(s == 'done' for s in statuses.values())}/{len(statuses)} variant(s) done in "
         f"{wall:.1f} s; {study.out / SWEEP_CSV} ({len(table)} rows)")
+    if (study.out / REPORT_HTML).is_file():
+        log(f"report: {study.out / REPORT_HTML}")
     failed = {n: e for n, e in errors.items() if e}
     if failed:
         raise StudyError(f"{len(failed)} variant(s) failed: " + "; ".join(f"{n}: {e}" for n, e in failed.items()))

@@ -26,9 +26,12 @@ runner.stages from the rendered deck (comments stripped, `deck_digest`), every e
 (`code_digest`) and the identities of its upstream stages (UPSTREAM). stage.json keeps the parts, so what changed
 between two runs can be read off.
 
-Stage store (sweeps): a finished stage may live in STORE/<stage>/<identity>/ (`store_entry`); a run directory
-then holds RUN_DIR/<stage> as a relative symbolic link to it. Later decks name files as ../<stage>/<file>, which
-resolve through the link. A stage store entry is written by one writer (a lock STORE/<stage>/<identity>.lock).
+Stage store (sweeps, and runs and calibrations given --stage-store): a finished stage may live in
+STORE/<stage>/<identity>/ (`store_entry`); a run directory then holds RUN_DIR/<stage> as a relative symbolic link to
+it. Later decks name files as ../<stage>/<file>, which resolve through the link. A stage store entry is written by
+one writer (a lock STORE/<stage>/<identity>.lock). Every run directory linked to an entry is listed in
+STORE/<stage>/<identity>.users (one absolute path a line, `place`), so that `demspec clean --stages STORE` can drop
+the entries no run directory links to any more (runner/store.py).
 """
 from __future__ import annotations
 
@@ -259,6 +262,23 @@ def entry_complete(entry: Path, ident: str) -> bool:
     return record is not None and record.get("identity") == ident
 
 
+def store_users(store: Path, stage: str, ident: str) -> Path:
+    """STORE/<stage>/<identity>.users: the run directories that linked that entry (absolute paths, one a line)."""
+    return Path(store) / stage / f"{ident}.users"
+
+
+def _record_user(entry: Path, run_dir: Path) -> None:
+    users = Path(entry).with_name(Path(entry).name + ".users")
+    me = str(Path(run_dir).resolve())
+    try:
+        known = users.read_text().splitlines() if users.is_file() else []
+        if me not in known:
+            with open(users, "a") as fh:
+                fh.write(me + "\n")
+    except OSError:
+        pass                               # the record helps `clean --stages`; the stage itself is in place
+
+
 def stage_source(run_dir: Path, stage: str) -> str | None:
     """"local" (a folder of the run directory), "store" (a link into a stage store) or None (not complete)."""
     d = stage_dir(run_dir, stage)
@@ -287,6 +307,7 @@ def place(run_dir: Path, stage: str, source: Path, link: bool) -> Path:
         tmp = Path(run_dir) / f".{stage}.link"
         remove_path(tmp)
         os.symlink(os.path.relpath(Path(source).resolve(), Path(run_dir).resolve()), tmp)
+        _record_user(source, run_dir)
         if final.is_symlink():
             os.replace(tmp, final)
             return final

@@ -4,7 +4,9 @@ the record of the study directory. Runs nothing (the executors: demspec.local, d
     SWEEP_DIR/sweep.json            the study: base scenario, --set, --vary, zip, the variants and their overrides
     SWEEP_DIR/<key=value,...>/      one complete run directory per variant (its resolved scenario.toml, stages, post)
     SWEEP_DIR/.stages/              the shared stage store: a finished stage is kept once per identity and reused by
-                                    every variant whose stage has the same identity (what the stage's engine reads)
+                                    every variant whose stage has the same identity (what the stage's engine reads);
+                                    or the store given by --stage-store (recorded in sweep.json), shared with other
+                                    runs, sweeps and calibrations
     SWEEP_DIR/sweep.csv, plots/, report.md, report.html      (postprocess/sweep_report.py)
 """
 from __future__ import annotations
@@ -41,10 +43,11 @@ class Study:
     out: Path
     variants: list = field(default_factory=list)
     base: dict = field(default_factory=dict)     # the scenario with the --set overrides only
+    stage_store: Path | None = None              # --stage-store: a store shared with other studies and runs
 
     @property
     def store(self) -> Path:
-        return self.out / STORE
+        return Path(self.stage_store) if self.stage_store is not None else self.out / STORE
 
     @property
     def keys(self) -> list[str]:
@@ -52,7 +55,7 @@ class Study:
 
 
 def make_study(scenario_path: Path, varies: list[Vary], base_overrides: list[str] = (), zipped: bool = False,
-               out: Path | None = None) -> Study:
+               out: Path | None = None, stage_store: Path | None = None) -> Study:
     """Validate every variant (ScenarioError on the first bad one) and name it; nothing is written."""
     if not varies:
         raise UsageError("--vary", "", f"at least one --vary is needed: {VARY_FORMS}")
@@ -64,7 +67,8 @@ def make_study(scenario_path: Path, varies: list[Vary], base_overrides: list[str
             raise UsageError("--vary", key, "is also given with --set: vary it or set it, not both")
     base = load_scenario(scenario_path, list(base_overrides))
     out = Path(out) if out is not None else Path("runs") / f"{base['name']}-sweep"
-    study = Study(Path(scenario_path), list(base_overrides), list(varies), zipped, out, base=base)
+    study = Study(Path(scenario_path), list(base_overrides), list(varies), zipped, out, base=base,
+                  stage_store=Path(stage_store).resolve() if stage_store is not None else None)
     for values in combinations(varies, zipped):
         overrides = list(base_overrides) + [f"{k}={value_text(v)}" for k, v in values.items()]
         s = load_scenario(scenario_path, overrides)
@@ -129,7 +133,8 @@ def record_of(study: Study) -> dict:
             "base_scenario_sha256": scenario_hash(study.base), "set": study.base_overrides,
             "vary": [{"key": v.key, "values": list(v.values)} for v in study.varies], "zip": study.zip,
             "keys": study.keys,
-            "variants": [{"name": v.name, "values": v.values, "overrides": v.overrides} for v in study.variants]}
+            "variants": [{"name": v.name, "values": v.values, "overrides": v.overrides} for v in study.variants],
+            **({"stage_store": str(study.stage_store)} if study.stage_store is not None else {})}
 
 
 def read_record(out: Path) -> dict | None:
@@ -186,7 +191,9 @@ def study_from_dir(out: Path) -> Study:
         base = load_scenario(record["scenario_path"], record["set"])
     except ScenarioError:
         base = variants[0].scenario
-    return Study(Path(record["scenario_path"]), record["set"], varies, record["zip"], out, variants, base)
+    store = record.get("stage_store")
+    return Study(Path(record["scenario_path"]), record["set"], varies, record["zip"], out, variants, base,
+                 stage_store=Path(store) if store else None)
 
 
 # ---- a variant's state (read-only) --------------------------------------------------------------------------------
