@@ -12,7 +12,7 @@ help:
 	@echo "make install        apt-get liggghts, openmpi, slurm, munge; .venv with the pinned Python packages"
 	@echo "make test           the test suite (real LIGGGHTS, LAMMPS and a one-node Slurm on tiny decks; minutes)"
 	@echo "make test-fast      the tests that start no engine and no Slurm (tests/fast/ and the like; under a minute)"
-	@echo "make specimen-tiny  decks/tiny.toml, every stage, a few seconds (TINY_DIR=runs/tiny)"
+	@echo "make specimen-tiny  decks/tiny.toml, every stage, a few seconds (TINY_DIR=runs/tiny; RANKS=N: engine.ranks)"
 	@echo "make specimen-mono  the paper's monosized specimen;  make specimen-poly: the polydisperse one"
 	@echo "                    (SPEED=fast: the verified fast preset, about a minute on 2 cores; default: paper rates)"
 	@echo "make submit-mono    the same as chained Slurm jobs (PROFILE=$(PROFILE)); also submit-poly"
@@ -43,19 +43,22 @@ test-fast:
 	$(VENV)/bin/pytest -q -m "not engine and not slurm" $(PYTEST_WORKERS)
 
 TINY_DIR ?= runs/tiny
+# RANKS=N: engine.ranks for the specimen targets (e.g. make specimen-poly RANKS=2); empty: the deck's own
+RANKS ?=
+RANKS_SET = $(if $(strip $(RANKS)),--set engine.ranks=$(strip $(RANKS)))
 
 specimen-tiny:
-	$(DEMSPEC) run decks/tiny.toml -o $(TINY_DIR) --force
+	$(DEMSPEC) run decks/tiny.toml -o $(TINY_DIR) --force $(RANKS_SET)
 
 # SPEED=fast: the verified fast preset (docs/speed.md); the decks' default is the paper's rates
 SPEED ?= paper
 specimen-mono:
-	$(DEMSPEC) info decks/mono.toml --rate --set speed.preset=$(SPEED)
-	$(DEMSPEC) run decks/mono.toml --set speed.preset=$(SPEED)
+	$(DEMSPEC) info decks/mono.toml --rate --set speed.preset=$(SPEED) $(RANKS_SET)
+	$(DEMSPEC) run decks/mono.toml --set speed.preset=$(SPEED) $(RANKS_SET)
 
 specimen-poly:
-	$(DEMSPEC) info decks/poly.toml --rate --set speed.preset=$(SPEED)
-	$(DEMSPEC) run decks/poly.toml --set speed.preset=$(SPEED)
+	$(DEMSPEC) info decks/poly.toml --rate --set speed.preset=$(SPEED) $(RANKS_SET)
+	$(DEMSPEC) run decks/poly.toml --set speed.preset=$(SPEED) $(RANKS_SET)
 
 submit-mono:
 	$(DEMSPEC) submit decks/mono.toml --profile $(PROFILE)
