@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path, nargs="?", default=None)
     p.add_argument("--stages", type=Path, default=None, metavar="STORE",
                    help="instead of a run directory: drop the entries of the stage store STORE that no run directory "
-                        "links to (those listed in the entry's .users file or found under STORE's parent)")
+                        "links to (those listed in STORE/.users/<stage>/<identity> or found under STORE's parent)")
     p.add_argument("--dry-run", action="store_true", help="list what would be deleted, delete nothing")
     p = sub.add_parser("completion", help="print a bash completion script",
                        description="print a bash completion script; use: eval \"$(demspec completion bash)\"")

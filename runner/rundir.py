@@ -30,7 +30,7 @@ Stage store (sweeps, and runs and calibrations given --stage-store): a finished 
 STORE/<stage>/<identity>/ (`store_entry`); a run directory then holds RUN_DIR/<stage> as a relative symbolic link to
 it. Later decks name files as ../<stage>/<file>, which resolve through the link. A stage store entry is written by
 one writer (a lock STORE/<stage>/<identity>.lock). Every run directory linked to an entry is listed in
-STORE/<stage>/<identity>.users (one absolute path a line, `place`), so that `demspec clean --stages STORE` can drop
+STORE/.users/<stage>/<identity> (one absolute path a line, `place`), so that `demspec clean --stages STORE` can drop
 the entries no run directory links to any more (runner/store.py).
 """
 from __future__ import annotations
@@ -262,15 +262,20 @@ def entry_complete(entry: Path, ident: str) -> bool:
     return record is not None and record.get("identity") == ident
 
 
+STORE_USERS = ".users"
+
+
 def store_users(store: Path, stage: str, ident: str) -> Path:
-    """STORE/<stage>/<identity>.users: the run directories that linked that entry (absolute paths, one a line)."""
-    return Path(store) / stage / f"{ident}.users"
+    """STORE/.users/<stage>/<identity>: the run directories that linked that entry (absolute paths, one a line)."""
+    return Path(store) / STORE_USERS / stage / ident
 
 
 def _record_user(entry: Path, run_dir: Path) -> None:
-    users = Path(entry).with_name(Path(entry).name + ".users")
+    entry = Path(entry)
+    users = store_users(entry.parent.parent, entry.parent.name, entry.name)
     me = str(Path(run_dir).resolve())
     try:
+        users.parent.mkdir(parents=True, exist_ok=True)
         known = users.read_text().splitlines() if users.is_file() else []
         if me not in known:
             with open(users, "a") as fh:

@@ -52,7 +52,7 @@ def _linked_run_dirs(root: Path, store: Path) -> set[tuple[str, Path]]:
 
 def unreferenced_entries(store: Path) -> list[tuple[str, str, Path]]:
     """The entries of `store` that no run directory links to: neither a run directory listed in the entry's
-    .users file nor one found under the store's parent directory (runs/ for runs/.stages, SWEEP_DIR for
+    record (STORE/.users/<stage>/<identity>) nor one found under the store's parent directory (runs/ for runs/.stages, SWEEP_DIR for
     SWEEP_DIR/.stages) holds RUN_DIR/<stage> as a link to it."""
     store = Path(store)
     linked = _linked_run_dirs(store.resolve().parent, store)
@@ -69,7 +69,7 @@ def unreferenced_entries(store: Path) -> list[tuple[str, str, Path]]:
 
 
 def drop_entry(store: Path, stage: str, ident: str) -> None:
-    """Remove one store entry and its .users record, holding its lock (LockError while a writer is at work)."""
+    """Remove one store entry and its record of users, holding its lock (LockError while a writer is at work)."""
     with rundir.Lock(rundir.store_lock(store, stage, ident), f"stage {stage} {ident[:12]} of the store {store}"):
         rundir.remove_path(rundir.store_entry(store, stage, ident))
         rundir.remove_path(rundir.store_users(store, stage, ident))
