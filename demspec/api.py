@@ -112,7 +112,7 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
 
     if not isinstance(vary, dict) or len(vary) not in (1, 2):
         raise UsageError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")
-    from demspec.runner.vary import check_range
+    from demspec.runner.vary import check_range, check_target
 
     keys = []
     for key, interval in vary.items():
@@ -125,7 +125,8 @@ def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02,
     for metric in target:
         if metric not in METRIC_STAGE:
             raise UsageError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
-    return calibrate_keys(Path(scenario), keys, [(m, float(v)) for m, v in target.items()], tol=tol,
+    goals = [(m, check_target(m, float(v), "target", f"{m}={v}")) for m, v in target.items()]
+    return calibrate_keys(Path(scenario), keys, goals, tol=tol,
                           out=Path(out) if out is not None else None, base_overrides=_overrides(set),
                           max_evaluations=max_evaluations, log=log,
                           stage_store=Path(stage_store) if stage_store is not None else None, force=force)

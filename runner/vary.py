@@ -184,6 +184,27 @@ def parse_target(text: str) -> tuple[str, float]:
         raise UsageError("--target", metric, "must be a scalar metric of summary.json: "
                             + ", ".join(sorted(METRIC_STAGE)))
     target = _number(value.strip(), "--target", text, "VALUE", "METRIC=VALUE")
+    return metric, check_target(metric, target, "--target", text)
+
+
+def check_target(metric: str, target: float, option: str = "--target", text: str | None = None) -> float:
+    """A calibration target that can be met: non-zero (the tolerance is relative), and not one that physics rules
+    out or a unit slip gives: a packing density (D_*) in (0, the densest packing of spheres,
+    plausibility.PACKING_LIMIT_POLY], nu in (-1, 0.5) (an isotropic elastic solid), E_r2 in (0, 1], E_macro_Pa not
+    below plausibility.YOUNGS_MIN_PA (GPa typed as Pa)."""
+    from demspec.generator import plausibility
+
+    shown = text if text is not None else f"{metric}={target:g}"
     if target == 0:
-        raise UsageError("--target", text, "VALUE must be non-zero (the tolerance is relative)")
-    return metric, target
+        raise UsageError(option, shown, "VALUE must be non-zero (the tolerance is relative)")
+    if metric.startswith("D_") and not 0 < target <= plausibility.PACKING_LIMIT_POLY:
+        raise UsageError(option, shown, f"a packing density; no packing of spheres reaches it (must be in (0, "
+                                        f"{plausibility.PACKING_LIMIT_POLY:.3f}], docs/scenario.md)")
+    if metric == "nu_macro" and not -1 < target < 0.5:
+        raise UsageError(option, shown, "Poisson's ratio of an isotropic elastic solid is in (-1, 0.5)")
+    if metric == "E_r2" and not 0 < target <= 1:
+        raise UsageError(option, shown, "R^2 is in (0, 1]")
+    if metric == "E_macro_Pa" and target < plausibility.YOUNGS_MIN_PA:
+        raise UsageError(option, shown, f"E is in Pa: {target:g} Pa is below {plausibility.YOUNGS_MIN_PA:g} Pa "
+                                        f"(likely GPa meant: {target:g} GPa = {target * 1e9:g} Pa)")
+    return float(target)

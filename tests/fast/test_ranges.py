@@ -67,3 +67,15 @@ def test_the_command_says_one_line_exit_2(posted, window):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("demspec: error: --e-window = "), proc.stderr
     assert (run / "summary.json").read_bytes() == kept[run / "summary.json"]
+
+
+@pytest.mark.parametrize("text,words", [("E_macro_Pa=3.7", "GPa meant"), ("D_final=0.95", "no packing"),
+                                        ("D_transition=-0.6", "no packing"), ("nu_macro=0.7", "(-1, 0.5)"),
+                                        ("Z_after_bonding=0", "non-zero")])
+def test_a_calibration_target_physics_rules_out_or_a_unit_slip_gives_is_refused(text, words):
+    from demspec.runner.vary import parse_target
+
+    with pytest.raises(UsageError, match=r"^--target = ") as err:
+        parse_target(text)
+    assert words in str(err.value)
+    assert parse_target("E_macro_Pa=3.7e9") == ("E_macro_Pa", 3.7e9)
