@@ -142,15 +142,21 @@ def plot_metric(table: pd.DataFrame, metric: str, key: str, others: list[str], p
     return path
 
 
-def shared_stages(sweep_dir: Path, n_variants: int) -> list[dict]:
-    """How many distinct runs of each stage the store holds, against the number of variants."""
+def shared_stages(sweep_dir: Path, n_variants: int, variants: list[str] | None = None) -> list[dict]:
+    """How many distinct runs of each stage the variants use (the distinct folders their <stage> links resolve to,
+    in SWEEP_DIR/.stages or a store shared with other studies), against the number of variants. Without the
+    variants' names: the entries of SWEEP_DIR/.stages."""
     from demspec.runner.stages import STAGES
     from demspec.layout import STORE
 
     rows = []
     for stage in STAGES:
-        folder = Path(sweep_dir) / STORE / stage
-        kept = [p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")] if folder.is_dir() else []
+        if variants is not None:
+            dirs = [Path(sweep_dir) / name / stage for name in variants]
+            kept = {d.resolve() for d in dirs if d.is_dir()}
+        else:
+            folder = Path(sweep_dir) / STORE / stage
+            kept = [p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")] if folder.is_dir() else []
         rows.append({"stage": stage, "runs": len(kept), "variants": n_variants})
     return rows
 
@@ -193,7 +199,7 @@ def write_sweep_outputs(sweep_dir: Path, reproduction: dict | None = None) -> pd
             for r in table.to_dict("records")]
     headers = [LABELS[c][0] if c in LABELS else c for c in columns]
     ctx = {"record": record, "sweep_dir": sweep_dir, "headers": headers, "rows": rows,
-           "shared": shared_stages(sweep_dir, len(table)), "plots": [p.relative_to(sweep_dir) for p in plots],
+           "shared": shared_stages(sweep_dir, len(table), [v["name"] for v in record.get("variants", [])]), "plots": [p.relative_to(sweep_dir) for p in plots],
            "flat": flat,
            "images": {str(p.relative_to(sweep_dir)): _img_b64(p) for p in plots},
            "statuses": table["status"].value_counts().to_dict() if len(table) else {},
