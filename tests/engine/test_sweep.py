@@ -190,10 +190,17 @@ def test_calibrate_hits_a_z_target_on_a_random_packing(tmp_path, liggghts):
                    "--target", "Z_after_bonding=6.0", "-o", out, check=True)
     last = proc.stdout.strip().splitlines()[-1]
     assert last.startswith(f"fragmentation.overlap_factor_alpha = {record['value']:.8g}"), last
-    # a target outside what [LO, HI] gives is refused with both end values
+    # another question into the same directory is refused and the answer kept
+    answer = (out / "calibration.json").read_bytes()
     proc = demspec("calibrate", DECKS / "tiny.toml", *RANDOM, "--vary", "fragmentation.overlap_factor_alpha=1.0:1.3",
                    "--target", "Z_after_bonding=20", "-o", out)
+    assert proc.returncode == 2 and "holds another calibration" in proc.stderr, proc.stdout + proc.stderr
+    assert (out / "calibration.json").read_bytes() == answer
+    # a target outside what [LO, HI] gives is refused with both end values (another DIR, the same store)
+    proc = demspec("calibrate", DECKS / "tiny.toml", *RANDOM, "--vary", "fragmentation.overlap_factor_alpha=1.0:1.3",
+                   "--target", "Z_after_bonding=20", "-o", tmp_path / "cal-20", "--stage-store", out / ".stages")
     assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "reused from the stage store" in proc.stdout
     message = proc.stderr.strip().splitlines()[-1]
     z_lo, z_hi = evaluations["Z_after_bonding"].iloc[0], evaluations["Z_after_bonding"].iloc[1]
     assert "does not bracket" in message and f"{z_lo:.6g}" in message and f"{z_hi:.6g}" in message, message
