@@ -163,6 +163,12 @@ def check_reachable(s: dict) -> None:
             raise ScenarioError("compaction.target_density", c["target_density"],
                                 f"no compaction reaches it: above {what}; random close packing of equal spheres "
                                 "is ~0.64")
+        box = s["box"]
+        d0 = estimates.estimated_solid_volume(s) / (box["x"] * box["y"] * box["z"])
+        if c["target_density"] <= d0:
+            raise ScenarioError("compaction.target_density", c["target_density"],
+                                f"is already met at the start (the initial packing density D0 = {d0:.4g}): the "
+                                "compaction would stop before it starts; must be > D0")
     if _on(s) and c["stop"] == "pressure" and c["target_pressure"] > PRESSURE_MAX_E * s["material"]["youngs_modulus"]:
         _refuse("compaction.target_pressure", c["target_pressure"],
                 f"above E/10 = {PRESSURE_MAX_E * s['material']['youngs_modulus']:g} Pa: the overlaps would exceed "

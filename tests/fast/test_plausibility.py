@@ -80,6 +80,11 @@ def test_a_compaction_target_density_spheres_cannot_reach_is_refused_even_with_t
         assert str(err.value).startswith(f"compaction.target_density = {target}") and limit in str(err.value)
 
 
+def test_a_compaction_target_density_met_at_the_start_is_refused():
+    with pytest.raises(ScenarioError, match=r"^compaction\.target_density = 0\.3: is already met at the start"):
+        load_scenario(MONO, ["compaction.stop='density'", "compaction.target_density=0.3", "plausibility=off"])
+
+
 def test_reachable_compaction_targets_pass():
     assert load_scenario(MONO, ["compaction.stop='density'", "compaction.target_density=0.7"])
     assert plausibility.PACKING_LIMIT_MONO == pytest.approx(0.74048, abs=1e-5)
