@@ -192,10 +192,10 @@ def cmd_info(args) -> int:
     d = derived_physics(s, packing.radii, packing.positions)
     print("\n".join(info_lines(s, d)))
     if args.rate:
-        rate = measure_rate(args.scenario, args.overrides, d["dt_s"])
+        rate, startup = measure_rate(args.scenario, args.overrides, d["dt_s"])
         from demspec.console import rate_lines
 
-        print("\n".join(rate_lines(s, d, rate, resolve_ranks(s["engine"]["ranks"]))))
+        print("\n".join(rate_lines(s, d, rate, resolve_ranks(s["engine"]["ranks"]), startup)))
     return 0
 
 
@@ -205,8 +205,16 @@ def resolve_ranks(ranks) -> int:
     return resolve(ranks)
 
 
-def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: int = 2000) -> float:
-    """particle-steps/s of the scenario's compaction deck over its first `steps` steps, in a throw-away run."""
+LOOP_TIME = r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms"
+
+
+def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: int = 2000) -> tuple[float, float]:
+    """(particle-steps/s of the time-step loop, start-up seconds) of the scenario's compaction deck over its first
+    `steps` steps, in a throw-away run. The loop rate is the engine log's "Loop time of T ... for S steps with N
+    atoms" (S N / T; both engines print it); the start-up (reading the data file and meshes, the first neighbour
+    lists, writing the restart) is the stage's wall time less T, paid once per stage. Without that line: the
+    stage's particle-steps/s over its wall time and no start-up."""
+    import re
     import tempfile
 
     from demspec.generator.generate import generate
@@ -220,7 +228,13 @@ def measure_rate(scenario_path: Path, overrides: list[str], dt: float, steps: in
         run_dir = Path(tmp) / "run"
         generate(s, run_dir)
         ctx = RunContext(run_dir=run_dir, scenario=s, progress=False, log=lambda message: None)
-        return run_stages(ctx, ("compaction",))["compaction"]["particle_steps_per_s"]
+        info = run_stages(ctx, ("compaction",))["compaction"]
+        loops = [m for log in sorted((run_dir / "compaction").glob("log.*"))
+                 for m in re.findall(LOOP_TIME, log.read_text(errors="replace"))]
+        if not loops:
+            return info["particle_steps_per_s"], 0.0
+        loop_s, loop_steps, atoms = (float(x) for x in loops[-1])
+        return loop_steps * atoms / max(loop_s, 1e-9), max(0.0, info["wall_time_s"] - loop_s)
 
 
 def parse_stages(text: str) -> tuple[str, ...]:

@@ -181,30 +181,36 @@ def info_lines(s: dict, d: dict) -> list[str]:
     return out + speed_lines(d["speed"])
 
 
-# What the gas-phase rate (the first 2000 compaction steps) says of each engine stage, as (low, high) factors on the
-# time it predicts. The compaction ends dense: contacts and their history are added to the six moving wall meshes,
-# so it runs up to ~3x longer. The stabilisation has no walls and, with fragmentation.contacts = "exclude", bonds
-# in place of contacts: it ran ~3x faster per particle-step than the gas phase. The compression has two walls and
-# the bonds: ~2x faster. With contacts = "keep" the bonded stages also carry every contact (up to the gas rate).
-RATE_FACTORS = {"compaction": (1.0, 3.0), "stabilisation": (0.3, 1.0), "compression": (0.4, 1.0)}
+# What the gas-phase loop rate (the first 2000 compaction steps) says of each engine stage, as (low, high) factors on
+# the loop time it predicts. The compaction ends dense: contacts and their history add to the six moving wall
+# meshes, so its loop runs up to ~3x longer per particle-step (x2.3 on mono at the fast preset). The stabilisation
+# has no walls and, with fragmentation.contacts = "exclude", bonds in place of contacts: its loop runs 2-4x faster
+# per particle-step than the gas phase. The compression has two walls and the bonds: up to 1.5x faster. With
+# contacts = "keep" the bonded stages also carry every contact (around the gas rate). Each stage also pays the
+# measured start-up once (reading the data file and meshes, the first neighbour lists): on tiny, most of its time.
+# The ranges held every stage of tiny and of mono at the fast preset, on 1 rank.
+RATE_FACTORS = {"compaction": (1.0, 3.0), "stabilisation": (0.15, 1.0), "compression": (0.3, 1.0)}
 RATE_FACTORS_KEEP = {"stabilisation": (0.5, 1.5), "compression": (0.5, 1.5)}
+_RATE_WHY = {"compaction": "contacts form as it densifies: slower",
+             "stabilisation": "no walls, bonds in place of contacts: faster",
+             "compression": "two walls, bonds in place of contacts: faster"}
 
 
-def rate_lines(s: dict, d: dict, rate: float, ranks: int) -> list[str]:
-    """What `demspec info --rate` prints: the measured rate, then each engine stage's time as a range (the gas-phase
-    rate times RATE_FACTORS: the measurement is the compaction's first steps, not the stage's own)."""
-    out = [f"measured rate       {rate:.3g} particle-steps/s ({s['engine']['name']}, {ranks} rank(s), first 2000 "
-           "steps of compaction: the gas phase)"]
+def rate_lines(s: dict, d: dict, rate: float, ranks: int, startup_s: float = 0.0) -> list[str]:
+    """What `demspec info --rate` prints: the measured loop rate and start-up, then each engine stage's time as a
+    range: start-up + steps x N / rate x RATE_FACTORS (the measurement is the compaction's first steps, the gas
+    phase, not the stage's own)."""
+    out = [f"measured rate       {rate:.3g} particle-steps/s in the time-step loop, start-up {startup_s:.2g} s "
+           f"({s['engine']['name']}, {ranks} rank(s), first 2000 steps of compaction: the gas phase)"]
     keep = s["fragmentation"]["contacts"] == "keep"
     for stage, steps in d["stage_steps"].items():
         lo, hi = (RATE_FACTORS_KEEP if keep else {}).get(stage, RATE_FACTORS.get(stage, (1.0, 1.0)))
-        minutes = steps * d["n_particles"] / rate / 60
-        out.append(f"  {stage:<17} ~{minutes * lo:.2g}-{minutes * hi:.2g} min ({minutes:.2g} min at the gas-phase "
-                   f"rate x {lo:g}-{hi:g}: {_RATE_WHY[stage] if stage in _RATE_WHY else 'as measured'})")
+        loop = steps * d["n_particles"] / rate
+        out.append(f"  {stage:<17} ~{_duration(startup_s + loop * lo)} to {_duration(startup_s + loop * hi)} "
+                   f"(start-up + {_duration(loop)} of loop at the gas-phase rate x {lo:g}-{hi:g}: "
+                   f"{_RATE_WHY.get(stage, 'as measured')})")
     return out
 
 
-_RATE_WHY = {"compaction": "contacts form as it densifies, slower",
-             "stabilisation": "no walls, bonds in place of contacts, faster",
-             "compression": "two walls, bonds in place of contacts, faster"}
-
+def _duration(seconds: float) -> str:
+    return f"{seconds:.2g} s" if seconds < 90 else f"{seconds / 60:.2g} min"
