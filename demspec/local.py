@@ -2,9 +2,10 @@
 
 Variants run in "waves": for each stage the variants that still need it are grouped by the stage's identity; one
 variant per group runs it (up to --jobs groups at a time, in separate processes), then the others of its group take
-it from the shared store (SWEEP_DIR/.stages, or the --stage-store given). An alpha sweep therefore runs one compaction; a compression-speed
-sweep one compaction, one fragmentation and one stabilisation. A killed sweep resumes where it stopped (completed
-stages are kept by their markers); an unchanged rerun runs nothing. Each variant is then post-processed.
+it from the shared store (SWEEP_DIR/.stages, or the --stage-store given). An alpha sweep therefore runs one
+compaction; a compression-speed sweep one compaction, one fragmentation and one stabilisation. A killed sweep
+resumes where it stopped (completed stages are kept by their markers); an unchanged rerun runs nothing. Each variant
+is then post-processed.
 
 It sits above runner/ and postprocess/ (it runs the stages and the post-processing); the model of a study is
 runner.sweep, the Slurm arrays runner.arrays.

@@ -140,8 +140,8 @@ def _check_box_in_radii(s: dict, set_keys) -> None:
     for axis in "xyz":
         if box[axis] < BOX_MIN_RADII * r_mean:
             p = s["packing"]
-            default = {"lattice": ("packing.radius", p["radius"]), "jiang": ("packing.radius_max", p["radius_max"])}.get(
-                p["kind"], (f"box.{axis}", box[axis]))
+            default = {"lattice": ("packing.radius", p["radius"]),
+                       "jiang": ("packing.radius_max", p["radius_max"])}.get(p["kind"], (f"box.{axis}", box[axis]))
             key, value = blame(set_keys, *default, s, ("box", "packing"))
             _refuse(key, value, f"box.{axis} = {box[axis]:g} m holds fewer than {BOX_MIN_RADII:g} mean radii "
                     f"({r_mean:g} m): radii and box sides are in metres (likely a radius in mm, or a box side in "

@@ -483,9 +483,10 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
         value = s[key.split(".")[0]][key.split(".")[1]]
         if n_steps > limits.MAX_STAGE_STEPS:
             key, value = plausibility.blame(set_keys, key, value, s, _STAGE_SIZE_SECTIONS)
+            bound = s[keys[stage].split(".")[0]][keys[stage].split(".")[1]]
             raise ScenarioError(key, value, f"the {stage} would take {n_steps:.3g} steps of dt = {dt:.3g} s "
-                                            f"({duration:.3g} s; {keys[stage]} = {s[keys[stage].split('.')[0]][keys[stage].split('.')[1]]:g}), more than the engines' limit {limits.MAX_STAGE_STEPS} "
-                                            "steps of one run")
+                                            f"({duration:.3g} s; {keys[stage]} = {bound:g}), more than the engines' "
+                                            f"limit {limits.MAX_STAGE_STEPS} steps of one run")
         rows = n_steps / s["output"]["thermo_interval"]
         if rows > limits.MAX_THERMO_ROWS:
             raise ScenarioError(*plausibility.blame(set_keys, "output.thermo_interval", s["output"]["thermo_interval"],
@@ -503,7 +504,8 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
         if dump_bytes > limits.MAX_DUMP_BYTES:
             raise ScenarioError(*plausibility.blame(set_keys, *dump_key, s, _STAGE_SIZE_SECTIONS),
                                 f"the {stage} would dump ~{dump_bytes / 2**30:.3g} GiB ({n} particles, "
-                                f"{n_steps:.3g} steps, {dump_key[0]} = {dump_key[1]:g}), more than the limit {limits.MAX_DUMP_BYTES / 2**30:.0f} GiB")
+                                f"{n_steps:.3g} steps, {dump_key[0]} = {dump_key[1]:g}), "
+                                f"more than the limit {limits.MAX_DUMP_BYTES / 2**30:.0f} GiB")
 
 
 MAX_TOML_BYTES = 16 * 2**20   # a scenario or profile is a page of keys; 16 MiB leaves room for long readings

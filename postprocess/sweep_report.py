@@ -198,8 +198,10 @@ def write_sweep_outputs(sweep_dir: Path, reproduction: dict | None = None) -> pd
     rows = [[fmt(r[c] * (LABELS[c][1] if c in LABELS and isinstance(r[c], (int, float)) else 1)) for c in columns]
             for r in table.to_dict("records")]
     headers = [LABELS[c][0] if c in LABELS else c for c in columns]
+    variant_names = [v["name"] for v in record.get("variants", [])]
     ctx = {"record": record, "sweep_dir": sweep_dir, "headers": headers, "rows": rows,
-           "shared": shared_stages(sweep_dir, len(table), [v["name"] for v in record.get("variants", [])]), "plots": [p.relative_to(sweep_dir) for p in plots],
+           "shared": shared_stages(sweep_dir, len(table), variant_names),
+           "plots": [p.relative_to(sweep_dir) for p in plots],
            "flat": flat,
            "images": {str(p.relative_to(sweep_dir)): _img_b64(p) for p in plots},
            "statuses": table["status"].value_counts().to_dict() if len(table) else {},

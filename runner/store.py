@@ -51,9 +51,9 @@ def _linked_run_dirs(root: Path, store: Path) -> set[tuple[str, Path]]:
 
 
 def unreferenced_entries(store: Path) -> list[tuple[str, str, Path]]:
-    """The entries of `store` that no run directory links to: neither a run directory listed in the entry's
-    record (STORE/.users/<stage>/<identity>) nor one found under the store's parent directory (runs/ for runs/.stages, SWEEP_DIR for
-    SWEEP_DIR/.stages) holds RUN_DIR/<stage> as a link to it."""
+    """The entries of `store` that no run directory links to: neither a run directory listed in the entry's record
+    (STORE/.users/<stage>/<identity>) nor one found under the store's parent directory (runs/ for runs/.stages,
+    SWEEP_DIR for SWEEP_DIR/.stages) holds RUN_DIR/<stage> as a link to it."""
     store = Path(store)
     linked = _linked_run_dirs(store.resolve().parent, store)
     out = []
