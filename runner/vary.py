@@ -62,6 +62,27 @@ def rounded(value: float) -> float:
     return float(f"{value:.12g}")
 
 
+RANGE_RULE = "LO < HI, both finite (one rule for every range: sweep --vary LO:HI:N, calibrate --vary LO:HI, " \
+             "post --e-window; a descending sweep is a list, KEY=V1,V2,...)"
+
+
+def check_range(option: str, lo, hi, low: float | None = None, text: str | None = None) -> tuple[float, float]:
+    """THE rule of a range argument: two finite numbers with LO < HI (not swapped, not equal), LO >= low when given.
+    UsageError naming the option and the range as written otherwise."""
+    shown = text if text is not None else f"{lo} {hi}"
+    try:
+        lo, hi = float(lo), float(hi)
+    except (TypeError, ValueError):
+        raise UsageError(option, shown, f"must be two numbers, {RANGE_RULE}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise UsageError(option, shown, f"must be finite (no nan or inf): {RANGE_RULE}")
+    if not lo < hi:
+        raise UsageError(option, shown, f"needs {RANGE_RULE}; got LO = {lo:g} >= HI = {hi:g}")
+    if low is not None and lo < low:
+        raise UsageError(option, shown, f"LO = {lo:g} must be >= {low:g}")
+    return lo, hi
+
+
 def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
     """'KEY=LO:HI' (calibrate) -> (key, lo, hi)."""
     key, sep, rest = text.partition("=")
@@ -69,8 +90,7 @@ def parse_range(text: str, option: str = "--vary") -> tuple[str, float, float]:
     if not sep or not key.strip() or len(parts) != 2:
         raise UsageError(option, text, "is written KEY=LO:HI (the interval to search)")
     lo, hi = (_number(p.strip(), option, text, w, "KEY=LO:HI") for p, w in zip(parts, ("LO", "HI")))
-    if not lo < hi:
-        raise UsageError(option, text, "needs LO < HI")
+    lo, hi = check_range(option, lo, hi, text=text)
     return key.strip(), lo, hi
 
 
@@ -86,6 +106,7 @@ def parse_vary(text: str, option: str = "--vary", repeats: bool = False) -> Vary
         if len(parts) != 3:
             raise UsageError(option, text, f"a range is written KEY=LO:HI:N; {VARY_FORMS}")
         lo, hi = (_number(p.strip(), option, text, w) for p, w in zip(parts[:2], ("LO", "HI")))
+        check_range(option, lo, hi, text=text)
         try:
             n = int(parts[2])
         except ValueError:
@@ -163,6 +184,27 @@ def parse_target(text: str) -> tuple[str, float]:
         raise UsageError("--target", metric, "must be a scalar metric of summary.json: "
                             + ", ".join(sorted(METRIC_STAGE)))
     target = _number(value.strip(), "--target", text, "VALUE", "METRIC=VALUE")
+    return metric, check_target(metric, target, "--target", text)
+
+
+def check_target(metric: str, target: float, option: str = "--target", text: str | None = None) -> float:
+    """A calibration target that can be met: non-zero (the tolerance is relative), and not one that physics rules
+    out or a unit slip gives: a packing density (D_*) in (0, the densest packing of spheres,
+    plausibility.PACKING_LIMIT_POLY], nu in (-1, 0.5) (an isotropic elastic solid), E_r2 in (0, 1], E_macro_Pa not
+    below plausibility.YOUNGS_MIN_PA (GPa typed as Pa)."""
+    from demspec.generator import plausibility
+
+    shown = text if text is not None else f"{metric}={target:g}"
     if target == 0:
-        raise UsageError("--target", text, "VALUE must be non-zero (the tolerance is relative)")
-    return metric, target
+        raise UsageError(option, shown, "VALUE must be non-zero (the tolerance is relative)")
+    if metric.startswith("D_") and not 0 < target <= plausibility.PACKING_LIMIT_POLY:
+        raise UsageError(option, shown, f"a packing density; no packing of spheres reaches it (must be in (0, "
+                                        f"{plausibility.PACKING_LIMIT_POLY:.3f}], docs/scenario.md)")
+    if metric == "nu_macro" and not -1 < target < 0.5:
+        raise UsageError(option, shown, "Poisson's ratio of an isotropic elastic solid is in (-1, 0.5)")
+    if metric == "E_r2" and not 0 < target <= 1:
+        raise UsageError(option, shown, "R^2 is in (0, 1]")
+    if metric == "E_macro_Pa" and target < plausibility.YOUNGS_MIN_PA:
+        raise UsageError(option, shown, f"E is in Pa: {target:g} Pa is below {plausibility.YOUNGS_MIN_PA:g} Pa "
+                                        f"(likely GPa meant: {target:g} GPa = {target * 1e9:g} Pa)")
+    return float(target)
