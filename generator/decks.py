@@ -19,6 +19,8 @@ from demspec.pipeline import STAGE_WALLS
 
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
+#: the bounding box of the held body (the particles without the loose ones, generator.loose): stabilisation only
+HELD_BBOX_COLUMNS = ["held_" + c for c in BBOX_COLUMNS]
 
 
 def wall_columns(names) -> list[str]:
@@ -193,8 +195,10 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
 
 
 def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
-                       n_bonds: int, longest_bond: float) -> dict:
-    """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time."""
+                       n_bonds: int, longest_bond: float, loose_ids=()) -> dict:
+    """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time. loose_ids (1-based,
+    generator.loose): loose particles the body keeps; the deck then also reports the held body's bounding box
+    (thermo columns held_xmin_m..held_zmax_m), the headline distortion's."""
     ctx = bonded_context(scenario, classes, radii, "stabilisation", data_file, n_bonds, longest_bond)
     f = scenario["fragmentation"]
     rng = np.random.default_rng(scenario["seed"])
@@ -205,7 +209,8 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
         "steps": steps,
         "sampled_ids": [int(i) for i in sampled] or [1],
         "trajectory_interval": max(1, min(ctx["thermo_interval"], steps // 200 or 1)),
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS,
+        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS + (HELD_BBOX_COLUMNS if loose_ids else []),
+        "loose_ids": [int(i) for i in loose_ids],
     })
     render_to(deck_path, scenario["engine"]["name"], "stabilisation.in.j2", ctx)
     return ctx

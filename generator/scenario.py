@@ -157,6 +157,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "bond_damping_rate": Key("float", 0.0, **NONNEG),
         "remove_rigid_motion": Key("str", "yes", choices=("yes", "no")),
         "stabilisation_time": Key("float", 0.06, **NONNEG),
+        # "keep": the paper's literal recipe (every pair closer than alpha (Ri+Rj) bonded, nothing removed);
+        # "remove": the particles the bonds do not hold rigidly (generator.loose) leave the body before stabilisation
+        "loose_particles": Key("str", "keep", choices=("keep", "remove")),
         "trajectory_particles": Key("int", 100, **NONNEG),
     },
     "compression": {

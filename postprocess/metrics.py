@@ -516,6 +516,15 @@ def stabilisation_table(thermo: pd.DataFrame, box: dict[str, float] | None,
     return out
 
 
+def held_body_thermo(thermo: pd.DataFrame) -> pd.DataFrame | None:
+    """The stabilisation thermo with the held body's bounding box (held_xmin_m.., reported when the body keeps loose
+    particles: generator.loose) in place of the all-particle one (xmin_m..); None without those columns."""
+    held = [f"held_{f}_m" for f in FACES]
+    if not all(c in thermo for c in held):
+        return None
+    return thermo.drop(columns=[f"{f}_m" for f in FACES]).rename(columns=dict(zip(held, (f"{f}_m" for f in FACES))))
+
+
 #: the headline shape distortion is the mean over the last DISTORTION_TAIL of the stabilisation time
 DISTORTION_TAIL = 0.1
 

@@ -480,11 +480,19 @@ def _post_stabilisation(run: _PostRun, d):
                 if c in stab:
                     summary[k] = float(stab[c].iloc[-1])
             if "distortion_percent" in stab:
-                stat = metrics.distortion_statistic(stab)          # the headline: mean over the last tenth
+                # the headline is the HELD body's (the bounding box without the loose particles, when the deck
+                # reports it: held_xmin_m..); the all-particle bounding box stays as the secondary number
+                every = metrics.distortion_statistic(stab)
+                held = metrics.held_body_thermo(th)
+                body = stab if held is None else metrics.stabilisation_table(held, None, source=str(d / "thermo.csv"))
+                stat = metrics.distortion_statistic(body)          # the headline: mean over the last tenth
                 summary["distortion_percent"] = stat["mean_percent"]
                 summary["distortion_statistic"] = stat
-                summary["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
-                last = stab.iloc[-1]
+                summary["distortion_body"] = ("held particles (the loose ones excluded, generator.loose)"
+                                              if held is not None else "all particles (none loose)")
+                summary["distortion_all_particles_percent"] = every["mean_percent"]
+                summary["distortion_max_during_percent"] = float(body["distortion_percent"].max())
+                last = body.iloc[-1]
                 summary["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
             else:
                 msg = f"{d / 'thermo.csv'}: no bounding-box columns (xmin_m..zmax_m): no distortion"

@@ -141,6 +141,9 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "distortion_percent": summary.get("distortion_percent"),   # mean over the last tenth (metrics.py)
         "distortion_band_percent": [(summary.get("distortion_statistic") or {}).get(k)
                                     for k in ("min_percent", "max_percent")],
+        "distortion_all_particles_percent": summary.get("distortion_all_particles_percent"),
+        "n_loose": (summary.get("fragmentation") or {}).get("n_loose"),
+        "loose_action": frag.get("loose_particles"),
         "stabilisation_time_s": frag.get("stabilisation_time"),
         "E_Pa": summary.get("E_macro_Pa"),
         "E_r2": summary.get("E_r2"),
@@ -171,6 +174,10 @@ def format_headline(h: dict) -> str:
     lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
                  f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
                  f"{num(band[1], '.3g')} %)")
+    if h.get("n_loose"):
+        lines.append(f"  loose particles     {h['n_loose']} ({'removed' if h.get('loose_action') == 'remove' else 'kept'}"
+                     f"; distortion of the held body; all particles "
+                     f"{num(h.get('distortion_all_particles_percent'), '.3g')} %)")
     if h["E_Pa"] is None:
         lines.append("  E                   — (no linear segment or no compression stage)")
     else:

@@ -152,7 +152,8 @@ def fragmentation_parameters(scenario: dict) -> dict:
             "youngs_modulus": m["youngs_modulus"], "poisson_ratio": m["poisson_ratio"], "density": m["density"],
             "size_class_tolerance": scenario["timestep"]["size_class_tolerance"],
             "box": {k: scenario["box"][k] for k in ("x", "y", "z")}, "engine": scenario["engine"]["name"],
-            "bond_model": f["bond_model"], "bond_material": bond_material(scenario)}
+            "bond_model": f["bond_model"], "bond_material": bond_material(scenario),
+            "loose_particles": f["loose_particles"]}
 
 
 def bond_material(scenario: dict) -> dict | None:
@@ -168,13 +169,13 @@ def bond_material(scenario: dict) -> dict | None:
 def fragmentation_code() -> str:
     """Code version of the fragmentation: the source of the modules and functions that compute it (the bond and
     data-file modules whole; of physics the stiffness of Eq. (9) and the size classes it uses)."""
-    from demspec.generator import bonds, datafile, physics
+    from demspec.generator import bonds, datafile, loose, physics
 
-    return rundir.code_digest(bonds, datafile, physics.normal_stiffness, physics.reduced_radius,
+    return rundir.code_digest(bonds, datafile, loose, physics.normal_stiffness, physics.reduced_radius,
                               physics.shear_modulus, physics.SizeClasses, physics.size_class_count,
                               physics.size_classes, physics.classes_for_radii, fragmentation_parameters, bond_material,
                               physics.tangential_spring, physics.tangential_stiffness, physics.particle_mass,
-                              run_fragmentation, final_state)
+                              run_fragmentation, _without_loose, _write_rest_dump, final_state)
 
 
 def prepare_fragmentation(ctx: RunContext, workdir: Path) -> Prepared:
@@ -191,11 +192,27 @@ def prepare_fragmentation(ctx: RunContext, workdir: Path) -> Prepared:
     return Prepared("fragmentation", workdir, parts, {"parameters": params})
 
 
-def _bonded_inputs(ctx: RunContext) -> tuple:
+def _fragmentation_report(ctx: RunContext) -> dict:
     report = rundir.read_json(ctx.stage_dir("fragmentation") / "fragmentation.json")
     if report is None:
         raise StageError(f"fragmentation: missing or unreadable {ctx.stage_dir('fragmentation') / 'fragmentation.json'}")
+    return report
+
+
+def _bonded_inputs(ctx: RunContext) -> tuple:
+    report = _fragmentation_report(ctx)
     return report["n_bonds"], report["longest_bond_m"]
+
+
+def removed_ids(ctx: RunContext) -> list[int]:
+    """The compaction ids the fragmentation removed (fragmentation.loose_particles = "remove"), else []."""
+    return list((_fragmentation_report(ctx).get("loose") or {}).get("removed_ids") or [])
+
+
+def loose_ids(ctx: RunContext) -> list[int]:
+    """The ids, in the bonded body's numbering, of the loose particles it still holds ("keep"), else []."""
+    loose = _fragmentation_report(ctx).get("loose") or {}
+    return [] if loose.get("removed_ids") else list(loose.get("ids") or [])
 
 
 def prepare_stabilisation(ctx: RunContext, workdir: Path) -> Prepared:
@@ -204,9 +221,13 @@ def prepare_stabilisation(ctx: RunContext, workdir: Path) -> Prepared:
 
     _upstream_parts(ctx, "stabilisation")
     radii = rundir.packing_radii(ctx.run_dir)
+    classes = _classes(ctx.scenario["timestep"]["size_class_tolerance"], radii)   # the types of bonded.data
+    removed = removed_ids(ctx)
+    if removed:
+        radii = np.delete(np.asarray(radii, float), np.asarray(removed, dtype=np.int64) - 1)
     n_bonds, longest = _bonded_inputs(ctx)
-    deck_ctx = stabilisation_deck(ctx.scenario, _classes(ctx.scenario["timestep"]["size_class_tolerance"], radii),
-                                  radii, workdir / "in.stabilisation", "../fragmentation/bonded.data", n_bonds, longest)
+    deck_ctx = stabilisation_deck(ctx.scenario, classes, radii, workdir / "in.stabilisation",
+                                  "../fragmentation/bonded.data", n_bonds, longest, loose_ids=loose_ids(ctx))
     return Prepared("stabilisation", workdir, _engine_parts(ctx, "stabilisation", workdir), _meta(deck_ctx))
 
 
@@ -233,10 +254,14 @@ def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
     rest_state = None
     if ctx.scenario["engine"]["name"] == "lammps":
         # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
-        rest_state = {"dump": "../compaction/final.dump",
+        rest_state = {"dump": "../fragmentation/rest.dump" if removed_ids(ctx) else "../compaction/final.dump",
                       "step": int(final_state(ctx.stage_dir("compaction")).timestep)}
-    body_lo = (positions - radii[:, None]).min(axis=0)
-    body_hi = (positions + radii[:, None]).max(axis=0)
+    # the end walls start from the HELD body's ends: a loose particle sticking out (generator.loose) would take the
+    # walls' first strain and leave the body unloaded
+    body = ~np.isin(np.asarray(frame.ids), np.asarray(loose_ids(ctx), dtype=np.int64))
+    r_body = np.asarray(radii, float)[body]
+    body_lo = (positions[body] - r_body[:, None]).min(axis=0)
+    body_hi = (positions[body] + r_body[:, None]).max(axis=0)
     n_bonds, longest = _bonded_inputs(ctx)
     deck_ctx = compression_deck(ctx.scenario, classes, radii, workdir / "in.compression", "specimen.data",
                                 n_bonds, longest, body_lo, body_hi, "meshes", rest_state=rest_state)
@@ -300,29 +325,66 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
 def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     """Bond every pair closer than alpha (R_i + R_j) in the compacted state (Eqs. 5, 19, 20); write bonded.data
     (one harmonic bond type per bond), bonds.csv and fragmentation.json (Z before and after, bonds per particle,
-    longest bond). Reads only the parameters `p` (fragmentation_parameters) and the compaction's outputs."""
+    longest bond, and under "loose" the particles the bonds do not hold rigidly: generator.loose). With
+    loose_particles = "remove" the loose particles leave the body: bonded.data and bonds.csv hold the held ones,
+    renumbered 1..n_held in id order (fragmentation.json "loose"."removed_ids" names the compaction ids removed;
+    LAMMPS also gets rest.dump, the bonding positions in the new numbering). Reads only the parameters `p`
+    (fragmentation_parameters) and the compaction's outputs."""
     from demspec.generator.bonds import bond_report, build_bonds, write_bonds_csv
     from demspec.generator.datafile import write_specimen_data
     from demspec.generator.generate import box_bounds
+    from demspec.generator.loose import held_particles, loose_report
 
     frame = final_state(compaction_dir)
     positions, radii = frame.positions(), frame["radius"]
     bonds = build_bonds(positions, radii, p["overlap_factor_alpha"], p["youngs_modulus"], p["poisson_ratio"],
                         rest_length=p["rest_length"])
+    loose = loose_report(positions, radii, bonds.pairs, p["bond_model"])
+    classes = _classes(p["size_class_tolerance"], radii)     # of the whole packing: the types stay those of "keep"
+    types = classes.assign(radii)
+    velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
+    remove = p.get("loose_particles", "keep") == "remove" and loose["n_loose"] > 0
+    if remove:
+        held = held_particles(positions, bonds.pairs, p["bond_model"])
+        loose["removed_ids"] = [int(i) + 1 for i in np.flatnonzero(~held)]
+        positions, radii = positions[held], np.asarray(radii, float)[held]
+        types, velocities = np.asarray(types)[held], velocities[held]
+        bonds = _without_loose(bonds, held)
+    loose["action"] = "removed before stabilisation" if remove else "kept (fragmentation.loose_particles = keep)"
     thermo = rundir.read_thermo(compaction_dir / "thermo.csv", required=("step", "n_contacts"))
     n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
     report = bond_report(bonds, positions, radii, n_contacts_before)
     report.update({"overlap_factor_alpha": p["overlap_factor_alpha"], "rest_length": p["rest_length"]})
-    classes = _classes(p["size_class_tolerance"], radii)
-    velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
+    report["n_loose"] = loose["n_loose"]
+    report["loose"] = loose
     lo, hi = box_bounds({"box": p["box"]})
-    write_specimen_data(p["engine"], out / "bonded.data", positions, radii, classes.assign(radii), p["density"],
+    write_specimen_data(p["engine"], out / "bonded.data", positions, radii, types, p["density"],
                         lo, hi, classes.count + 1, bonds.pairs, bonds.stiffness, bonds.rest_length,
                         velocities=velocities, title=f"demspec bonded specimen (alpha {p['overlap_factor_alpha']})",
                         bond_model=p["bond_model"], material=p["bond_material"])
     write_bonds_csv(bonds, out / "bonds.csv")
+    if remove and p["engine"] == "lammps":
+        _write_rest_dump(out / "rest.dump", int(frame.timestep), positions, lo, hi)
     rundir.write_json(out / "fragmentation.json", report)
     return report
+
+
+def _without_loose(bonds, held: np.ndarray):
+    """The bonds between held particles, renumbered to the held particles' order (0-based)."""
+    from demspec.generator.bonds import BondSet
+
+    keep = held[bonds.pairs[:, 0]] & held[bonds.pairs[:, 1]]
+    new_index = np.cumsum(held) - 1
+    return BondSet(pairs=new_index[bonds.pairs[keep]], distance=bonds.distance[keep],
+                   rest_length=bonds.rest_length[keep], stiffness=bonds.stiffness[keep])
+
+
+def _write_rest_dump(path: Path, step: int, positions, lo, hi) -> None:
+    """A LAMMPS dump of the bonding positions (ids 1..N): the rest state BPM reads in the compression deck."""
+    lines = ["ITEM: TIMESTEP", str(step), "ITEM: NUMBER OF ATOMS", str(len(positions)), "ITEM: BOX BOUNDS ff ff ff"]
+    lines += [f"{lo[k]!r} {hi[k]!r}" for k in range(3)] + ["ITEM: ATOMS id x y z"]
+    lines += [f"{i + 1} {x!r} {y!r} {z!r}" for i, (x, y, z) in enumerate(np.asarray(positions, float).tolist())]
+    path.write_text("\n".join(lines) + "\n")
 
 
 def run_python_stage(ctx: RunContext, prep: Prepared) -> dict:
@@ -331,6 +393,11 @@ def run_python_stage(ctx: RunContext, prep: Prepared) -> dict:
     ctx.log(f"fragmentation: {report['n_bonds']} bonds, Z {report['z_before']:.3f} -> {report['z_after']:.3f}, "
             f"bonds per particle {report['bonds_per_particle']['min']}..{report['bonds_per_particle']['max']}, "
             f"longest bond {report['longest_bond_m']:.4g} m")
+    loose = report.get("loose") or {}
+    if loose.get("n_loose"):
+        where = ", ".join(f"{k} {v}" for k, v in (loose.get("where") or {}).items())
+        ctx.log(f"fragmentation: {loose['n_loose']} loose particle(s) the bonds do not hold rigidly ({where}); "
+                f"{loose['action']}")
     return {"wall_time_s": round(time.monotonic() - start, 3), "n_particles": int(report["n_particles"]),
             "n_bonds": report["n_bonds"], "engine": "python"}
 

@@ -62,3 +62,56 @@ def test_pruning_propagates_and_fragments_are_loose():
     assert held[:n].all() and not held[n:].any()
     assert largest_component(len(x2), pairs2)[:n + 2].all()
     assert not largest_component(len(x2), pairs2)[n + 2:].any()
+
+
+def _compaction_dir(tmp_path, x, r):
+    """A compaction stage folder holding the state `x`, `r` (final.dump) and one thermo row."""
+    d = tmp_path / "compaction"
+    d.mkdir()
+    lines = ["ITEM: TIMESTEP", "1000", "ITEM: NUMBER OF ATOMS", str(len(x)), "ITEM: BOX BOUNDS ff ff ff",
+             "-0.01 0.01", "-0.01 0.01", "-0.01 0.01",
+             "ITEM: ATOMS id type x y z radius vx vy vz omegax omegay omegaz"]
+    lines += [f"{i + 1} 1 {p[0]!r} {p[1]!r} {p[2]!r} {float(r[i])!r} 0 0 0 0 0 0" for i, p in enumerate(np.asarray(x).tolist())]
+    (d / "final.dump").write_text("\n".join(lines) + "\n")
+    (d / "thermo.csv").write_text("step,n_contacts\n1000,60\n")
+    return d
+
+
+def _protruding_body():
+    x = cubic(3, 0.002)
+    x = np.vstack([x, [0.006, 0.001, 0.0]])        # out of the x face, on two bonds
+    return x - 0.002, np.full(len(x), 0.001)
+
+
+def _fragment(tmp_path, how, engine="liggghts"):
+    from demspec.runner.stages import run_fragmentation
+
+    x, r = _protruding_body()
+    out = tmp_path / how
+    out.mkdir()
+    p = {"overlap_factor_alpha": 1.2, "rest_length": "current", "youngs_modulus": 1e9, "poisson_ratio": 0.2,
+         "density": 2500.0, "size_class_tolerance": 0.05, "box": {"x": 0.02, "y": 0.02, "z": 0.02},
+         "engine": engine, "bond_model": "central", "bond_material": None, "loose_particles": how}
+    comp = tmp_path / "compaction"
+    if not comp.exists():
+        _compaction_dir(tmp_path, x, r)
+    return run_fragmentation(p, comp, out), out
+
+
+def test_fragmentation_reports_the_loose_particle_and_keep_leaves_the_body_whole(tmp_path):
+    report, out = _fragment(tmp_path, "keep")
+    assert report["n_loose"] == 1 and report["loose"]["ids"] == [28] and "xhi" in report["loose"]["where"]
+    assert report["n_particles"] == 28 and "removed_ids" not in report["loose"]
+    assert "28 atoms" in (out / "bonded.data").read_text()
+
+
+def test_remove_drops_the_loose_particle_and_renumbers_the_bonds(tmp_path):
+    kept, _ = _fragment(tmp_path, "keep")
+    report, out = _fragment(tmp_path, "remove", engine="lammps")
+    assert report["loose"]["removed_ids"] == [28] and report["n_particles"] == 27
+    assert report["n_bonds"] == kept["n_bonds"] - 2          # its two bonds went with it
+    ids = np.loadtxt(out / "bonds.csv", delimiter=",", skiprows=1)[:, :2]
+    assert ids.max() <= 27
+    assert "27 atoms" in (out / "bonded.data").read_text()
+    rest = (out / "rest.dump").read_text().splitlines()
+    assert rest[1] == "1000" and rest[3] == "27"
