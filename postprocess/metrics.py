@@ -759,3 +759,57 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
                    "n_points": fit["n_points"], "intercept_Pa": fit["intercept"], "i0": int(idx[0]),
                    "i1": int(idx[-1])})
     return result | {"table": table}
+
+
+#: a stable E needs at least this many loaded rows (after the load threshold, metrics.loaded_rows) ...
+TRUST_MIN_POINTS = 20
+
+
+def modulus_trust(mod: dict, slope_tol: float = 0.05, min_points: int = TRUST_MIN_POINTS) -> dict:
+    """Whether the E of :func:`compression_modulus` can be trusted, and how much more axial strain it needs if not.
+
+    Criterion (both must hold):
+      (a) points: the loaded segment (the rows from the first loaded one, metrics.loaded_rows, to the end) holds at
+          least ``min_points`` loaded rows;
+      (b) settled: E_tail, the least-squares slope of the end-wall pressure over the LAST HALF of the loaded
+          segment (by strain), is within ``slope_tol`` (the E window rule's tolerance) of E:
+          |E_tail - E| / E <= slope_tol. A curve still stiffening (bedding not finished) fails (b).
+    More strain needed: for (b) the loaded strain span again (the loaded segment doubled, so that its last half
+    lies past the strain reached now: an estimate, the curve beyond is not known); for (a) the missing rows times
+    the median strain per loaded row; the larger of the two.
+    Returns {trusted, reasons [..], E_tail_Pa, tail_deviation, n_loaded, loaded_strain [lo, hi], more_strain,
+    criterion}."""
+    out = {"trusted": None, "reasons": [], "E_tail_Pa": None, "tail_deviation": None, "n_loaded": 0,
+           "loaded_strain": None, "more_strain": 0.0,
+           "criterion": (f">= {min_points} loaded rows, and E of the last half of the loaded segment within "
+                         f"{slope_tol:.0%} of E")}
+    table, E = mod.get("table"), mod.get("E_Pa")
+    if table is None or E is None or not len(table):
+        return out
+    eps = table["axial_strain"].to_numpy(float)
+    p = table["end_wall_pressure_Pa"].to_numpy(float)
+    loaded = np.flatnonzero(table["loaded"].to_numpy(bool))
+    seg = np.arange(loaded[0], len(eps))
+    seg = seg[np.isfinite(eps[seg]) & np.isfinite(p[seg])]
+    lo, hi = float(eps[seg].min()), float(eps[seg].max())
+    out.update(n_loaded=int(len(loaded)), loaded_strain=[lo, hi])
+    more = []
+    if len(loaded) < min_points:
+        per_row = float(np.median(np.diff(eps[seg]))) if len(seg) > 1 else hi - lo
+        out["reasons"].append(f"only {len(loaded)} loaded rows (at least {min_points})")
+        more.append((min_points - len(loaded)) * max(per_row, 0.0))
+    tail = seg[eps[seg] >= lo + 0.5 * (hi - lo)]
+    if len(tail) >= 3 and np.ptp(eps[tail]) > 0:
+        e_tail = float(np.polyfit(eps[tail], p[tail], 1)[0])
+        dev = (e_tail - E) / E
+        out.update(E_tail_Pa=e_tail, tail_deviation=dev)
+        if abs(dev) > slope_tol:
+            out["reasons"].append(f"E of the last half of the loaded segment ({e_tail / 1e9:.4g} GPa) differs from "
+                                  f"E by {dev:+.1%} (tolerance {slope_tol:.0%}): bedding not finished")
+            more.append(hi - lo)
+    else:
+        out["reasons"].append(f"the last half of the loaded segment holds {len(tail)} rows (at least 3)")
+        more.append(hi - lo)
+    out["trusted"] = not out["reasons"]
+    out["more_strain"] = float(max(more)) if more else 0.0
+    return out

@@ -564,6 +564,18 @@ def _post_compression(run: _PostRun, d):
                 summary["E_rule"] = mod["rule"]
                 if mod["E_Pa"] is None:
                     why["E_macro_Pa"] = mod["reason"]
+                else:
+                    trust = metrics.modulus_trust(mod, slope_tol)
+                    final = (run.scenario.get("compression") or {}).get("final_strain")
+                    if isinstance(final, (int, float)):
+                        trust["final_strain"] = float(final)
+                        trust["final_strain_needed"] = float(final) + trust["more_strain"]
+                    summary["E_trust"] = trust
+                    if not trust["trusted"]:
+                        need = (f"compression.final_strain >= {trust['final_strain_needed']:.3g}"
+                                if "final_strain_needed" in trust else "a longer compression")
+                        warnings.warn(f"{d}: E cannot be trusted: {'; '.join(trust['reasons'])}; about "
+                                      f"{trust['more_strain']:.3g} more axial strain is needed ({need})")
     else:
         why["E_macro_Pa"] = f"{d / 'thermo.csv'} missing"
     if mod is None:

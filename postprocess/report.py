@@ -148,6 +148,7 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "E_Pa": summary.get("E_macro_Pa"),
         "E_r2": summary.get("E_r2"),
         "E_window_strain": summary.get("E_window_strain"),
+        "E_trust": summary.get("E_trust"),
     }
     if "nu_macro" in summary:
         out["nu"] = summary["nu_macro"]
@@ -184,6 +185,11 @@ def format_headline(h: dict) -> str:
         lo, hi = h["E_window_strain"] or (None, None)
         lines.append(f"  E                   {h['E_Pa'] / 1e9:.4g} GPa (R^2 = {num(h['E_r2'], '.5f')}, "
                      f"axial strain {num(lo, '.3g')} to {num(hi, '.3g')})")
+    trust = h.get("E_trust") or {}
+    if trust.get("trusted") is False:
+        need = (f"; final_strain >= {trust['final_strain_needed']:.3g}" if "final_strain_needed" in trust else "")
+        lines.append(f"  E NOT TRUSTED       {'; '.join(trust['reasons'])}; about {trust['more_strain']:.3g} more "
+                     f"axial strain needed{need}")
     if "nu" in h:
         lines.append(f"  nu                  {num(h['nu'])}")
     if h["wall_time_s"]:

@@ -287,3 +287,48 @@ def test_layer_trim_mean_is_scipys_to_the_last_bit():
         u = rng.normal(size=n)
         for cut in (0.0, 0.1, 0.25):
             assert trim_mean(u, cut) == scipy_trim_mean(u, cut), (n, cut)
+
+
+# ------------------------------------------------------------------ when E cannot be trusted
+
+def test_e_is_trusted_when_the_loaded_curve_is_linear_past_a_short_bedding():
+    from demspec.postprocess.metrics import modulus_trust
+
+    trust = modulus_trust(compression_modulus(compression_thermo(toe=5e-4)))
+    assert trust["trusted"] and trust["reasons"] == [] and trust["more_strain"] == 0.0
+    assert abs(trust["tail_deviation"]) < 0.05 and trust["n_loaded"] >= 20
+
+
+def test_e_is_not_trusted_while_the_bedding_lasts_and_more_strain_is_named():
+    """Bedding up to 0.4 % of a 0.5 % test: the linear stretch the fit finds (0.1 %) is shorter than the bedding,
+    so the last half of the loaded curve (half of it bedding) gives another slope."""
+    from demspec.postprocess.metrics import modulus_trust
+
+    mod = compression_modulus(compression_thermo(toe=4e-3))
+    trust = modulus_trust(mod)
+    assert trust["trusted"] is False and "bedding not finished" in trust["reasons"][0]
+    assert abs(trust["tail_deviation"]) > 0.05
+    lo, hi = trust["loaded_strain"]
+    assert trust["more_strain"] == pytest.approx(hi - lo)
+
+
+def test_e_from_few_loaded_rows_is_not_trusted():
+    from demspec.postprocess.metrics import modulus_trust
+
+    trust = modulus_trust(compression_modulus(compression_thermo(toe=1e-5, n=15)))
+    assert trust["trusted"] is False and any("loaded rows" in r for r in trust["reasons"])
+    assert trust["more_strain"] > 0
+
+
+def test_the_headline_distortion_uses_the_held_body_when_the_deck_reports_it():
+    from demspec.postprocess.metrics import held_body_thermo
+
+    n = 11
+    box = {"xmin_m": 0.0, "xmax_m": 0.04, "ymin_m": 0.0, "ymax_m": 0.04, "zmin_m": 0.0, "zmax_m": 0.16}
+    th = pd.DataFrame({"step": np.arange(n), "time_s": np.arange(n) * 0.01, **box,
+                       **{f"held_{k}": v for k, v in box.items()}})
+    th["xmax_m"] = 0.04 + np.linspace(0, 6.6e-4, n)       # one loose particle swings 0.66 mm out of xhi
+    assert held_body_thermo(th.drop(columns=["held_xmin_m"])) is None
+    every = distortion_statistic(stabilisation_table(th, None))
+    held = distortion_statistic(stabilisation_table(held_body_thermo(th), None))
+    assert every["last_percent"] == pytest.approx(100 * 6.6e-4 / 0.04) and held["mean_percent"] == 0.0
