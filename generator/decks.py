@@ -195,10 +195,14 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
 
 
 def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
-                       n_bonds: int, longest_bond: float, loose_ids=()) -> dict:
+                       n_bonds: int, longest_bond: float, loose_ids=(), bond_energy_scale: float | None = None
+                       ) -> dict:
     """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time. loose_ids (1-based,
     generator.loose): loose particles the body keeps; the deck then also reports the held body's bounding box
-    (thermo columns held_xmin_m..held_zmax_m), the headline distortion's."""
+    (thermo columns held_xmin_m..held_zmax_m), the headline distortion's. With fragmentation.stabilisation_stop =
+    "settled" the deck runs in chunks of output.thermo_interval steps until the kinetic energy (translational +
+    rotational) is below settled_fraction x bond_energy_scale [J] (physics.bond_energy_scale), at most
+    stabilisation_time."""
     ctx = bonded_context(scenario, classes, radii, "stabilisation", data_file, n_bonds, longest_bond)
     f = scenario["fragmentation"]
     rng = np.random.default_rng(scenario["seed"])
@@ -211,7 +215,13 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
         "trajectory_interval": max(1, min(ctx["thermo_interval"], steps // 200 or 1)),
         "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS + (HELD_BBOX_COLUMNS if loose_ids else []),
         "loose_ids": [int(i) for i in loose_ids],
+        "settled": None,
     })
+    if f["stabilisation_stop"] == "settled":
+        if bond_energy_scale is None:
+            raise ValueError("stabilisation_stop = settled needs the bond energy scale")
+        ctx["settled"] = {"threshold_J": f["settled_fraction"] * bond_energy_scale, "fraction": f["settled_fraction"],
+                          "scale_J": bond_energy_scale}
     render_to(deck_path, scenario["engine"]["name"], "stabilisation.in.j2", ctx)
     return ctx
 

@@ -255,6 +255,16 @@ def compression_duration(s: dict, specimen_length: float, wall_gap: float) -> fl
     return (wall_gap + c["final_strain"] * specimen_length / 2.0) / c["wall_velocity"]
 
 
+def bond_energy_scale(stiffness, rest_length, strain: float) -> float:
+    """The bond energy scale [J] of a settled stabilisation: the energy the bonds would hold with every bond
+    stretched by the compression's final axial strain eps [-], E_b = sum_b 1/2 k_b (eps r0_b)^2 (k_b [N/m] of
+    Eq. (9), r0_b [m] the rest lengths). A body whose kinetic energy is a small fraction of it moves far less than
+    the compression will deform it (fragmentation.stabilisation_stop = "settled")."""
+    k = np.asarray(stiffness, dtype=float)
+    r0 = np.asarray(rest_length, dtype=float)
+    return float(0.5 * np.sum(k * (strain * r0) ** 2))
+
+
 def compression_dump_interval(s: dict, specimen_length: float, dt: float) -> int:
     """Steps between particle dumps in the compression: the two end walls, each at v [m/s], shorten the body of
     length L [m] by compression.strain_per_dump between dumps, dt_dump = strain_per_dump L / (2 v) [s]; or

@@ -226,8 +226,16 @@ def prepare_stabilisation(ctx: RunContext, workdir: Path) -> Prepared:
     if removed:
         radii = np.delete(np.asarray(radii, float), np.asarray(removed, dtype=np.int64) - 1)
     n_bonds, longest = _bonded_inputs(ctx)
+    scale = None
+    if ctx.scenario["fragmentation"]["stabilisation_stop"] == "settled":
+        from demspec.generator.physics import bond_energy_scale
+
+        bonds = pd.read_csv(require(ctx.stage_dir("fragmentation") / "bonds.csv", "bonds"))
+        scale = bond_energy_scale(bonds["stiffness_N_per_m"], bonds["rest_length_m"],
+                                  ctx.scenario["compression"]["final_strain"])
     deck_ctx = stabilisation_deck(ctx.scenario, classes, radii, workdir / "in.stabilisation",
-                                  "../fragmentation/bonded.data", n_bonds, longest, loose_ids=loose_ids(ctx))
+                                  "../fragmentation/bonded.data", n_bonds, longest, loose_ids=loose_ids(ctx),
+                                  bond_energy_scale=scale)
     return Prepared("stabilisation", workdir, _engine_parts(ctx, "stabilisation", workdir), _meta(deck_ctx))
 
 

@@ -1,0 +1,50 @@
+"""The stabilisation's stop rule (fragmentation.stabilisation_stop) and the held body's bounding box in its deck."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from demspec.generator import physics
+from demspec.generator.decks import HELD_BBOX_COLUMNS, stabilisation_deck
+from demspec.generator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _render(tmp_path, engine, overrides=(), **kw):
+    s = load_scenario(ROOT / "decks" / "tiny.toml", [f"engine.name='{engine}'", *overrides])
+    radii = np.full(64, 0.001)
+    classes = physics.classes_for_radii(radii, s["timestep"]["size_class_tolerance"])
+    deck = tmp_path / f"in.{engine}"
+    ctx = stabilisation_deck(s, classes, radii, deck, "bonded.data", 150, 0.0022, **kw)
+    return s, ctx, deck.read_text()
+
+
+def test_the_bond_energy_scale_is_half_k_times_the_final_strain_stretch_squared():
+    assert physics.bond_energy_scale([2e6, 4e6], [0.002, 0.001], 0.01) == pytest.approx(
+        0.5 * (2e6 * (2e-5) ** 2 + 4e6 * (1e-5) ** 2))
+
+
+@pytest.mark.parametrize("engine", ["liggghts", "lammps"])
+def test_time_runs_the_whole_stage_and_settled_loops_until_the_kinetic_energy_is_low(tmp_path, engine):
+    _, ctx, text = _render(tmp_path, engine)
+    assert f"run             {ctx['steps']}\n" in text and "stabilisation_loop" not in text
+    s, ctx, text = _render(tmp_path, engine, ["fragmentation.stabilisation_stop='settled'",
+                                              "fragmentation.settled_fraction=0.01"], bond_energy_scale=2.5e-3)
+    assert ctx["settled"]["threshold_J"] == pytest.approx(2.5e-5)
+    assert 'if "${ke_total_J} < 2.5e-05 || ${step_now} >= %d"' % ctx["steps"] in text
+    assert f"run             {s['output']['thermo_interval']}\n" in text and "label stabilisation_done" in text
+    with pytest.raises(ValueError):
+        _render(tmp_path, engine, ["fragmentation.stabilisation_stop='settled'"])
+
+
+@pytest.mark.parametrize("engine", ["liggghts", "lammps"])
+def test_a_body_with_loose_particles_reports_the_held_bounding_box(tmp_path, engine):
+    _, ctx, text = _render(tmp_path, engine)
+    assert "group    loose" not in text and not set(HELD_BBOX_COLUMNS) & set(ctx["thermo_columns"])
+    _, ctx, text = _render(tmp_path, engine, loose_ids=[3, 17])
+    assert "group    loose id 3 17\ngroup    held subtract all loose" in text
+    assert set(HELD_BBOX_COLUMNS) <= set(ctx["thermo_columns"])
+    assert all(f"v_{c}" in text for c in HELD_BBOX_COLUMNS)
