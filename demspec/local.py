@@ -48,13 +48,19 @@ def default_jobs(ranks) -> int:
 
 
 def run_scenario(scenario: dict, jobs: int) -> dict:
-    """The scenario a variant stage runs with: engine.ranks = "auto" becomes (the cores, or the Slurm allocation) //
-    jobs; not written to the run directory's scenario.toml, so another --jobs is not another scenario."""
+    """The scenario a variant stage runs with: the cores go to parallel variants first (default_jobs), so
+    engine.ranks = "auto" gets at most (the cores, or the Slurm allocation) // jobs ranks (engine["ranks_cap"]),
+    of which runner.engine.stage_ranks takes those that pay for the stage's size; not written to the run
+    directory's scenario.toml, so another --jobs is not another scenario."""
     from demspec.runner.engine import resolve_ranks
 
     if scenario["engine"]["ranks"] != "auto":
         return scenario
-    engine = dict(scenario["engine"], ranks=max(1, resolve_ranks("auto") // max(1, jobs)))
+    cap = max(1, resolve_ranks("auto") // max(1, jobs))
+    if os.environ.get("SLURM_NTASKS") or os.environ.get("SLURM_CPUS_ON_NODE"):
+        engine = dict(scenario["engine"], ranks=cap)     # inside a job: its allocation shared out, as before
+    else:
+        engine = dict(scenario["engine"], ranks_cap=cap)
     return dict(scenario, engine=engine)
 
 

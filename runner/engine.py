@@ -65,11 +65,50 @@ def resolve_ranks(ranks, environ=None) -> int:
     if ranks != "auto":
         return int(ranks)
     environ = os.environ if environ is None else environ
+    slurm = _slurm_ranks(environ)
+    return slurm if slurm is not None else max(1, len(os.sched_getaffinity(0)))
+
+
+#: particles per rank below which one more MPI rank does not pay, per engine and stage kind ("granular": the
+#: compaction's contacts and mesh/region walls; "bonded": the bonded stages), measured on a 2-core machine
+#: (docs/engines.md, "Ranks"): engine.ranks = "auto" runs a stage on floor(N / crossover) ranks, at least 1 and at
+#: most the cores (or a sweep's share of them), so that a run is never slower than on 1 rank
+RANK_CROSSOVER = {("liggghts", "granular"): 600, ("liggghts", "bonded"): 600,
+                  ("lammps", "granular"): 600, ("lammps", "bonded"): 600}
+
+
+def stage_kind(stage: str) -> str:
+    """The kind of work a stage's time steps do, for the rank crossover: "granular" (contacts and walls, the
+    compaction) or "bonded" (a bonded body: every other engine stage)."""
+    return "granular" if stage == "compaction" else "bonded"
+
+
+def _slurm_ranks(environ) -> int | None:
     for name in ("SLURM_NTASKS", "SLURM_CPUS_ON_NODE"):
         value = environ.get(name, "").split("(")[0].strip()   # SLURM_CPUS_ON_NODE may read like "4(x2)"
         if value.isdigit() and int(value) >= 1:
             return int(value)
-    return max(1, len(os.sched_getaffinity(0)))
+    return None
+
+
+def stage_ranks(engine: dict, stage: str, n_particles: int, environ=None) -> tuple[int, str]:
+    """The MPI ranks a stage of n_particles runs on, and the rule that chose them. An integer engine.ranks is kept;
+    "auto" inside a Slurm job is the allocation (the job asked for it); else floor(N / RANK_CROSSOVER[engine,
+    kind]) clipped to [1, cores], the cores being engine["ranks_cap"] when a sweep shares them out
+    (demspec.local.run_scenario), else os.sched_getaffinity."""
+    ranks = engine.get("ranks", 1)
+    if ranks != "auto":
+        return int(ranks), "engine.ranks"
+    environ = os.environ if environ is None else environ
+    slurm = _slurm_ranks(environ)
+    if slurm is not None:
+        return slurm, "auto: the Slurm allocation"
+    cores = int(engine.get("ranks_cap") or max(1, len(os.sched_getaffinity(0))))
+    kind = stage_kind(stage)
+    per = RANK_CROSSOVER.get((engine.get("name", "liggghts"), kind), RANK_CROSSOVER[("liggghts", kind)])
+    chosen = max(1, min(cores, int(n_particles) // per))
+    return chosen, (f"auto: {n_particles} particles, >= {per} per rank pay on {engine.get('name')} ({kind} stage), "
+                    f"{cores} core(s)")
 
 
 def resolve(engine: dict) -> dict:

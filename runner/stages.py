@@ -48,7 +48,7 @@ import pandas as pd
 from demspec.errors import StageError  # noqa: F401  (part of this API)
 from demspec.pipeline import STAGE, STAGES, TABLE, UPSTREAM
 from demspec.runner import rundir
-from demspec.runner.engine import engine_version, failure_facts, resolve_ranks, run_engine
+from demspec.runner.engine import engine_version, failure_facts, run_engine, stage_ranks
 from demspec.runner.thermo import write_thermo_csv
 
 
@@ -303,8 +303,10 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
     """Run the deck of `prep` in its folder, parse thermo.csv, check the outputs; the stage.json record."""
     engine, stage, partial = ctx.scenario["engine"], prep.stage, prep.workdir
     steps, n_particles, dt, columns = (prep.meta[k] for k in ("steps", "n_particles", "dt", "thermo_columns"))
+    ranks, rule = stage_ranks(engine, stage, n_particles)
+    engine = dict(engine, ranks=ranks)
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
-            f"{resolve_ranks(engine['ranks'])} rank(s) in {partial}")
+            f"{ranks} rank(s) ({rule}) in {partial}")
     result = run_engine(engine, rundir.deck_name(stage), partial, stage, steps, progress=ctx.progress,
                         facts=failure_facts(ctx.scenario, stage, dt))
     thermo = write_thermo_csv(result.stdout, columns, partial / "thermo.csv")
@@ -316,7 +318,8 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
     info = {
         "engine": engine["name"],
         "engine_version": engine_version(engine, partial),
-        "ranks": resolve_ranks(engine["ranks"]),
+        "ranks": ranks,
+        "ranks_rule": rule,
         "speed_preset": ctx.scenario["speed"]["preset"],
         "steps": steps_done,
         "steps_planned": steps,
@@ -326,7 +329,9 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
         "particle_steps_per_s": n_particles * steps_done / max(result.wall_time_s, 1e-9),
         "thermo_columns": columns,
     }
-    ctx.log(f"{stage}: done in {result.wall_time_s:.1f} s ({info['particle_steps_per_s']:.3g} particle-steps/s)")
+    info["particle_steps_per_s_per_rank"] = info["particle_steps_per_s"] / ranks
+    ctx.log(f"{stage}: done in {result.wall_time_s:.1f} s ({info['particle_steps_per_s']:.3g} particle-steps/s, "
+            f"{info['particle_steps_per_s_per_rank']:.3g} per rank)")
     return info
 
 
