@@ -137,6 +137,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", type=Path, default=None, metavar="CLUSTER.toml", help="cluster profile (--submit)")
     p.add_argument("--dry-run", action="store_true",
                    help="list the variants and their overrides, run nothing (with --submit: print the job scripts)")
+    p = sub.add_parser("verify-speed", help="does the fast speed preset hold for a scenario? (fast vs a slower "
+                                            "reference over K seeds)",
+                       description="Runs SCENARIO at the fast preset and at a slower reference (its own rates, or half "
+                                   "the preset's inertial numbers, whichever is slower) over K seeds as one sweep "
+                                   "(shared stages run once); prints for each headline metric the paired difference "
+                                   "against the seed scatter and a verdict, written to SWEEP_DIR/verdict.json "
+                                   "(-o default: runs/<scenario name>-verify-speed/). A later `demspec run` of the "
+                                   "scenario at the fast preset names the verdict.")
+    p.add_argument("scenario", type=Path, help="scenario file (decks/*.toml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scenario key (repeatable; not seed or [speed])")
+    p.add_argument("--seeds", type=int, default=3, metavar="K", help="seeds (default 3, at least 2)")
+    p.add_argument("-o", "--output", type=_output_path, default=None, metavar="SWEEP_DIR",
+                   help="study directory (default runs/<scenario name>-verify-speed/)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="variant stages at a time (default: cores)")
+    p.add_argument("--force", action="store_true", help="reuse a study directory of a different scenario")
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
     p = sub.add_parser("calibrate", help="find the value of a key that gives a target metric (scipy brentq)",
                        description="Solve METRIC(KEY) = VALUE on [LO, HI]; every evaluation is a variant run "
                                    "(DIR/<key=value>/, stages shared). Writes DIR/calibration.csv and "
@@ -335,9 +352,24 @@ def cmd_run(args) -> int:
         log(f"post-processing skipped (--no-post): demspec post {run_dir}")
         return 0
     problem = _post_problem(_post_and_print(run_dir, None, args.json))
+    if s["speed"]["preset"] == "fast" and not args.json:
+        _print_speed_verdict(s, run_dir)
     if problem:   # the stages ran; say clearly what post could not give
         print(f"demspec: warning: {problem}", file=sys.stderr)
     return 0
+
+
+def _print_speed_verdict(s: dict, run_dir: Path) -> None:
+    """The fast preset's verify-speed verdict for this scenario, if one exists (demspec.verify_speed)."""
+    from demspec.verify_speed import find_verdict
+
+    v = find_verdict(s, run_dir)
+    if v is None:
+        print(f"  speed preset        fast, not verified for this scenario (demspec verify-speed)")
+        return
+    state = "holds" if v["holds"] else f"does NOT hold ({', '.join(v['failing'])})"
+    other = "" if v["same_scenario"] else " -- for another version of this scenario"
+    print(f"  speed preset        fast: verify-speed says it {state} over seeds {v['seeds']} ({v['path']}){other}")
 
 
 def _post_problem(summary: dict) -> str | None:
@@ -532,7 +564,19 @@ def cmd_calibrate(args) -> int:
     return 0 if record["converged"] else 1
 
 
-COMMANDS.update({"sweep": cmd_sweep, "calibrate": cmd_calibrate})
+def cmd_verify_speed(args) -> int:
+    from demspec import verify_speed
+
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError("--jobs", args.jobs, "must be an integer >= 1")
+    log = (lambda message: print(message, file=sys.stderr)) if args.json else print
+    v = verify_speed.run(args.scenario, args.seeds, args.overrides, out=args.output, jobs=args.jobs,
+                         force=args.force, log=log)
+    print(json.dumps(v, indent=2) if args.json else verify_speed.format_verdict(v))
+    return 0
+
+
+COMMANDS.update({"sweep": cmd_sweep, "calibrate": cmd_calibrate, "verify-speed": cmd_verify_speed})
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

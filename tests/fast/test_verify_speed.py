@@ -1,0 +1,50 @@
+"""verify-speed without an engine: the study it plans, the slower reference and the verdict rule."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from demspec import verify_speed as vs
+from demspec.errors import UsageError
+
+DECKS = Path(__file__).resolve().parents[2] / "decks"
+
+
+def test_seeds_are_the_scenarios_then_the_next_primes():
+    assert vs.seeds(10007, 3) == [10007, 10009, 10037]
+
+
+def test_the_reference_is_the_slower_of_the_own_rates_and_half_the_inertial_numbers(tmp_path):
+    study, labels, why = vs.make_study(DECKS / "poly.toml", 2, [], tmp_path / "p")
+    assert "own rates" in why and [labels[v.name] for v in study.variants] == [
+        ("fast", 10007), ("reference", 10007), ("fast", 10009), ("reference", 10009)]
+    assert study.variants[1].scenario["speed"]["preset"] == "paper"
+    study, labels, why = vs.make_study(DECKS / "tiny.toml", 2, [], tmp_path / "t")   # tiny's own rates are fast
+    fast, ref = study.variants[0].scenario, study.variants[1].scenario
+    assert "half its inertial numbers" in why and ref["speed"]["preset"] == "fast"
+    assert ref["speed"]["inertial_number_max"] == pytest.approx(fast["speed"]["inertial_number_max"] / 2)
+    assert ref["compression"]["wall_velocity"] < fast["compression"]["wall_velocity"]
+
+
+def test_seed_and_speed_are_verify_speeds_own_and_two_seeds_are_needed(tmp_path):
+    with pytest.raises(UsageError):
+        vs.make_study(DECKS / "tiny.toml", 2, ["speed.preset=fast"], tmp_path)
+    with pytest.raises(UsageError):
+        vs.make_study(DECKS / "tiny.toml", 1, [], tmp_path)
+
+
+def test_the_verdict_holds_within_the_seed_scatter_and_fails_beyond_it_or_on_a_missing_value():
+    rows = {1: {"fast": {"E_macro_Pa": 2.02e9, "nu_macro": 0.20}, "reference": {"E_macro_Pa": 2.0e9, "nu_macro": 0.2}},
+            2: {"fast": {"E_macro_Pa": 2.33e9, "nu_macro": None}, "reference": {"E_macro_Pa": 2.3e9, "nu_macro": 0.21}}}
+    v = vs.verdict(rows, metrics=("E_macro_Pa", "nu_macro"))
+    e = v["metrics"]["E_macro_Pa"]
+    assert e["holds"] and e["paired_difference"] == pytest.approx(0.025e9)
+    assert e["seed_scatter"] == pytest.approx(0.3e9 / 2 ** 0.5)
+    assert v["metrics"]["nu_macro"]["holds"] is False and v["failing"] == ["nu_macro"] and not v["holds"]
+    rows = {1: {"fast": {"E_macro_Pa": 2.5e9}, "reference": {"E_macro_Pa": 2.0e9}},
+            2: {"fast": {"E_macro_Pa": 2.52e9}, "reference": {"E_macro_Pa": 2.01e9}}}
+    v = vs.verdict(rows, metrics=("E_macro_Pa",))
+    assert v["failing"] == ["E_macro_Pa"] and "exceeds the seed scatter" in v["metrics"]["E_macro_Pa"]["why"]
+    text = vs.format_verdict(dict(v, scenario="x", reference="r", seeds=[1, 2], study_dir="/s"))
+    assert "does NOT hold for this scenario (E_macro_Pa)" in text and "DOES NOT HOLD" in text
