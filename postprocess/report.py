@@ -34,6 +34,8 @@ ROWS = [
     ("distortion_percent", "shape distortion, mean over the last 10 % of {stabilisation_time} s", "%", 1,
      "largest face deviation from the compacted body, % of its length; band over that window {distortion_band} %; "
      "paper: after 0.06 s"),
+    ("distortion_all_particles_percent", "shape distortion of every particle's bounding box (loose ones too)", "%",
+     1, "secondary: the headline is the held body's (generator/loose.py); equal when no particle is loose"),
     ("distortion_robust_percent", "shape distortion at the end, robust (outer particle layers)", "%", 1,
      "largest displacement of the mean of a face's outer layer; one particle cannot drive it"),
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
