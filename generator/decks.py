@@ -200,9 +200,10 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
     """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time. loose_ids (1-based,
     generator.loose): loose particles the body keeps; the deck then also reports the held body's bounding box
     (thermo columns held_xmin_m..held_zmax_m), the headline distortion's. With fragmentation.stabilisation_stop =
-    "settled" the deck runs in chunks of output.thermo_interval steps until the kinetic energy (translational +
-    rotational) is below settled_fraction x bond_energy_scale [J] (physics.bond_energy_scale), at most
-    stabilisation_time."""
+    "settled" the deck runs in chunks of output.thermo_interval steps until the vibration energy (kinetic,
+    translational + rotational, plus the bonds' elastic energy: the kinetic energy alone swings to near zero every
+    half period of the body's ringing) is below settled_fraction x bond_energy_scale [J]
+    (physics.bond_energy_scale), at most stabilisation_time."""
     ctx = bonded_context(scenario, classes, radii, "stabilisation", data_file, n_bonds, longest_bond)
     f = scenario["fragmentation"]
     rng = np.random.default_rng(scenario["seed"])

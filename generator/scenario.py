@@ -160,10 +160,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         # "keep": the paper's literal recipe (every pair closer than alpha (Ri+Rj) bonded, nothing removed);
         # "remove": the particles the bonds do not hold rigidly (generator.loose) leave the body before stabilisation
         "loose_particles": Key("str", "keep", choices=("keep", "remove")),
-        # "time": the stabilisation lasts stabilisation_time; "settled": it stops once the kinetic energy is below
-        # settled_fraction x the bond energy scale (generator.physics.bond_energy_scale), stabilisation_time the cap
+        # "time": the stabilisation lasts stabilisation_time; "settled": it stops once the body's vibration energy
+        # (kinetic + bond elastic) is below settled_fraction x the bond energy scale
+        # (generator.physics.bond_energy_scale), stabilisation_time the cap
         "stabilisation_stop": Key("str", "time", choices=("time", "settled")),
-        "settled_fraction": Key("float", 1e-3, lambda v: 0 < v < 1, "must be in (0, 1)"),
+        "settled_fraction": Key("float", 1e-5, lambda v: 0 < v < 1, "must be in (0, 1)"),
         "trajectory_particles": Key("int", 100, **NONNEG),
     },
     "compression": {

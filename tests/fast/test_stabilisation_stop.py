@@ -34,7 +34,7 @@ def test_time_runs_the_whole_stage_and_settled_loops_until_the_kinetic_energy_is
     s, ctx, text = _render(tmp_path, engine, ["fragmentation.stabilisation_stop='settled'",
                                               "fragmentation.settled_fraction=0.01"], bond_energy_scale=2.5e-3)
     assert ctx["settled"]["threshold_J"] == pytest.approx(2.5e-5)
-    assert 'if "${ke_total_J} < 2.5e-05 || ${step_now} >= %d"' % ctx["steps"] in text
+    assert 'if "${vibration_J} < 2.5e-05 || ${step_now} >= %d"' % ctx["steps"] in text
     assert f"run             {s['output']['thermo_interval']}\n" in text and "label stabilisation_done" in text
     with pytest.raises(ValueError):
         _render(tmp_path, engine, ["fragmentation.stabilisation_stop='settled'"])
