@@ -91,11 +91,33 @@ def _slurm_ranks(environ) -> int | None:
     return None
 
 
-def stage_ranks(engine: dict, stage: str, n_particles: int, environ=None) -> tuple[int, str]:
+def busy_cores(samples: int = 5, interval_s: float = 0.05) -> int:
+    """Cores other processes keep busy now: the runnable tasks of /proc/loadavg (4th field, "running/total") minus
+    this process, the median of a few samples; 0 where /proc/loadavg does not exist. Instantaneous, unlike the
+    1-minute load average (which would still count this run's previous stage)."""
+    import statistics
+    import time
+
+    counts = []
+    for k in range(samples):
+        try:
+            running = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0])
+        except (OSError, IndexError, ValueError):
+            return 0
+        counts.append(max(0, running - 1))
+        if k + 1 < samples:
+            time.sleep(interval_s)
+    return int(statistics.median(counts))
+
+
+def stage_ranks(engine: dict, stage: str, n_particles: int, environ=None, busy: int | None = None
+                ) -> tuple[int, str]:
     """The MPI ranks a stage of n_particles runs on, and the rule that chose them. An integer engine.ranks is kept;
     "auto" inside a Slurm job is the allocation (the job asked for it); else floor(N / RANK_CROSSOVER[engine,
-    kind]) clipped to [1, cores], the cores being engine["ranks_cap"] when a sweep shares them out
-    (demspec.local.run_scenario), else os.sched_getaffinity."""
+    kind]) clipped to [1, free cores]: the cores (engine["ranks_cap"] when a sweep shares them out,
+    demspec.local.run_scenario, else os.sched_getaffinity) less those other processes keep busy (busy_cores; `busy`
+    overrides the measurement). An MPI rank that shares its core with another process waits for it at every
+    exchange: on a loaded 2-core machine 2 ranks ran 2-20x slower than 1 (docs/speed.md, MPI)."""
     ranks = engine.get("ranks", 1)
     if ranks != "auto":
         return int(ranks), "engine.ranks"
@@ -106,9 +128,14 @@ def stage_ranks(engine: dict, stage: str, n_particles: int, environ=None) -> tup
     cores = int(engine.get("ranks_cap") or max(1, len(os.sched_getaffinity(0))))
     kind = stage_kind(stage)
     per = RANK_CROSSOVER.get((engine.get("name", "liggghts"), kind), RANK_CROSSOVER[("liggghts", kind)])
-    chosen = max(1, min(cores, int(n_particles) // per))
-    return chosen, (f"auto: {n_particles} particles, >= {per} per rank pay on {engine.get('name')} ({kind} stage), "
-                    f"{cores} core(s)")
+    by_size = max(1, int(n_particles) // per)
+    if by_size == 1:
+        return 1, f"auto: {n_particles} particles, < 2 x {per} per rank ({engine.get('name')}, {kind} stage)"
+    busy = busy_cores() if busy is None else busy
+    free = max(1, cores - busy)
+    chosen = min(by_size, free)
+    return chosen, (f"auto: {n_particles} particles, >= {per} per rank pay on {engine.get('name')} ({kind} stage); "
+                    f"{cores} core(s), {busy} busy with other processes")
 
 
 def resolve(engine: dict) -> dict:

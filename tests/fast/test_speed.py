@@ -177,8 +177,9 @@ def test_auto_ranks_pay_for_the_stage_size_and_keep_an_explicit_count_and_the_sl
     auto = {"name": "liggghts", "ranks": "auto", "ranks_cap": 2}
     assert stage_ranks(auto, "compaction", 200, environ={})[0] == 1                 # tiny: one rank
     assert stage_ranks(auto, "compaction", per - 1, environ={})[0] == 1
-    assert stage_ranks(auto, "compaction", 2 * per, environ={})[0] == 2
-    assert stage_ranks(auto, "compaction", 100 * per, environ={})[0] == 2           # never more than the cores
-    assert stage_ranks(dict(auto, ranks_cap=1), "compaction", 100 * per, environ={})[0] == 1   # a sweep's share
+    assert stage_ranks(auto, "compaction", 2 * per, environ={}, busy=0)[0] == 2
+    assert stage_ranks(auto, "compaction", 100 * per, environ={}, busy=0)[0] == 2   # never more than the cores
+    assert stage_ranks(auto, "compaction", 100 * per, environ={}, busy=1)[0] == 1   # a core another process uses
+    assert stage_ranks(dict(auto, ranks_cap=1), "compaction", 100 * per, environ={}, busy=0)[0] == 1  # sweep share
     assert stage_ranks({"name": "lammps", "ranks": 3}, "compression", 10, environ={}) == (3, "engine.ranks")
     assert stage_ranks(auto, "stabilisation", 10, environ={"SLURM_NTASKS": "8"})[0] == 8
