@@ -1,8 +1,9 @@
 """`demspec verify-speed SCENARIO [--seeds K] [--set ...]`: does the fast speed preset hold for this scenario?
 
 The scenario runs at the fast preset and at a slower reference, over K seeds, as one study through the sweep
-machinery (demspec.local.run_sweep: the variants are seed x speed, zipped; every stage the two speeds have in
-common runs once, from the shared store SWEEP_DIR/.stages).
+machinery (runner.sweep's study, demspec.local.run_variants: the variants are seed x speed, zipped; every stage
+the two speeds have in common runs once, from the shared store SWEEP_DIR/.stages). The variants are post-processed
+for their numbers only (no plots, report or VTK: `demspec post SWEEP_DIR/<variant>` draws them).
 
 Reference: the slower of (a) the scenario's own rates (speed.preset = "paper") and (b) the fast preset at half its
 inertial numbers (speed.inertial_number_max and compression_inertial_number_max halved). "Slower" = more engine
@@ -136,22 +137,33 @@ def verdict(rows: dict[int, dict[str, dict]], metrics=tuple(HEADLINES)) -> dict:
 
 def run(path: Path, k: int = 3, overrides: list[str] = (), out: Path | None = None, jobs: int | None = None,
         force: bool = False, log=print) -> dict:
-    """Run the study (demspec.local.run_sweep), write SWEEP_DIR/verdict.json and return it."""
+    """Run the study (demspec.local.run_variants), write SWEEP_DIR/verdict.json and return it; a failed variant
+    leaves its metrics missing (the verdict says which) and is named in "failed"."""
     from demspec import local
-    from demspec.errors import StudyError
-    from demspec.runner.rundir import read_json
+
+    import warnings
+
+    from demspec import postprocess
+    from demspec.runner import sweep
 
     study, labels, why = make_study(path, k, list(overrides), out)
     log(f"verify-speed {study.base['name']}: fast preset against {why}, {k} seeds")
-    failed = None
-    try:
-        local.run_sweep(study, jobs=jobs, force=force, log=log, report=False)
-    except StudyError as exc:         # a variant that fails still gives a verdict (its metrics are missing)
-        failed = str(exc)
+    sweep.check_study_dir(study, force)
+    jobs = jobs or min(local.default_jobs(study.base["engine"]["ranks"]), len(study.variants))
+    sweep.write_record(study)
+    # the sweep machinery runs the stages (shared ones once, from SWEEP_DIR/.stages); the variants are then
+    # post-processed for their numbers only (no plots, report or VTK: `demspec post VARIANT` draws them)
+    errors = local.run_variants(study.variants, study.store, jobs=jobs, post=False, log=log)
+    failed = "; ".join(f"{n}: {e}" for n, e in errors.items() if e) or None
     rows: dict[int, dict] = {}
     for v in study.variants:
         speed, seed = labels[v.name]
-        rows.setdefault(seed, {})[speed] = read_json(v.run_dir / "summary.json") or {}
+        summary = {}
+        if not errors[v.name]:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")          # listed in the variant's summary.json
+                summary = postprocess.post(v.run_dir, vtk=False, report=False, plots=False)
+        rows.setdefault(seed, {})[speed] = summary
     result = verdict(rows)
     result.update(scenario=study.base["name"], scenario_path=str(path), scenario_identity=identity(study.base),
                   set=list(overrides), seeds=list(rows), reference=why,

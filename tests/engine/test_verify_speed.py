@@ -1,6 +1,6 @@
 """`demspec verify-speed` on tiny with the real engine (K = 2 seeds): the study runs, the verdict has a row per
 headline metric, verdict.json is written, and a later fast `run` names the verdict. Must finish well under a
-minute (tiny: 200 spheres, 4 variants, 2 at a time)."""
+minute (tiny: 200 spheres, 4 variants, one at a time)."""
 from __future__ import annotations
 
 import json
@@ -13,7 +13,7 @@ from demspec.pipeline import HEADLINES
 def test_verify_speed_on_tiny_gives_a_verdict_and_a_fast_run_names_it(tmp_path, liggghts):
     study = tmp_path / "tiny-verify-speed"
     start = time.monotonic()
-    proc = demspec("verify-speed", DECKS / "tiny.toml", "--seeds", "2", "-o", study, "--jobs", "2", check=True)
+    proc = demspec("verify-speed", DECKS / "tiny.toml", "--seeds", "2", "-o", study, "--jobs", "1", check=True)
     elapsed = time.monotonic() - start
     assert elapsed < 60, f"verify-speed on tiny took {elapsed:.0f} s"
     verdict = json.loads((study / "verdict.json").read_text())
