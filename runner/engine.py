@@ -70,11 +70,14 @@ def resolve_ranks(ranks, environ=None) -> int:
 
 
 #: particles per rank below which one more MPI rank does not pay, per engine and stage kind ("granular": the
-#: compaction's contacts and mesh/region walls; "bonded": the bonded stages), measured on a 2-core machine
-#: (docs/engines.md, "Ranks"): engine.ranks = "auto" runs a stage on floor(N / crossover) ranks, at least 1 and at
-#: most the cores (or a sweep's share of them), so that a run is never slower than on 1 rank
-RANK_CROSSOVER = {("liggghts", "granular"): 600, ("liggghts", "bonded"): 600,
-                  ("lammps", "granular"): 600, ("lammps", "bonded"): 600}
+#: compaction's contacts and mesh/region walls; "bonded": the bonded stages), on a 2-core machine (python -m
+#: bench.ranks; docs/results/, speed): engine.ranks = "auto" runs a stage on floor(N / crossover) ranks, at least 1
+#: and at most the free cores (or a sweep's share of them). Bracketed, not interpolated: 2 ranks paid on the
+#: 1999-sphere poly specimen on an idle machine (compaction 1.36x, stabilisation 1.52x, LIGGGHTS; LAMMPS 1.8x at
+#: 3500) and did not on tiny's 200 spheres in either engine (0.05-0.86x); no idle machine was available to measure
+#: the sizes in between, so N >= 1500 (750 per rank) takes 2 ranks
+RANK_CROSSOVER = {("liggghts", "granular"): 750, ("liggghts", "bonded"): 750,
+                  ("lammps", "granular"): 750, ("lammps", "bonded"): 750}
 
 
 def stage_kind(stage: str) -> str:
