@@ -229,13 +229,16 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
 
 def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                      n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                     rest_state: dict | None = None) -> dict:
+                     rest_state: dict | None = None, loose_ids=()) -> dict:
     """Render in.compression: end walls start just off the body's ends and move towards each other.
 
     Each wall starts `wall_gap` = 1 % of the smallest radius away from the body and moves at
     compression.wall_velocity; the stage ends when the axial strain (both walls together) reaches final_strain.
     rest_state (LAMMPS BPM only): {"dump": path, "step": timestep} of the bonding positions, loaded for one force
     computation so that BPM stores the fragmentation rest lengths (the LIGGGHTS decks write r0 into the data file).
+    loose_ids (1-based, generator.loose): loose particles the body keeps; the end walls then act on the held
+    particles only, and the deck also reports the held body's bounding box (held_xmin_m..), which the axial strain
+    and the cross-section of E are measured on.
     """
     from demspec.generator.walls import write_wall_meshes
 
@@ -264,7 +267,9 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         # bpm/rotational keeps its reference state (and the particles their orientations) only in a restart:
         # the rotational compression starts from the stabilisation's (specimen.data is then unused)
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS,
+        "thermo_columns": (BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS
+                           + (HELD_BBOX_COLUMNS if loose_ids else [])),
+        "loose_ids": [int(i) for i in loose_ids],
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
     return ctx

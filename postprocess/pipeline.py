@@ -549,6 +549,10 @@ def _post_compression(run: _PostRun, d):
     if (d / "thermo.csv").exists():
         with errors.guard("compression metrics"):
             th = _stage_thermo(d / "thermo.csv")
+            held = metrics.held_body_thermo(th)      # L0 and A0 of the held body when the deck reports it
+            if held is not None:
+                th = held
+                summary["compression_body"] = "held particles (the loose ones excluded, generator.loose)"
             try:
                 mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
                                                   p_min_Pa=p_min, source=str(d / "thermo.csv"))

@@ -272,7 +272,8 @@ def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
     body_hi = (positions[body] + r_body[:, None]).max(axis=0)
     n_bonds, longest = _bonded_inputs(ctx)
     deck_ctx = compression_deck(ctx.scenario, classes, radii, workdir / "in.compression", "specimen.data",
-                                n_bonds, longest, body_lo, body_hi, "meshes", rest_state=rest_state)
+                                n_bonds, longest, body_lo, body_hi, "meshes", rest_state=rest_state,
+                                loose_ids=loose_ids(ctx))
     return Prepared("compression", workdir, _engine_parts(ctx, "compression", workdir), _meta(deck_ctx))
 
 

@@ -48,3 +48,25 @@ def test_a_body_with_loose_particles_reports_the_held_bounding_box(tmp_path, eng
     assert "group    loose id 3 17\ngroup    held subtract all loose" in text
     assert set(HELD_BBOX_COLUMNS) <= set(ctx["thermo_columns"])
     assert all(f"v_{c}" in text for c in HELD_BBOX_COLUMNS)
+
+
+@pytest.mark.parametrize("engine", ["liggghts", "lammps"])
+def test_the_compression_walls_load_the_held_body_and_its_box_is_reported(tmp_path, engine):
+    from demspec.generator.decks import compression_deck
+
+    s = load_scenario(ROOT / "decks" / "tiny.toml", [f"engine.name='{engine}'"])
+    radii = np.full(64, 0.001)
+    classes = physics.classes_for_radii(radii, s["timestep"]["size_class_tolerance"])
+    rest = {"dump": "../compaction/final.dump", "step": 1} if engine == "lammps" else None
+    texts = {}
+    for loose in ((), (3, 17)):
+        deck = tmp_path / f"in.{engine}.{len(loose)}"
+        ctx = compression_deck(s, classes, radii, deck, "specimen.data", 150, 0.0022, [0, 0, 0], [0.01, 0.01, 0.02],
+                               "meshes", rest_state=rest, loose_ids=loose)
+        texts[len(loose)] = (ctx, deck.read_text())
+    ctx, text = texts[0]
+    assert "loose" not in text and not set(HELD_BBOX_COLUMNS) & set(ctx["thermo_columns"])
+    ctx, text = texts[2]
+    assert "group    loose id 3 17" in text and set(HELD_BBOX_COLUMNS) <= set(ctx["thermo_columns"])
+    wall = "fix walls held wall/gran" if engine == "liggghts" else "wall_zlo_1 heldclass1 wall/gran/region"
+    assert wall in text
