@@ -19,6 +19,8 @@ from demspec.pipeline import STAGE_WALLS
 
 BASE_COLUMNS = ["time_s", "ke_translational_J", "ke_rotational_J", "n_contacts"]
 BBOX_COLUMNS = ["xmin_m", "xmax_m", "ymin_m", "ymax_m", "zmin_m", "zmax_m"]
+#: the bounding box of the held body (the particles without the loose ones, generator.loose): stabilisation only
+HELD_BBOX_COLUMNS = ["held_" + c for c in BBOX_COLUMNS]
 
 
 def wall_columns(names) -> list[str]:
@@ -193,8 +195,15 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
 
 
 def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
-                       n_bonds: int, longest_bond: float) -> dict:
-    """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time."""
+                       n_bonds: int, longest_bond: float, loose_ids=(), bond_energy_scale: float | None = None
+                       ) -> dict:
+    """Render in.stabilisation: the bonded body, no walls, for fragmentation.stabilisation_time. loose_ids (1-based,
+    generator.loose): loose particles the body keeps; the deck then also reports the held body's bounding box
+    (thermo columns held_xmin_m..held_zmax_m), the headline distortion's. With fragmentation.stabilisation_stop =
+    "settled" the deck runs in chunks of output.thermo_interval steps until the vibration energy (kinetic,
+    translational + rotational, plus the bonds' elastic energy: the kinetic energy alone swings to near zero every
+    half period of the body's ringing) is below settled_fraction x bond_energy_scale [J]
+    (physics.bond_energy_scale), at most stabilisation_time."""
     ctx = bonded_context(scenario, classes, radii, "stabilisation", data_file, n_bonds, longest_bond)
     f = scenario["fragmentation"]
     rng = np.random.default_rng(scenario["seed"])
@@ -205,21 +214,31 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
         "steps": steps,
         "sampled_ids": [int(i) for i in sampled] or [1],
         "trajectory_interval": max(1, min(ctx["thermo_interval"], steps // 200 or 1)),
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS,
+        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + BBOX_COLUMNS + (HELD_BBOX_COLUMNS if loose_ids else []),
+        "loose_ids": [int(i) for i in loose_ids],
+        "settled": None,
     })
+    if f["stabilisation_stop"] == "settled":
+        if bond_energy_scale is None:
+            raise ValueError("stabilisation_stop = settled needs the bond energy scale")
+        ctx["settled"] = {"threshold_J": f["settled_fraction"] * bond_energy_scale, "fraction": f["settled_fraction"],
+                          "scale_J": bond_energy_scale}
     render_to(deck_path, scenario["engine"]["name"], "stabilisation.in.j2", ctx)
     return ctx
 
 
 def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                      n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                     rest_state: dict | None = None) -> dict:
+                     rest_state: dict | None = None, loose_ids=()) -> dict:
     """Render in.compression: end walls start just off the body's ends and move towards each other.
 
     Each wall starts `wall_gap` = 1 % of the smallest radius away from the body and moves at
     compression.wall_velocity; the stage ends when the axial strain (both walls together) reaches final_strain.
     rest_state (LAMMPS BPM only): {"dump": path, "step": timestep} of the bonding positions, loaded for one force
     computation so that BPM stores the fragmentation rest lengths (the LIGGGHTS decks write r0 into the data file).
+    loose_ids (1-based, generator.loose): loose particles the body keeps; the end walls then act on the held
+    particles only, and the deck also reports the held body's bounding box (held_xmin_m..), which the axial strain
+    and the cross-section of E are measured on.
     """
     from demspec.generator.walls import write_wall_meshes
 
@@ -248,7 +267,9 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         # bpm/rotational keeps its reference state (and the particles their orientations) only in a restart:
         # the rotational compression starts from the stabilisation's (specimen.data is then unused)
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS,
+        "thermo_columns": (BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS
+                           + (HELD_BBOX_COLUMNS if loose_ids else [])),
+        "loose_ids": [int(i) for i in loose_ids],
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
     return ctx

@@ -512,11 +512,19 @@ def _post_stabilisation(run: _PostRun, d):
                 if c in stab:
                     summary[k] = float(stab[c].iloc[-1])
             if "distortion_percent" in stab:
-                stat = metrics.distortion_statistic(stab)          # the headline: mean over the last tenth
+                # the headline is the HELD body's (the bounding box without the loose particles, when the deck
+                # reports it: held_xmin_m..); the all-particle bounding box stays as the secondary number
+                every = metrics.distortion_statistic(stab)
+                held = metrics.held_body_thermo(th)
+                body = stab if held is None else metrics.stabilisation_table(held, None, source=str(d / "thermo.csv"))
+                stat = metrics.distortion_statistic(body)          # the headline: mean over the last tenth
                 summary["distortion_percent"] = stat["mean_percent"]
                 summary["distortion_statistic"] = stat
-                summary["distortion_max_during_percent"] = float(stab["distortion_percent"].max())
-                last = stab.iloc[-1]
+                summary["distortion_body"] = ("held particles (the loose ones excluded, generator.loose)"
+                                              if held is not None else "all particles (none loose)")
+                summary["distortion_all_particles_percent"] = every["mean_percent"]
+                summary["distortion_max_during_percent"] = float(body["distortion_percent"].max())
+                last = body.iloc[-1]
                 summary["distortion_faces_percent"] = {f: float(last[f"distortion_{f}_percent"]) for f in metrics.FACES}
             else:
                 msg = f"{d / 'thermo.csv'}: no bounding-box columns (xmin_m..zmax_m): no distortion"
@@ -573,6 +581,10 @@ def _post_compression(run: _PostRun, d):
     if (d / "thermo.csv").exists():
         with errors.guard("compression metrics"):
             th = _stage_thermo(d / "thermo.csv")
+            held = metrics.held_body_thermo(th)      # L0 and A0 of the held body when the deck reports it
+            if held is not None:
+                th = held
+                summary["compression_body"] = "held particles (the loose ones excluded, generator.loose)"
             try:
                 mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
                                                   p_min_Pa=p_min, source=str(d / "thermo.csv"))
@@ -588,6 +600,18 @@ def _post_compression(run: _PostRun, d):
                 summary["E_rule"] = mod["rule"]
                 if mod["E_Pa"] is None:
                     why["E_macro_Pa"] = mod["reason"]
+                else:
+                    trust = metrics.modulus_trust(mod, slope_tol)
+                    final = (run.scenario.get("compression") or {}).get("final_strain")
+                    if isinstance(final, (int, float)):
+                        trust["final_strain"] = float(final)
+                        trust["final_strain_needed"] = float(final) + trust["more_strain"]
+                    summary["E_trust"] = trust
+                    if not trust["trusted"]:
+                        need = (f"compression.final_strain >= {trust['final_strain_needed']:.3g}"
+                                if "final_strain_needed" in trust else "a longer compression")
+                        warnings.warn(f"{d}: E cannot be trusted: {'; '.join(trust['reasons'])}; about "
+                                      f"{trust['more_strain']:.3g} more axial strain is needed ({need})")
     else:
         why["E_macro_Pa"] = f"{d / 'thermo.csv'} missing"
     if mod is None:

@@ -34,6 +34,8 @@ ROWS = [
     ("distortion_percent", "shape distortion, mean over the last 10 % of {stabilisation_time} s", "%", 1,
      "largest face deviation from the compacted body, % of its length; band over that window {distortion_band} %; "
      "paper: after 0.06 s"),
+    ("distortion_all_particles_percent", "shape distortion of every particle's bounding box (loose ones too)", "%",
+     1, "secondary: the headline is the held body's (generator/loose.py); equal when no particle is loose"),
     ("distortion_robust_percent", "shape distortion at the end, robust (outer particle layers)", "%", 1,
      "largest displacement of the mean of a face's outer layer; one particle cannot drive it"),
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
@@ -141,10 +143,14 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "distortion_percent": summary.get("distortion_percent"),   # mean over the last tenth (metrics.py)
         "distortion_band_percent": [(summary.get("distortion_statistic") or {}).get(k)
                                     for k in ("min_percent", "max_percent")],
+        "distortion_all_particles_percent": summary.get("distortion_all_particles_percent"),
+        "n_loose": (summary.get("fragmentation") or {}).get("n_loose"),
+        "loose_action": frag.get("loose_particles"),
         "stabilisation_time_s": frag.get("stabilisation_time"),
         "E_Pa": summary.get("E_macro_Pa"),
         "E_r2": summary.get("E_r2"),
         "E_window_strain": summary.get("E_window_strain"),
+        "E_trust": summary.get("E_trust"),
     }
     if "nu_macro" in summary:
         out["nu"] = summary["nu_macro"]
@@ -171,12 +177,21 @@ def format_headline(h: dict) -> str:
     lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
                  f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
                  f"{num(band[1], '.3g')} %)")
+    if h.get("n_loose"):
+        lines.append(f"  loose particles     {h['n_loose']} ({'removed' if h.get('loose_action') == 'remove' else 'kept'}"
+                     f"; distortion of the held body; all particles "
+                     f"{num(h.get('distortion_all_particles_percent'), '.3g')} %)")
     if h["E_Pa"] is None:
         lines.append("  E                   — (no linear segment or no compression stage)")
     else:
         lo, hi = h["E_window_strain"] or (None, None)
         lines.append(f"  E                   {h['E_Pa'] / 1e9:.4g} GPa (R^2 = {num(h['E_r2'], '.5f')}, "
                      f"axial strain {num(lo, '.3g')} to {num(hi, '.3g')})")
+    trust = h.get("E_trust") or {}
+    if trust.get("trusted") is False:
+        need = (f"; final_strain >= {trust['final_strain_needed']:.3g}" if "final_strain_needed" in trust else "")
+        lines.append(f"  E NOT TRUSTED       {'; '.join(trust['reasons'])}; about {trust['more_strain']:.3g} more "
+                     f"axial strain needed{need}")
     if "nu" in h:
         lines.append(f"  nu                  {num(h['nu'])}")
     if h["wall_time_s"]:

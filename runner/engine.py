@@ -65,11 +65,80 @@ def resolve_ranks(ranks, environ=None) -> int:
     if ranks != "auto":
         return int(ranks)
     environ = os.environ if environ is None else environ
+    slurm = _slurm_ranks(environ)
+    return slurm if slurm is not None else max(1, len(os.sched_getaffinity(0)))
+
+
+#: particles per rank below which one more MPI rank does not pay, per engine and stage kind ("granular": the
+#: compaction's contacts and mesh/region walls; "bonded": the bonded stages), on a 2-core machine (python -m
+#: bench.ranks; docs/results/, speed): engine.ranks = "auto" runs a stage on floor(N / crossover) ranks, at least 1
+#: and at most the free cores (or a sweep's share of them). Bracketed, not interpolated: 2 ranks paid on the
+#: 1999-sphere poly specimen on an idle machine (compaction 1.36x, stabilisation 1.52x, LIGGGHTS; LAMMPS 1.8x at
+#: 3500) and did not on tiny's 200 spheres in either engine (0.05-0.86x); no idle machine was available to measure
+#: the sizes in between, so N >= 1500 (750 per rank) takes 2 ranks
+RANK_CROSSOVER = {("liggghts", "granular"): 750, ("liggghts", "bonded"): 750,
+                  ("lammps", "granular"): 750, ("lammps", "bonded"): 750}
+
+
+def stage_kind(stage: str) -> str:
+    """The kind of work a stage's time steps do, for the rank crossover: "granular" (contacts and walls, the
+    compaction) or "bonded" (a bonded body: every other engine stage)."""
+    return "granular" if stage == "compaction" else "bonded"
+
+
+def _slurm_ranks(environ) -> int | None:
     for name in ("SLURM_NTASKS", "SLURM_CPUS_ON_NODE"):
         value = environ.get(name, "").split("(")[0].strip()   # SLURM_CPUS_ON_NODE may read like "4(x2)"
         if value.isdigit() and int(value) >= 1:
             return int(value)
-    return max(1, len(os.sched_getaffinity(0)))
+    return None
+
+
+def busy_cores(samples: int = 5, interval_s: float = 0.05) -> int:
+    """Cores other processes keep busy now: the runnable tasks of /proc/loadavg (4th field, "running/total") minus
+    this process, the median of a few samples; 0 where /proc/loadavg does not exist. Instantaneous, unlike the
+    1-minute load average (which would still count this run's previous stage)."""
+    import statistics
+    import time
+
+    counts = []
+    for k in range(samples):
+        try:
+            running = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0])
+        except (OSError, IndexError, ValueError):
+            return 0
+        counts.append(max(0, running - 1))
+        if k + 1 < samples:
+            time.sleep(interval_s)
+    return int(statistics.median(counts))
+
+
+def stage_ranks(engine: dict, stage: str, n_particles: int, environ=None, busy: int | None = None
+                ) -> tuple[int, str]:
+    """The MPI ranks a stage of n_particles runs on, and the rule that chose them. An integer engine.ranks is kept;
+    "auto" inside a Slurm job is the allocation (the job asked for it); else floor(N / RANK_CROSSOVER[engine,
+    kind]) clipped to [1, free cores]: the cores (engine["ranks_cap"] when a sweep shares them out,
+    demspec.local.run_scenario, else os.sched_getaffinity) less those other processes keep busy (busy_cores; `busy`
+    overrides the measurement). An MPI rank that shares its core with another process waits for it at every
+    exchange: on a loaded 2-core machine 2 ranks ran 2-20x slower than 1 (docs/speed.md, MPI)."""
+    ranks = engine.get("ranks", 1)
+    if ranks != "auto":
+        return int(ranks), "engine.ranks"
+    environ = os.environ if environ is None else environ
+    slurm = _slurm_ranks(environ)
+    if slurm is not None:
+        return slurm, "auto: the Slurm allocation"
+    cores = int(engine.get("ranks_cap") or max(1, len(os.sched_getaffinity(0))))
+    kind = stage_kind(stage)
+    per = RANK_CROSSOVER.get((engine.get("name", "liggghts"), kind), RANK_CROSSOVER[("liggghts", kind)])
+    by_size = max(1, int(n_particles) // per)
+    if by_size == 1:
+        return 1, f"auto: {n_particles} particles, < 2 x {per} per rank ({engine.get('name')}, {kind} stage)"
+    busy = busy_cores() if busy is None else busy
+    free = max(1, cores - busy)
+    chosen = min(by_size, free)
+    return chosen, (f"auto: {n_particles} particles, >= {per} per rank pay on {engine.get('name')} ({kind} stage); "
+                    f"{cores} core(s), {busy} busy with other processes")
 
 
 def resolve(engine: dict) -> dict:
