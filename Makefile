@@ -11,7 +11,7 @@ PROFILE ?= decks/cluster-local.toml
 help:
 	@echo "make install        apt-get liggghts, openmpi, slurm, munge; .venv with the pinned Python packages"
 	@echo "make test           the test suite (real LIGGGHTS, LAMMPS and a one-node Slurm on tiny decks; minutes)"
-	@echo "make test-fast      the tests that start no engine and no Slurm (tests/fast/ and the like; under a minute)"
+	@echo "make test-fast      the tests that start no engine and no Slurm and are not marked slow (under a minute)"
 	@echo "make specimen-tiny  decks/tiny.toml, every stage, a few seconds (TINY_DIR=runs/tiny; RANKS=N: engine.ranks)"
 	@echo "make specimen-mono  the paper's monosized specimen;  make specimen-poly: the polydisperse one"
 	@echo "                    (SPEED=fast: the verified fast preset, about a minute on 2 cores; default: paper rates)"
@@ -33,14 +33,14 @@ install-python:
 	$(VENV)/bin/pip install --upgrade pip
 	$(VENV)/bin/pip install -e '.[test,lammps]'
 
-# the whole suite (tests/fast, tests/engine, tests/slurm); test-fast: the tests marked neither engine nor slurm,
+# the whole suite (tests/fast, tests/engine, tests/slurm); test-fast: the tests marked neither engine, slurm nor slow,
 # one worker per core when pytest-xdist is installed (PYTEST_WORKERS= runs them in one process)
 test:
 	$(VENV)/bin/pytest -q
 
 PYTEST_WORKERS = $(shell $(PY) -c "import xdist" 2>/dev/null && echo "-n auto")
 test-fast:
-	$(VENV)/bin/pytest -q -m "not engine and not slurm" $(PYTEST_WORKERS)
+	$(VENV)/bin/pytest -q -m "not engine and not slurm and not slow" $(PYTEST_WORKERS)
 
 TINY_DIR ?= runs/tiny
 # RANKS=N: engine.ranks for the specimen targets (e.g. make specimen-poly RANKS=2); empty: the deck's own

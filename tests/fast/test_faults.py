@@ -412,6 +412,7 @@ def test_unexpected_exception_is_one_line_exit_1(ws, monkeypatch):
     (["info", POLY, "--set", "timestep.size_class_tolerance=1e-6"], ["timestep.size_class_tolerance"]),
     (["generate", DECKS], ["is a directory"]),
 ])
+@pytest.mark.slow
 def test_installed_command_one_line(tmp_path, args, words):
     proc = demspec(*args, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr

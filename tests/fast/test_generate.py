@@ -1,6 +1,8 @@
 """`demspec generate`: the files it writes, byte-identical for the same scenario and seed."""
 from __future__ import annotations
 
+import pytest
+
 import json
 
 import numpy as np
@@ -13,6 +15,7 @@ FILES = ["scenario.toml", "packing.csv", "generate.json", "inputs/packing.data",
     f"inputs/meshes/wall_{w}.stl" for w in ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")]
 
 
+@pytest.mark.slow
 def test_same_scenario_and_seed_give_identical_files(tmp_path):
     for name in ("a", "b"):
         demspec("generate", DECKS / "poly.toml", "-o", tmp_path / name, "--set", "packing.target_density=0.45",
@@ -24,6 +27,7 @@ def test_same_scenario_and_seed_give_identical_files(tmp_path):
     assert (tmp_path / "c" / "packing.csv").read_bytes() != (tmp_path / "a" / "packing.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_poly_generation_report_and_classes(tmp_path):
     proc = demspec("generate", DECKS / "poly.toml", "-o", tmp_path / "poly", check=True)
     report = json.loads((tmp_path / "poly" / "generate.json").read_text())
@@ -42,6 +46,7 @@ def test_poly_generation_report_and_classes(tmp_path):
     assert "D0 =" in proc.stdout
 
 
+@pytest.mark.slow
 def test_wall_meshes_cover_the_box_faces(tmp_path):
     demspec("generate", DECKS / "mono.toml", "-o", tmp_path / "mono", check=True)
     for w in ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi"):

@@ -117,6 +117,7 @@ def test_a_derived_limit_names_the_last_key_set_among_its_inputs():
         load_scenario(TINY, ["output.dump_interval=1", "fragmentation.stabilisation_time=1"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["info", "generate"])
 def test_the_command_refuses_a_slip_in_one_line_exit_2_nothing_written(tmp_path, command):
     out = tmp_path / "run"

@@ -28,6 +28,7 @@ def full_run(tmp_path_factory):
     return run, truth, summary
 
 
+@pytest.mark.slow
 def test_post_writes_everything(full_run):
     run, truth, s = full_run
     assert SUMMARY_KEYS <= set(s)
@@ -101,6 +102,7 @@ def test_report_has_paper_values_reading_and_provenance(full_run):
     assert html.count("data:image/png;base64,") == len(s["plots"]) and "<table>" in html
 
 
+@pytest.mark.slow
 def test_compaction_only_run(tmp_path):
     make_synthetic_run(tmp_path, stages=("compaction",))
     s = post(tmp_path)
@@ -112,6 +114,7 @@ def test_compaction_only_run(tmp_path):
     assert (tmp_path / "report.md").exists()
 
 
+@pytest.mark.slow
 def test_e_window_override(tmp_path):
     make_synthetic_run(tmp_path, stages=("compression",))
     s = post(tmp_path, e_window=(0.001, 0.004), vtk=False, report=False)
@@ -120,6 +123,7 @@ def test_e_window_override(tmp_path):
     assert "override" in s["E_rule"]
 
 
+@pytest.mark.slow
 def test_partial_stage_and_truncated_dump_are_reported(tmp_path):
     make_synthetic_run(tmp_path, stages=("compaction",))
     shutil.move(tmp_path / "compaction", tmp_path / "compaction.partial")
@@ -133,6 +137,7 @@ def test_partial_stage_and_truncated_dump_are_reported(tmp_path):
     assert any("not complete" in w for w in s["warnings"])
 
 
+@pytest.mark.slow
 def test_missing_columns_skip_metric_with_warning(tmp_path):
     make_synthetic_run(tmp_path, stages=("compaction", "compression"))
     th = pd.read_csv(tmp_path / "compression" / "thermo.csv").drop(columns=["wall_zhi_force_N"])
@@ -340,6 +345,7 @@ def test_post_on_a_damaged_run_reports_the_file_and_keeps_the_rest(tmp_path, cle
         assert s["E_macro_Pa"] is not None and s["nu_macro"] is None and "nu_macro" in s["missing_headlines"]
 
 
+@pytest.mark.slow
 def test_demspec_post_on_a_damaged_run_exits_1_with_one_line(tmp_path, clean_run_template):
     from conftest import demspec
     run = tmp_path / "run"
@@ -353,6 +359,7 @@ def test_demspec_post_on_a_damaged_run_exits_1_with_one_line(tmp_path, clean_run
     assert (run / "summary.json").exists() and (run / "metrics" / "compression.csv").exists()
 
 
+@pytest.mark.slow
 def test_unloaded_compression_gives_no_e_and_post_exits_1(tmp_path, clean_run_template):
     """The end walls close but the specimen carries no force: no E, no nu, why, exit 1."""
     from conftest import demspec

@@ -272,6 +272,7 @@ def test_columns_subset_equals_the_full_read(tmp_path):
             assert part[c].dtype == full[c].dtype and part[c].flags.writeable
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("atoms, few, many", [(20_000, 2, 20), (100, 300, 1200)])
 def test_memory_is_independent_of_the_number_of_frames(tmp_path, atoms, few, many):
     """Reading many frames takes no more memory than reading few: peak of the Python and numpy allocations

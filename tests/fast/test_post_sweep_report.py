@@ -29,6 +29,7 @@ def sweep(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow
 def test_flat_metric_gets_no_plot_but_a_line_in_the_report(sweep):
     write_sweep_outputs(sweep)
     plots = sorted(p.name for p in (sweep / "plots").iterdir())

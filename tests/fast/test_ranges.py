@@ -59,6 +59,7 @@ def test_a_window_on_the_curve_still_fits(posted):
     assert s["E_macro_Pa"] is not None and "override" in s["E_rule"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("window", [["0.5", "0.6"], ["0.02", "0.01"], ["nan", "0.01"]])
 def test_the_command_says_one_line_exit_2(posted, window):
     run, kept, _ = posted

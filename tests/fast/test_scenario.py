@@ -85,6 +85,7 @@ def test_unknown_key_in_file(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_existing_run_of_other_scenario_is_not_overwritten(tmp_path):
     run_dir = tmp_path / "run"
     demspec("generate", DECKS / "tiny.toml", "-o", run_dir, check=True)

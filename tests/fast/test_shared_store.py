@@ -32,6 +32,7 @@ def fake_entry(store: Path, stage: str, ident: str) -> Path:
     return entry
 
 
+@pytest.mark.slow
 def test_place_records_the_linked_run_directory_and_clean_drops_only_unlinked_entries(tmp_path):
     store = tmp_path / "runs" / ".stages"
     used, orphan, elsewhere = (fake_entry(store, "compaction", i) for i in ("a" * 64, "b" * 64, "c" * 64))
@@ -57,6 +58,7 @@ def test_place_records_the_linked_run_directory_and_clean_drops_only_unlinked_en
     assert not used.exists() and elsewhere.is_dir() and (outside / "compaction").is_dir()
 
 
+@pytest.mark.slow
 def test_clean_needs_a_run_dir_or_a_store_and_refuses_what_is_not_a_store(tmp_path):
     for args in ((), (tmp_path, "--stages", tmp_path)):
         proc = demspec("clean", *args)

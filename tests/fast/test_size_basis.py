@@ -70,6 +70,7 @@ def test_scenario_refuses_a_fixed_spread_with_both_keys(tmp_path):
         load_scenario(ROOT / "decks" / "poly-mass.toml", ["packing.size_basis='volume'"])
 
 
+@pytest.mark.slow
 def test_generate_reports_both_keys_honoured(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run([str(DEMSPEC), "generate", str(ROOT / "decks" / "poly-mass.toml"), "-o", str(out)],
