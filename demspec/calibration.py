@@ -19,7 +19,7 @@ from demspec.errors import DemspecError, StudyError, UsageError
 from demspec.generator.scenario import scenario_hash
 from demspec.layout import CALIBRATION_CSV, CALIBRATION_JSON, STORE, summary_path
 from demspec.local import run_variants
-from demspec.pipeline import METRIC_STAGE, STAGES, last_stage
+from demspec.pipeline import METRIC_STAGE, last_stage, stages_for
 from demspec.runner.sweep import check_study_dir, make_study
 from demspec.runner.vary import Vary, rounded
 
@@ -48,7 +48,8 @@ class Calibration:
         self.metrics = [m for m, _ in targets]
         self.goals = [v for _, v in targets]
         self.one = len(keys) == 1
-        self.stages = STAGES[:STAGES.index(last_stage(self.metrics)) + 1]
+        own = stages_for(base)                      # the base scenario's test kind's stages
+        self.stages = own[:own.index(last_stage(self.metrics, base)) + 1]
         self.evaluations: list[dict] = []
         self.cache: dict[tuple, tuple] = {}
 

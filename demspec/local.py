@@ -21,7 +21,7 @@ from typing import Callable
 
 from demspec.errors import ScenarioError, StageError, StudyError, UsageError
 from demspec.layout import SWEEP_CSV
-from demspec.pipeline import STAGES
+from demspec.pipeline import STAGES, stages_for
 from demspec.runner.current import ensure_generated
 from demspec.runner.stages import RunContext, run_stages
 from demspec.runner.sweep import (Study, Variant, _context, check_study_dir, is_done, post_done, read_record,
@@ -101,7 +101,7 @@ def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, j
             continue
         groups: dict[str, list[Variant]] = {}
         for v in variants:
-            if errors[v.name]:
+            if errors[v.name] or stage not in stages_for(v.scenario):   # not a stage of its test kind
                 continue
             identity = stage_identity(v.run_dir, v.scenario, stage)
             if identity is not None and is_done(_context(v.run_dir, v.scenario), stage, identity):
@@ -127,9 +127,11 @@ def run_variants(variants: list[Variant], store: Path, stages: tuple = STAGES, j
             state, message = _stage_task(str(v.run_dir), run_scenario(v.scenario, jobs), stage, str(store), v.name)
             if state != "ok":
                 errors[v.name] = message
-    last = [s for s in STAGES if s in stages][-1]
+    def last(v: Variant) -> str:
+        return [s for s in stages_for(v.scenario) if s in stages][-1]
+
     if post:
-        todo = [v for v in variants if not errors[v.name] and not post_done(v.run_dir, last)]
+        todo = [v for v in variants if not errors[v.name] and not post_done(v.run_dir, last(v))]
         if todo:
             log(f"post: {len(todo)} variant(s)")
         for v, (state, message) in zip(todo, _map([(str(v.run_dir), report) for v in todo], _post_task, jobs)):

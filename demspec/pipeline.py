@@ -7,8 +7,9 @@ stage a metric needs), postprocess.pipeline (which post function reads which sta
 anywhere comes from here.
 
 A loading test is chosen by the scenario's test kind (TEST_KINDS): the first three stages make the specimen, the
-test kind names the loading stage(s) that follow. Today there is one test kind, uniaxial compression, whose
-loading stage is `compression`. docs/ARCHITECTURE.md shows how to add a stage and a test kind.
+test kind names the loading stage(s) that follow: uniaxial compression (`compression`, the default) or direct tension (`tension`). A
+metric of a loading stage (E_macro_Pa, strength_Pa, ...) comes from the scenario's loading stage: metric_stage()
+and last_stage() take the scenario. docs/ARCHITECTURE.md shows how to add a stage and a test kind.
 
 Names of code (`prepare`, `post`) are registry keys, resolved by the layer that owns the code (runner.stages.PREPARE,
 postprocess.pipeline.POST): this module stays at the bottom of the import graph.
@@ -40,6 +41,9 @@ class Stage:
 
 
 _ENGINE_OUTPUTS = ("final.dump", "final.restart", "particles.dump")
+#: what a loading stage gives (the strength metrics only when fragmentation.breakage = "strength")
+_LOADING_METRICS = ("E_macro_Pa", "E_r2", "nu_macro", "strength_Pa", "strain_at_peak", "n_bonds_broken",
+                    "crack_initiation_stress_Pa")
 
 TABLE: tuple[Stage, ...] = (
     Stage("compaction", "engine", (), WALLS, _ENGINE_OUTPUTS, "compaction.in.j2",
@@ -54,8 +58,11 @@ TABLE: tuple[Stage, ...] = (
            "ke_translational_final_J", "ke_rotational_final_J"), ("distortion_percent",),
           "load-free stabilisation of the bonded body (Section 4.2)", "4.2"),
     Stage("compression", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
-          "compression.in.j2", ("E_macro_Pa", "E_r2", "nu_macro"), ("E_macro_Pa", "nu_macro"),
+          "compression.in.j2", _LOADING_METRICS, ("E_macro_Pa", "nu_macro"),
           "uniaxial compression between the two end walls (Section 4.3)", "4.3"),
+    Stage("tension", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
+          "tension.in.j2", _LOADING_METRICS, ("E_macro_Pa", "nu_macro"),
+          "direct tension: the particle layers at both ends (grips zlo, zhi) pulled apart", "-"),
 )
 
 STAGE: dict[str, Stage] = {s.name: s for s in TABLE}
@@ -72,10 +79,17 @@ POST = "post"
 POST_DESCRIPTION = "metrics, fits, plots, summary.json and report (demspec post)"
 JOB_STEPS: tuple[str, ...] = STAGES + (POST,)        # the steps of a chain: every stage, then post
 
-#: the stage each metric is computed from (a calibration runs only up to it)
-METRIC_STAGE: dict[str, str] = {m: s.name for s in TABLE for m in s.metrics}
-#: the headline results and the stage each comes from
-HEADLINES: dict[str, str] = {m: s.name for s in TABLE for m in s.headlines}
+#: the stage each metric is computed from in the default test kind (uniaxial compression: the first stage of the
+#: table that names it); a scenario's own: metric_stage(metric, scenario)
+METRIC_STAGE: dict[str, str] = {}
+#: the headline results and the stage each comes from (default test kind)
+HEADLINES: dict[str, str] = {}
+for _s in TABLE:
+    for _m in _s.metrics:
+        METRIC_STAGE.setdefault(_m, _s.name)
+    for _m in _s.headlines:
+        HEADLINES.setdefault(_m, _s.name)
+del _s, _m
 
 # ---- test kinds --------------------------------------------------------------------------------------------------
 
@@ -95,6 +109,8 @@ DEFAULT_TEST_KIND = "uniaxial_compression"
 TEST_KINDS: dict[str, TestKind] = {
     "uniaxial_compression": TestKind("uniaxial_compression", ("compression",), ("liggghts", "lammps"),
                                      "uniaxial compression between two planar end walls (Section 4.3)"),
+    "direct_tension": TestKind("direct_tension", ("tension",), ("liggghts", "lammps"),
+                               "direct tension: the end layers gripped and pulled apart (YADE uniax.py)"),
 }
 
 
@@ -111,6 +127,21 @@ def stages_for(scenario: dict) -> tuple[str, ...]:
     return SPECIMEN_STAGES + test_kind(scenario).loading
 
 
+def job_steps(scenario: dict) -> tuple[str, ...]:
+    """The steps of a scenario's chain: its stages, then post."""
+    return stages_for(scenario) + (POST,)
+
+
+def metric_stage(metric: str, scenario: dict | None = None) -> str:
+    """The stage `metric` is computed from in `scenario` (its test kind's loading stage for a loading metric;
+    METRIC_STAGE without a scenario). KeyError for an unknown metric."""
+    stage = METRIC_STAGE[metric]
+    if scenario is None:
+        return stage
+    own = [s for s in stages_for(scenario) if metric in STAGE[s].metrics]
+    return own[-1] if own else stage
+
+
 def upstream_closure(stages) -> tuple[str, ...]:
     """`stages` and every stage upstream of them, in pipeline order."""
     need, todo = set(), list(stages)
@@ -122,7 +153,8 @@ def upstream_closure(stages) -> tuple[str, ...]:
     return tuple(s for s in STAGES if s in need)
 
 
-def last_stage(metrics) -> str:
-    """The last stage, in pipeline order, that any of `metrics` needs (KeyError for an unknown metric)."""
-    needed = {METRIC_STAGE[m] for m in metrics}
+def last_stage(metrics, scenario: dict | None = None) -> str:
+    """The last stage, in pipeline order, that any of `metrics` needs in `scenario` (KeyError for an unknown
+    metric)."""
+    needed = {metric_stage(m, scenario) for m in metrics}
     return [s for s in STAGES if s in needed][-1]

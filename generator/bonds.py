@@ -35,6 +35,7 @@ __all__ = [
     "coordination_number",
     "bond_report",
     "write_bonds_csv",
+    "bond_strength_limits",
 ]
 
 
@@ -193,3 +194,28 @@ def write_bonds_csv(bonds: BondSet, path) -> None:
     with path.open("w", newline="\n") as fh:
         np.savetxt(fh, table, fmt=["%d", "%d", "%.17g", "%.17g", "%.17g", "%.17g"], delimiter=",",
                    header=header, comments="")
+
+
+def bond_strength_limits(radius_i, radius_j, tensile_strength: float, shear_strength: float,
+                         radius_ratio: float) -> dict[str, np.ndarray]:
+    """The breaking limits of bpm/rotational bonds from the strengths of their cross-section (SI).
+
+    A bond is a disc of radius r_b (PFC's radius multiplier lambda = fragmentation.bond_radius_ratio):
+      r_b    = lambda min(R_i, R_j)        [m]
+      A      = pi r_b^2                    [m^2]
+      I      = pi r_b^4 / 4                [m^4]   second moment of area (bending)
+      J      = pi r_b^4 / 2                [m^4]   polar moment (twisting)
+      f_rc   = sigma_t A                   [N]     tensile force limit    (sigma_t = fragmentation.bond_tensile_strength)
+      f_sc   = tau_s A                     [N]     shear force limit      (tau_s = fragmentation.bond_shear_strength)
+      tau_bc = sigma_t I / r_b             [N m]   bending moment limit   (edge stress M r_b / I = sigma_t)
+      tau_tc = tau_s J / r_b               [N m]   twisting moment limit  (edge stress T r_b / J = tau_s)
+    LAMMPS breaks a bond when F_r/f_rc + |F_s|/f_sc + |T_b|/tau_bc + |T_t|/tau_tc >= 1 (F_r signed: tension > 0).
+    Returns {"r_b", "A", "I", "J", "f_rc", "f_sc", "tau_bc", "tau_tc"}, arrays over the bonds.
+    """
+    r_b = float(radius_ratio) * np.minimum(np.asarray(radius_i, float), np.asarray(radius_j, float))
+    area = np.pi * r_b ** 2
+    second = np.pi * r_b ** 4 / 4.0
+    polar = np.pi * r_b ** 4 / 2.0
+    return {"r_b": r_b, "A": area, "I": second, "J": polar,
+            "f_rc": tensile_strength * area, "f_sc": shear_strength * area,
+            "tau_bc": tensile_strength * second / r_b, "tau_tc": shear_strength * polar / r_b}

@@ -76,9 +76,10 @@ def write_bonded_data(path: Path, positions, radii, types, density: float, box_l
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-ROTATIONAL_COEFFICIENTS = ("k_r", "k_s", "k_t", "k_b", "f_rc", "f_sc", "tau_bc", "tau_tc",
-                           "gamma_n", "gamma_s", "gamma_r", "gamma_t")   # LAMMPS bond_coeff order
-UNBREAKABLE = 1e30   # N, N m: critical forces/torques of bpm/rotational; the decks run `break no`
+ROTATIONAL_COEFFICIENTS = ("k_r", "k_s", "k_t", "k_b", "f_rc", "f_sc", "tau_tc", "tau_bc",
+                           "gamma_n", "gamma_s", "gamma_r", "gamma_t")   # LAMMPS bond_coeff order (bond_bpm_rotational.cpp)
+UNBREAKABLE = 1e30   # N, N m: critical forces/torques of bpm/rotational; only with `break no` (breakage = "none")
+STRENGTH_KEYS = ("bond_tensile_strength", "bond_shear_strength", "bond_radius_ratio")   # in `material` with breakage
 
 
 def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarray:
@@ -97,7 +98,11 @@ def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarr
       gamma_r = gamma_n m_ij a^2 / (2 (R_i + R_j)), gamma_t = gamma_t^paper m_ij a^2   [N s]: the same damping
              ratio in bending and twisting as in the normal and tangential modes (LAMMPS's rolling torque is
              gamma_r r dw / 2 and its twisting torque gamma_t dw / 2)
-      f_rc = f_sc = tau_bc = tau_tc = UNBREAKABLE (the paper's bonds do not break).
+      f_rc = f_sc = tau_tc = tau_bc = UNBREAKABLE (the paper's bonds do not break), or, when `material` holds
+      STRENGTH_KEYS (fragmentation.breakage = "strength"), the limits of bonds.bond_strength_limits:
+      f_rc = sigma_t A, f_sc = tau_s A, tau_tc = tau_s J / r_b, tau_bc = sigma_t I / r_b, r_b = lambda min(R_i, R_j).
+      The bond radius r_b sets only the strength: the stiffness stays that of the contact patch a (the specimen's
+      E and nu do not depend on the strength keys; docs/lammps.md).
     """
     from demspec.generator import physics
 
@@ -110,8 +115,14 @@ def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarr
     m_i, m_j = (physics.particle_mass(material["density"], r) for r in (ri, rj))
     m_ij = m_i * m_j / (m_i + m_j)
     g_n, g_t = material["damping_normal"] * m_ij, material["damping_tangential"] * m_ij   # Eq. (7)-(8)
-    big = np.full_like(r_ij, UNBREAKABLE)
-    return np.column_stack([k_n, k_s, k_s * a_sq / 2.0, k_n * a_sq / 4.0, big, big, big, big,
+    if all(k in material for k in STRENGTH_KEYS):
+        from demspec.generator.bonds import bond_strength_limits
+
+        lim = bond_strength_limits(ri, rj, *(material[k] for k in STRENGTH_KEYS))
+        limits = [lim["f_rc"], lim["f_sc"], lim["tau_tc"], lim["tau_bc"]]
+    else:
+        limits = [np.full_like(r_ij, UNBREAKABLE)] * 4
+    return np.column_stack([k_n, k_s, k_s * a_sq / 2.0, k_n * a_sq / 4.0, *limits,
                             g_n, g_t, g_n * a_sq / (2.0 * (ri + rj)), g_t * a_sq])
 
 

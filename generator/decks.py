@@ -3,6 +3,9 @@
     compaction_deck(...)     six walls move inwards (Section 4.1)
     stabilisation_deck(...)  bonded body, no walls (Section 4.2)
     compression_deck(...)    two end walls move towards each other (Section 4.3)
+    tension_deck(...)        direct tension: the end layers (grips) move apart
+
+fragmentation.breakage = "strength" (LAMMPS, bpm/rotational): the loading decks break bonds (breakage_context).
 """
 from __future__ import annotations
 
@@ -99,6 +102,7 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "atom_style": "granular",
         "bond_style": "",
         "exclude_contacts": False,
+        "breakage": None,                  # fragmentation.breakage = "strength": breakage_context (loading decks)
         "bounding_box": False,
         "bond_model": "central",
         "integrator": "nve/sphere",
@@ -173,11 +177,14 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
                    n_bonds: int, longest_bond: float) -> dict:
     """What the bonded stages add to the common context: hybrid atom style, harmonic bonds, contact handling."""
     ctx = common_context(scenario, classes, len(radii), radii, stage)
+    breakage = scenario["fragmentation"]["breakage"] == "strength"
     ctx.update({
         "atom_style": "hybrid granular molecular",
         "bond_style": "harmonic",
         "data_file": data_file,
-        "exclude_contacts": scenario["fragmentation"]["contacts"] == "exclude",
+        # with breakage the contacts inside the body are excluded by bond (special_bonds lj 0 1 1 alone), so that a
+        # broken or never-bonded pair has its Hooke contact; without, the whole body (today's decks, bit-identical)
+        "exclude_contacts": scenario["fragmentation"]["contacts"] == "exclude" and not breakage,
         "bounding_box": True,
         "n_bonds": n_bonds,
         "viscous": bond_damping(scenario, classes),
@@ -211,6 +218,49 @@ def stabilisation_deck(scenario: dict, classes: physics.SizeClasses, radii, deck
     return ctx
 
 
+BROKEN_BOND_COLUMNS = ("id1", "id2", "time", "x", "y", "z", "x/ref", "y/ref", "z/ref")   # bond style store/local
+BROKEN_BOND_NAMES = ("id1", "id2", "time", "x", "y", "z", "xref", "yref", "zref")       # broken_bonds.dump header
+QUATERNION_COLUMNS = ("quatw", "quati", "quatj", "quatk")                              # particles.dump, breakage
+
+
+def breakage_context(scenario: dict, radii, interval: int, force_expression: str) -> dict | None:
+    """What a loading deck needs to break bonds (fragmentation.breakage = "strength"; None otherwise).
+
+    interval [steps]: the bond style's store/local interval = the `dump local` interval of broken_bonds.dump = the
+    fix halt check of compression.stop = "post_peak" (LAMMPS clears the records every interval, and the run must
+    end on such a step or the last breaks are lost), the thermo interval. force_expression: the axial force [N]
+    the post-peak stop follows (a LAMMPS equal-style formula of the wall or grip force variables).
+    The limits (generator.bonds.bond_strength_limits) of the smallest and largest bond go into the deck header.
+    """
+    from demspec.generator.bonds import bond_strength_limits
+
+    f, c = scenario["fragmentation"], scenario["compression"]
+    if f["breakage"] != "strength":
+        return None
+    r = np.array([float(np.min(radii)), float(np.max(radii))])
+    lim = bond_strength_limits(r, r, f["bond_tensile_strength"], f["bond_shear_strength"], f["bond_radius_ratio"])
+    return {
+        "interval": int(interval),
+        "store_columns": " ".join(BROKEN_BOND_COLUMNS),
+        "names": list(BROKEN_BOND_NAMES),
+        "quaternions": list(QUATERNION_COLUMNS),
+        "limits": {k: [float(v) for v in lim[k]] for k in ("r_b", "f_rc", "f_sc", "tau_bc", "tau_tc")},
+        "stop": c["stop"],
+        "ratio": c["post_peak_ratio"],
+        "force_expression": force_expression,
+    }
+
+
+def _breakage_steps(steps: int, interval: int) -> int:
+    """The stage's steps rounded up to a whole number of breakage intervals (the run ends on a dump local step)."""
+    return -(-steps // interval) * interval
+
+
+def _loading_columns(stage: str, breakage: dict | None) -> list[str]:
+    columns = BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS[stage]) + BBOX_COLUMNS
+    return columns + (["n_bonds", "n_bonds_broken"] if breakage else [])
+
+
 def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                      n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
                      rest_state: dict | None = None) -> dict:
@@ -238,9 +288,11 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
     for name, position, speed in (("zlo", wall_lo[2], c["wall_velocity"]), ("zhi", wall_hi[2], -c["wall_velocity"])):
         walls.append({"name": name, "axis": 2, "mesh": f"{mesh_dir}/{mesh_name(name)}", "velocity": [0.0, 0.0, speed],
                       "speed": speed, "position": float(position)})
+    breakage = breakage_context(scenario, radii, ctx["thermo_interval"],
+                                "(abs(v_wall_zlo_force_N)+abs(v_wall_zhi_force_N))/2")
     ctx.update({
         "walls": walls,
-        "steps": steps,
+        "steps": _breakage_steps(steps, breakage["interval"]) if breakage else steps,
         "wall_gap": gap,
         "specimen_length": length,
         "rest_state": rest_state,
@@ -248,7 +300,49 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         # bpm/rotational keeps its reference state (and the particles their orientations) only in a restart:
         # the rotational compression starts from the stabilisation's (specimen.data is then unused)
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
-        "thermo_columns": BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS["compression"]) + BBOX_COLUMNS,
+        "breakage": breakage,
+        "thermo_columns": _loading_columns("compression", breakage),
     })
     render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
+    return ctx
+
+
+def tension_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
+                 n_bonds: int, longest_bond: float, body_lo, body_hi, rest_state: dict | None = None) -> dict:
+    """Render in.tension: direct tension (test.kind = "direct_tension"; YADE's uniax.py).
+
+    The grips are the particles whose centre lies within physics.grip_thickness = 2 R_max of each end of the body
+    (z below body_lo + 2 R_max: grip zlo; above body_hi - 2 R_max: grip zhi). Each grip moves rigidly (fix move:
+    no rotation) outwards at compression.wall_velocity; the rest of the body is integrated. The thermo columns
+    wall_<g>_position_m are the grips' inner planes (body end -/+ 2 R_max, moving with the grip), so their
+    distance is the free length L_f that stretches; wall_<g>_force_N is the z force the body exerts on grip g (sum
+    of the forces on its particles: the bonds inside a grip cancel): < 0 at zhi and > 0 at zlo in tension, the
+    same convention as the compression's end walls (the force the specimen exerts on the wall, along +z). The
+    stage ends at an axial strain final_strain of L_f (or, compression.stop = "post_peak", past the peak).
+    """
+    ctx = bonded_context(scenario, classes, radii, "tension", data_file, n_bonds, longest_bond)
+    c = scenario["compression"]
+    lo, hi = np.asarray(body_lo, float), np.asarray(body_hi, float)
+    grip = physics.grip_thickness(float(np.max(radii)))
+    planes = (float(lo[2] + grip), float(hi[2] - grip))
+    free_length = planes[1] - planes[0]
+    if free_length <= 0:
+        raise ValueError(f"the body ({hi[2] - lo[2]:g} m long) is shorter than its two grips (2 x {grip:g} m)")
+    steps = physics.steps(physics.tension_duration(scenario, free_length), ctx["dt"])
+    walls = [{"name": name, "axis": 2, "velocity": [0.0, 0.0, speed], "speed": speed, "position": position}
+             for name, position, speed in (("zlo", planes[0], -c["wall_velocity"]), ("zhi", planes[1], c["wall_velocity"]))]
+    breakage = breakage_context(scenario, radii, ctx["thermo_interval"], "(v_wall_zlo_force_N-v_wall_zhi_force_N)/2")
+    ctx.update({
+        "walls": walls,
+        "grip_thickness": grip,
+        "free_length": free_length,
+        "specimen_length": float(hi[2] - lo[2]),
+        "steps": _breakage_steps(steps, breakage["interval"]) if breakage else steps,
+        "rest_state": rest_state,
+        "dump_interval": physics.compression_dump_interval(scenario, free_length, ctx["dt"]),
+        "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
+        "breakage": breakage,
+        "thermo_columns": _loading_columns("tension", breakage),
+    })
+    render_to(deck_path, scenario["engine"]["name"], "tension.in.j2", ctx)
     return ctx

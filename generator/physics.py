@@ -255,6 +255,19 @@ def compression_duration(s: dict, specimen_length: float, wall_gap: float) -> fl
     return (wall_gap + c["final_strain"] * specimen_length / 2.0) / c["wall_velocity"]
 
 
+def grip_thickness(radius_max: float) -> float:
+    """Thickness [m] of each grip of the direct tension test: the particles whose centre lies within 2 R_max of
+    the body's end surface (at least one full particle layer whatever the size spread) move with their grip."""
+    return 2.0 * radius_max
+
+
+def tension_duration(s: dict, free_length: float) -> float:
+    """Time [s] of the direct tension: the two grips, each at v [m/s] (compression.wall_velocity), lengthen the
+    free length L_f [m] between them by final_strain: t = strain L_f / (2 v)."""
+    c = s["compression"]
+    return c["final_strain"] * free_length / (2.0 * c["wall_velocity"])
+
+
 def compression_dump_interval(s: dict, specimen_length: float, dt: float) -> int:
     """Steps between particle dumps in the compression: the two end walls, each at v [m/s], shorten the body of
     length L [m] by compression.strain_per_dump between dumps, dt_dump = strain_per_dump L / (2 v) [s]; or

@@ -19,6 +19,7 @@ import tomli_w
 from demspec.generator import estimates, limits, physics
 from demspec.generator.packing_types import FILL_ORDERS, PACKING_KINDS, PROFILES, SCENARIO_SIZE_LAWS, SIZE_BASES
 from demspec.generator.speed import FAST_CRITERIA, apply_speed_preset
+from demspec.pipeline import DEFAULT_TEST_KIND, TEST_KINDS
 
 
 from demspec.errors import ScenarioError  # noqa: E402,F401  (the error kinds: demspec.errors)
@@ -158,12 +159,27 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "remove_rigid_motion": Key("str", "yes", choices=("yes", "no")),
         "stabilisation_time": Key("float", 0.06, **NONNEG),
         "trajectory_particles": Key("int", 100, **NONNEG),
+        # "none": bonds never break (the paper) | "strength": LAMMPS bpm/rotational breaks a bond on
+        # F_r/f_rc + |F_s|/f_sc + |T_b|/tau_bc + |T_t|/tau_tc >= 1 with the limits of these keys (generator/bonds.py)
+        "breakage": Key("str", "none", choices=("none", "strength")),
+        "bond_tensile_strength": Key("float", 0.0, **NONNEG),   # sigma_t [Pa] of the bond's cross-section
+        "bond_shear_strength": Key("float", 0.0, **NONNEG),     # tau_s [Pa]
+        "bond_radius_ratio": Key("float", 1.0, lambda v: 0 < v <= 1,
+                                 "must be in (0, 1] (bond radius = ratio x min(R_i, R_j))"),
+    },
+    "test": {
+        # the loading test after the specimen stages (demspec.pipeline.TEST_KINDS)
+        "kind": Key("str", DEFAULT_TEST_KIND, choices=tuple(TEST_KINDS)),
     },
     "compression": {
         "wall_velocity": Key("float", 0.1, **POS),
         "final_strain": Key("float", 0.005, lambda v: 0 < v < 0.5, "must be in (0, 0.5)"),
         # axial strain between particle dumps (nu's fit frames), or output.dump_interval steps if more often
         "strain_per_dump": Key("float", 5e-4, lambda v: 1e-6 <= v < 0.5, "must be in [1e-6, 0.5)"),
+        # "strain": run to final_strain | "post_peak": stop once the axial stress < post_peak_ratio x its peak
+        # (LAMMPS fix halt, after a bond has broken), final_strain the cap
+        "stop": Key("str", "strain", choices=("strain", "post_peak")),
+        "post_peak_ratio": Key("float", 0.7, lambda v: 0 < v < 1, "must be in (0, 1)"),
     },
     "speed": {
         # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (speed.fast_speed)
@@ -413,11 +429,43 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
         raise ScenarioError("fragmentation.bond_model", "rotational",
                             "needs engine.name = 'lammps' (LIGGGHTS bonds are central harmonic springs; "
                             "use 'central')")
+    _check_breakage(s)
     if s["engine"]["name"] == "lammps" and s["fragmentation"]["rest_length"] == "contact":
         # LAMMPS BPM bonds take their rest length from the distance at the first force computation
         raise ScenarioError("fragmentation.rest_length", "contact",
                             "not supported with engine.name = 'lammps' (BPM bonds are stress-free at bonding: "
                             "use rest_length = 'current', or engine.name = 'liggghts' for Eq. 19's R_i + R_j)")
+
+
+def _check_breakage(s: dict) -> None:
+    """Breakage, the test kind and the post-peak stop: what each needs of the engine and the bond model."""
+    f, c, engine = s["fragmentation"], s["compression"], s["engine"]["name"]
+    kind = s["test"]["kind"]
+    if engine not in TEST_KINDS[kind].engines:
+        raise ScenarioError("test.kind", kind, "needs engine.name = one of " + ", ".join(
+            repr(e) for e in TEST_KINDS[kind].engines))
+    if f["breakage"] == "strength":
+        if engine == "liggghts":
+            raise ScenarioError("fragmentation.breakage", "strength",
+                                "needs engine.name = 'lammps' (LIGGGHTS 3.8 has no breakable bond style; "
+                                "engine.name = 'lammps' runs it)")
+        if f["bond_model"] == "central":
+            raise ScenarioError("fragmentation.breakage", "strength",
+                                "needs fragmentation.bond_model = 'rotational': LAMMPS bpm/spring breaks central "
+                                "bonds on |strain|, in compression too")
+        for key in ("bond_tensile_strength", "bond_shear_strength"):
+            if f[key] <= 0:
+                raise ScenarioError(f"fragmentation.{key}", f[key],
+                                    "must be > 0 when fragmentation.breakage = 'strength' (Pa)")
+    if c["stop"] == "post_peak":
+        if engine == "liggghts":
+            raise ScenarioError("compression.stop", "post_peak",
+                                "needs engine.name = 'lammps' (LAMMPS fix halt; LIGGGHTS bonds do not break: "
+                                "use stop = 'strain')")
+        if f["breakage"] != "strength":
+            raise ScenarioError("compression.stop", "post_peak",
+                                "needs fragmentation.breakage = 'strength' (without breakage the stress has no "
+                                "peak: use stop = 'strain')")
 
 
 def _radius_range(s: dict) -> tuple[float, float]:
@@ -458,7 +506,8 @@ def _check_stage_sizes(s: dict) -> None:
     before anything is built or run."""
     dt = estimates.stage_time_step(s)
     keys = {"compaction": "compaction.max_time" if s["compaction"]["stop"] == "pressure" else "compaction.time",
-            "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity"}
+            "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity",
+            "tension": "compression.wall_velocity"}
     if s["compaction"]["stop"] == "density":
         keys["compaction"] = "compaction.target_density"
     n = estimates.estimated_particle_count(s)
@@ -478,7 +527,7 @@ def _check_stage_sizes(s: dict) -> None:
                                 f"{math.ceil(n_steps / limits.MAX_THERMO_ROWS)}")
         dumps = n_steps / s["output"]["dump_interval"]
         dump_key = ("output.dump_interval", s["output"]["dump_interval"])
-        if stage == "compression":
+        if stage in ("compression", "tension"):
             dumps = max(dumps, s["compression"]["final_strain"] / s["compression"]["strain_per_dump"])
             if dumps > n_steps / s["output"]["dump_interval"]:
                 dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])

@@ -593,6 +593,7 @@ def _post_compression(run: _PostRun, d):
 #: the post function of each stage, keyed by the stage table's names (demspec.pipeline.STAGES): post(run, folder)
 #: fills the summary from RUN_DIR/<stage>/ (None when the stage has not started) and returns what the plots need
 POST = {"compaction": _post_compaction, "fragmentation": _post_fragmentation,
-        "stabilisation": _post_stabilisation, "compression": _post_compression}
+        "stabilisation": _post_stabilisation, "compression": _post_compression,
+        "tension": _post_compression}   # direct tension: the loading stage's metrics from its grips (zlo, zhi)
 if set(POST) != set(ALL_STAGES):
     raise ImportError(f"postprocess.pipeline.POST: its stages {sorted(POST)} differ from demspec.pipeline.STAGES")

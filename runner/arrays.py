@@ -16,7 +16,7 @@ from typing import Callable
 
 from demspec.errors import SchedulerError, UsageError
 from demspec.layout import JOBS_JSON, scenario_path
-from demspec.pipeline import ENGINE_STAGES, POST, STAGES
+from demspec.pipeline import ENGINE_STAGES, POST, stages_for
 from demspec.runner import scheduler
 from demspec.runner.chain import active_jobs, dry_run_commands, submit_chain
 from demspec.runner.current import ensure_generated
@@ -116,9 +116,10 @@ def render_arrays(study: Study, prof: dict, physics: dict, ranks: int, generated
     template = template_environment().get_template(f"{prof['scheduler']}.sh.j2")
     demspec = demspec_command(prof)
     folder = jobs_dir(study.out)
-    last = STAGES[-1]
+    own = stages_for(study.base)                    # the base scenario's test kind's stages
+    last = own[-1]
     rendered = []
-    for i, wave in enumerate(STAGES + (COLLECT,)):
+    for i, wave in enumerate(own + (COLLECT,)):
         name = f"{i + 1:02d}-{wave}.sh"
         engine = wave in ENGINE_STAGES
         if wave == COLLECT:
@@ -136,7 +137,7 @@ def render_arrays(study: Study, prof: dict, physics: dict, ranks: int, generated
         output, error = str(folder / f"{name[:-3]}.%A_%a.out"), str(folder / f"{name[:-3]}.%A_%a.err")
         context = {
             "scenario_name": f"{study.base['name']} sweep ({n} variants)", "stage": wave,
-            "index": i + 1, "count": len(STAGES) + 1,
+            "index": i + 1, "count": len(own) + 1,
             "kind": f"array of {n if wave != COLLECT else 1}, " + (f"{ranks} MPI rank(s) each" if engine else "Python"),
             "description": what, "generated_at": generated_at, "profile_name": prof.get("path") or "(defaults)",
             "walltime": format_walltime(seconds), "walltime_reason": reason,
@@ -160,7 +161,8 @@ def sweep_status(sweep_dir: Path) -> dict:
     variants, failed = [], []
     for v in study.variants:
         state = variant_status(v.run_dir, v.scenario, errors.get(v.name, ""))
-        done = [s for s in STAGES if scenario_path(v.run_dir).is_file() and stage_done(v.run_dir, v.scenario, s)]
+        done = [s for s in stages_for(v.scenario) if scenario_path(v.run_dir).is_file()
+                and stage_done(v.run_dir, v.scenario, s)]
         variants.append({"name": v.name, "state": state, "done": done, "error": errors.get(v.name, "")})
         if state == "failed":
             failed.append(v.name)

@@ -30,7 +30,7 @@ from typing import Callable
 
 from demspec.errors import LockError, SchedulerError, UsageError
 from demspec.layout import JOBS_JSON, deck_name, partial_dir, scenario_path, summary_path
-from demspec.pipeline import DESCRIPTIONS, ENGINE_STAGES, JOB_STEPS, POST, POST_DESCRIPTION, STAGES
+from demspec.pipeline import DESCRIPTIONS, ENGINE_STAGES, JOB_STEPS, POST, POST_DESCRIPTION, job_steps, stages_for
 from demspec.runner import rundir, scheduler
 from demspec.runner.current import is_current, recorded_same
 from demspec.runner.jobs import (Job, allocation_context, demspec_command, dry_run_text, jobs_dir, last_error_line,
@@ -53,16 +53,19 @@ def done_stages(run_dir: Path, scenario: dict | None = None, states: dict | None
 
     run_dir = Path(run_dir)
     states = states or stage_states(run_dir, scenario)
-    done = {stage: states[stage]["state"] == "done" for stage in STAGES}
-    summary, marker = summary_path(run_dir), rundir.stage_json(run_dir, STAGES[-1])
-    done[POST] = (done[STAGES[-1]] and summary.is_file() and summary.stat().st_mtime >= marker.stat().st_mtime)
+    own = tuple(s for s in states)           # the scenario's stages (runner.stages.stage_states)
+    done = {stage: states[stage]["state"] == "done" for stage in own}
+    summary, marker = summary_path(run_dir), rundir.stage_json(run_dir, own[-1])
+    done[POST] = (done[own[-1]] and summary.is_file() and summary.stat().st_mtime >= marker.stat().st_mtime)
     return done
 
 
 # ---- the job scripts -----------------------------------------------------------------------------------------------
 
-def script_name(stage: str) -> str:
-    return f"{JOB_STEPS.index(stage) + 1:02d}-{stage}.sh"
+def script_name(stage: str, scenario: dict | None = None) -> str:
+    """NN-<stage>.sh, NN its place among the scenario's job steps (demspec.pipeline.job_steps)."""
+    steps = job_steps(scenario) if scenario is not None else JOB_STEPS
+    return f"{steps.index(stage) + 1:02d}-{stage}.sh"
 
 
 def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> list[Job]:
@@ -77,8 +80,9 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
     scenario_toml = shlex.quote(str(scenario_path(run_dir)))
     generated_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
     jobs = []
-    for i, stage in enumerate(JOB_STEPS):
-        name = script_name(stage)
+    steps = job_steps(scenario)
+    for i, stage in enumerate(steps):
+        name = script_name(stage, scenario)
         stem = name[:-3]
         if stage == POST:
             command = f"{demspec} post {shlex.quote(str(run_dir))}"
@@ -88,7 +92,7 @@ def render_jobs(scenario: dict, run_dir: Path, profile: dict, physics: dict) -> 
         engine = stage in ENGINE_STAGES
         output, error = str(folder / f"{stem}.%j.out"), str(folder / f"{stem}.%j.err")
         context = {
-            "scenario_name": scenario["name"], "stage": stage, "index": i + 1, "count": len(JOB_STEPS),
+            "scenario_name": scenario["name"], "stage": stage, "index": i + 1, "count": len(steps),
             "kind": (f"engine {scenario['engine']['name']}, {ranks} MPI rank(s): "
                      + " ".join(_engine_preview(dict(scenario["engine"], ranks=ranks), stage))) if engine else "Python, 1 task",
             "description": STEP_DESCRIPTIONS[stage], "generated_at": generated_at,
@@ -231,14 +235,14 @@ def _submit(scenario: dict, run_dir: Path, profile: Path | None, dry_run: bool, 
         generate(s, run_dir)
     physics = physics_of(s, run_dir, generated=(current or not dry_run))
     done = (done_stages(run_dir, s) if (current or not dry_run) and existing.is_file()
-            else {k: False for k in JOB_STEPS})
-    first = next((i for i, stage in enumerate(JOB_STEPS) if not done[stage]), None)
+            else {k: False for k in job_steps(s)})
+    first = next((i for i, stage in enumerate(job_steps(s)) if not done[stage]), None)
     if first is None:
         log(f"{run_dir}: every stage is done (and post); nothing to submit")
         return 0
     every = render_jobs(s, run_dir, prof, physics)
     jobs = every[first:]
-    skipped = JOB_STEPS[:first]
+    skipped = job_steps(s)[:first]
     if skipped:
         log(f"{run_dir}: already done: {', '.join(skipped)}; submitting {', '.join(j.stage for j in jobs)}")
     if dry_run:
@@ -277,7 +281,7 @@ def status_rows(run_dir: Path) -> list[dict]:
     by_stage = {j["stage"]: j for j in record["jobs"]}
     states = scheduler.current().states([j["job_id"] for j in record["jobs"]]) or {}
     rows = []
-    for stage in JOB_STEPS:
+    for stage in job_steps(s):
         job = by_stage.get(stage)
         row = {"stage": stage, "job_id": job["job_id"] if job else "", "state": "", "detail": ""}
         if done[stage]:

@@ -230,6 +230,8 @@ def walltimes(profile: dict, physics: dict, ranks: int, run_dir: Path) -> dict[s
         if stage in PYTHON_STEPS:
             out[stage] = (format_walltime(parse_walltime(est["python_walltime"])), "estimate.python_walltime")
             continue
+        if stage not in physics["stage_steps"]:
+            continue                        # a loading stage of another test kind (demspec.pipeline.TEST_KINDS)
         steps, n = int(physics["stage_steps"][stage]), int(physics["n_particles"])
         if est["rate_per_task"] > 0:
             rate, source = est["rate_per_task"], "estimate.rate_per_task"

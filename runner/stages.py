@@ -4,6 +4,10 @@
     fragmentation  (Python)  bonds between pairs closer than alpha(Ri+Rj)   Section 4.2, Eqs. (5), (19), (20)
     stabilisation  (engine)  the bonded body relaxes with no walls          Section 4.2
     compression    (engine)  two end walls move towards each other          Section 4.3
+    tension        (engine)  direct tension: the end layers pulled apart    (test.kind = "direct_tension")
+
+A scenario runs the stages of its test kind (demspec.pipeline.stages_for): compression or tension after the three
+specimen stages.
 
 A stage is what it really consumes. Each stage first PREPARES: it renders its deck (and the files the deck reads
 that the stage makes itself, e.g. compression's specimen.data and end-wall meshes) into RUN_DIR/<stage>.partial/,
@@ -46,7 +50,7 @@ import numpy as np
 import pandas as pd
 
 from demspec.errors import StageError  # noqa: F401  (part of this API)
-from demspec.pipeline import STAGE, STAGES, TABLE, UPSTREAM
+from demspec.pipeline import STAGE, STAGES, TABLE, UPSTREAM, stages_for, test_kind
 from demspec.runner import rundir
 from demspec.runner.engine import engine_version, failure_facts, resolve_ranks, run_engine
 from demspec.runner.thermo import write_thermo_csv
@@ -162,7 +166,13 @@ def bond_material(scenario: dict) -> dict | None:
         return None
     keys = ("youngs_modulus", "poisson_ratio", "density", "tangential_overlap_ratio", "damping_normal",
             "damping_tangential")
-    return {k: scenario["material"][k] for k in keys}
+    material = {k: scenario["material"][k] for k in keys}
+    if scenario["fragmentation"]["breakage"] == "strength":
+        # the breaking limits (generator.bonds.bond_strength_limits) join the coefficient rows
+        from demspec.generator.datafile import STRENGTH_KEYS
+
+        material.update({k: scenario["fragmentation"][k] for k in STRENGTH_KEYS})
+    return material
 
 
 def fragmentation_code() -> str:
@@ -210,13 +220,13 @@ def prepare_stabilisation(ctx: RunContext, workdir: Path) -> Prepared:
     return Prepared("stabilisation", workdir, _engine_parts(ctx, "stabilisation", workdir), _meta(deck_ctx))
 
 
-def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
-    """specimen.data (the stabilised state with the bonds), the two end-wall meshes and in.compression."""
+def _loading_inputs(ctx: RunContext, stage: str, workdir: Path) -> dict:
+    """What a loading stage reads, written into workdir: specimen.data (the stabilised state with the bonds), and
+    the arguments of its deck function (classes, radii, body extent, rest state)."""
     from demspec.generator.datafile import write_specimen_data
-    from demspec.generator.decks import compression_deck
     from demspec.generator.generate import box_bounds
 
-    _upstream_parts(ctx, "compression")
+    _upstream_parts(ctx, stage)
     frame = final_state(ctx.stage_dir("stabilisation"))
     positions, radii = frame.positions(), frame["radius"]
     bonds = pd.read_csv(require(ctx.stage_dir("fragmentation") / "bonds.csv", "bonds"))
@@ -235,12 +245,33 @@ def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
         # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
         rest_state = {"dump": "../compaction/final.dump",
                       "step": int(final_state(ctx.stage_dir("compaction")).timestep)}
-    body_lo = (positions - radii[:, None]).min(axis=0)
-    body_hi = (positions + radii[:, None]).max(axis=0)
     n_bonds, longest = _bonded_inputs(ctx)
-    deck_ctx = compression_deck(ctx.scenario, classes, radii, workdir / "in.compression", "specimen.data",
-                                n_bonds, longest, body_lo, body_hi, "meshes", rest_state=rest_state)
+    return {"classes": classes, "radii": radii, "n_bonds": n_bonds, "longest": longest, "rest_state": rest_state,
+            "body_lo": (positions - radii[:, None]).min(axis=0), "body_hi": (positions + radii[:, None]).max(axis=0)}
+
+
+def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
+    """specimen.data (the stabilised state with the bonds), the two end-wall meshes and in.compression."""
+    from demspec.generator.decks import compression_deck
+
+    a = _loading_inputs(ctx, "compression", workdir)
+    deck_ctx = compression_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.compression", "specimen.data",
+                                a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
+                                rest_state=a["rest_state"])
     return Prepared("compression", workdir, _engine_parts(ctx, "compression", workdir), _meta(deck_ctx))
+
+
+def prepare_tension(ctx: RunContext, workdir: Path) -> Prepared:
+    """specimen.data (the stabilised state with the bonds) and in.tension (grips: the end layers)."""
+    from demspec.generator.decks import tension_deck
+
+    a = _loading_inputs(ctx, "tension", workdir)
+    try:
+        deck_ctx = tension_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.tension", "specimen.data",
+                                a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], rest_state=a["rest_state"])
+    except ValueError as exc:
+        raise StageError(f"tension: {exc}") from None
+    return Prepared("tension", workdir, _engine_parts(ctx, "tension", workdir), _meta(deck_ctx))
 
 
 def _meta(deck_ctx: dict) -> dict:
@@ -258,7 +289,7 @@ def _by_stage(registry: dict, what: str) -> dict:
 #: how each stage renders what it consumes (the stage table names the stages; this layer owns the code)
 PREPARE: dict[str, Callable[[RunContext, Path], Prepared]] = _by_stage({
     "compaction": prepare_compaction, "fragmentation": prepare_fragmentation,
-    "stabilisation": prepare_stabilisation, "compression": prepare_compression,
+    "stabilisation": prepare_stabilisation, "compression": prepare_compression, "tension": prepare_tension,
 }, "runner.stages.PREPARE")
 #: the files that make an engine stage complete (the table's Stage.outputs)
 ENGINE_OUTPUTS: dict[str, tuple[str, ...]] = {s.name: s.outputs for s in TABLE if s.is_engine}
@@ -395,11 +426,18 @@ def run_stages(ctx: RunContext, stages=STAGES) -> dict:
     unknown = [s for s in stages if s not in STAGES]
     if unknown:
         raise StageError(f"{unknown[0]}: not a stage (stages: {', '.join(STAGES)})")
+    own = stages_for(ctx.scenario)                   # the specimen stages and the test kind's loading stage(s)
+    if tuple(stages) != STAGES:                      # "all" runs the scenario's own; a named one must be of them
+        other = [s for s in stages if s not in own]
+        if other:
+            raise StageError(f"{other[0]}: not a stage of test.kind = {test_kind(ctx.scenario).name!r} "
+                             f"(its stages: {', '.join(own)})")
+    stages = [s for s in stages if s in own]
     results = {}
     with rundir.run_lock(ctx.run_dir, wait=ctx.wait_lock, log=ctx.log):
-        last = max(STAGES.index(s) for s in stages)
+        last = max(own.index(s) for s in stages)
         states = None
-        for stage in STAGES[:last + 1]:
+        for stage in own[:last + 1]:
             if stage not in stages:
                 states = states or stage_states(ctx.run_dir, ctx.scenario)
                 if states[stage]["state"] != "done":
@@ -442,7 +480,7 @@ def stage_states(run_dir: Path, scenario: dict | None = None, stage_store: Path 
         scenario = load_scenario(run_dir / rundir.SCENARIO)
     ctx = RunContext(run_dir=run_dir, scenario=scenario, progress=False, log=lambda _: None, stage_store=stage_store)
     states: dict[str, dict] = {}
-    for stage in STAGES:
+    for stage in stages_for(scenario):               # the scenario's test kind's stages (demspec.pipeline)
         record = rundir.read_stage_record(run_dir, stage)
         row = {"stage": stage, "kind": STAGE[stage].kind, "identity": None,
                "recorded": record.get("identity") if record else None, "source": rundir.stage_source(run_dir, stage),

@@ -17,7 +17,7 @@ from typing import Callable
 from demspec.errors import ScenarioError, StudyError, UsageError  # noqa: F401  (StudyError: part of this API)
 from demspec.generator.scenario import load_scenario, parse_override, read_toml, scenario_hash
 from demspec.layout import STORE, SWEEP_RECORD, scenario_path, stage_json, summary_path
-from demspec.pipeline import STAGES
+from demspec.pipeline import STAGES, stages_for  # noqa: F401  (STAGES: part of this API)
 from demspec.runner.current import holds_other
 from demspec.runner.stages import RunContext, current_identity, is_done
 from demspec.runner.vary import VARY_FORMS, Vary, combinations, parse_vary, value_text, variant_name
@@ -218,7 +218,8 @@ def variant_status(run_dir: Path, scenario: dict | None = None, error: str = "")
     if not scenario_path(run_dir).is_file():
         return "pending"
     scenario = scenario or load_scenario(scenario_path(run_dir))
-    done = [s for s in STAGES if stage_done(run_dir, scenario, s)]
-    if len(done) == len(STAGES) and post_done(run_dir, STAGES[-1]):
+    own = stages_for(scenario)                      # the scenario's test kind's stages
+    done = [s for s in own if stage_done(run_dir, scenario, s)]
+    if len(done) == len(own) and post_done(run_dir, own[-1]):
         return "done"
     return "partial" if done or summary_path(run_dir).is_file() else "pending"

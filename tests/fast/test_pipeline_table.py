@@ -56,9 +56,22 @@ def test_the_post_registry_is_keyed_by_the_table():
 def test_studies_read_which_stage_a_metric_needs_from_the_table():
     from demspec.runner import vary
 
-    assert METRIC_STAGE == {m: s.name for s in TABLE for m in s.metrics}
+    first = {}
+    for s in TABLE:
+        for m in s.metrics:
+            first.setdefault(m, s.name)
+    assert METRIC_STAGE == first
     assert pipeline.last_stage(["Z_after_bonding"]) == "fragmentation"
     assert pipeline.last_stage(["E_macro_Pa", "D_transition"]) == "compression"
+    # a loading metric comes from the scenario's test kind's loading stage
+    tension = {"test": {"kind": "direct_tension"}}
+    assert pipeline.metric_stage("strength_Pa", tension) == "tension"
+    assert pipeline.metric_stage("strength_Pa", {}) == "compression"
+    assert pipeline.metric_stage("Z_after_bonding", tension) == "fragmentation"
+    assert pipeline.last_stage(["E_macro_Pa", "D_transition"], tension) == "tension"
+    assert all(set(k.loading) <= set(STAGES) for k in pipeline.TEST_KINDS.values())
+    assert pipeline.stages_for(tension) == ("compaction", "fragmentation", "stabilisation", "tension")
+    assert pipeline.job_steps({}) == ("compaction", "fragmentation", "stabilisation", "compression", POST)
     assert vary.parse_target("Z_after_bonding=10")[0] in METRIC_STAGE
     with pytest.raises(vary.UsageError, match="must be a scalar metric"):
         vary.parse_target("not_a_metric=1")
@@ -76,7 +89,7 @@ def test_the_sweep_arrays_are_the_table_stages_then_collect(tmp_path):
         arrays.submit_sweep(study, profile=None, dry_run=True, log=lambda m: None)
     physics = physics_of(study.variants[0].scenario, study.variants[0].run_dir, generated=False)
     jobs = arrays.render_arrays(study, load_profile(None), physics, 1, "now")
-    assert [j.stage for j in jobs] == [*STAGES, arrays.COLLECT]
+    assert [j.stage for j in jobs] == [*pipeline.stages_for(study.base), arrays.COLLECT]
 
 
 # ---- the import graph --------------------------------------------------------------------------------------------

@@ -11,7 +11,9 @@ from conftest import DECKS
 from demspec import cli
 from demspec.errors import LockError, SchedulerError, UsageError
 from demspec.generator.scenario import load_scenario
-from demspec.pipeline import JOB_STEPS, STAGES
+from demspec.pipeline import POST, SPECIMEN_STAGES, TEST_KINDS
+
+STAGES = SPECIMEN_STAGES + TEST_KINDS["uniaxial_compression"].loading   # the stages of the decks used here
 from demspec.runner import chain, rundir, scheduler
 from demspec.runner.scheduler import JobState
 from demspec.runner.scheduler.fake import FakeScheduler
@@ -60,7 +62,7 @@ def test_scontrol_lines_parse_into_jobs_and_array_tasks():
 
 def test_submit_chains_one_job_per_step_with_afterok(fake, submitted):
     record = json.loads((submitted / "jobs" / "jobs.json").read_text())
-    assert [j["stage"] for j in record["jobs"]] == list(JOB_STEPS)
+    assert [j["stage"] for j in record["jobs"]] == list(STAGES) + [POST]
     assert [s.dependency for s in fake.submitted] == [None] + [f"afterok:{j.job_id}" for j in fake.submitted[:-1]]
     for job, sub in zip(record["jobs"], fake.submitted):
         assert job["job_id"] == sub.job_id and job["command"] == sub.command
