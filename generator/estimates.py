@@ -123,7 +123,7 @@ def estimated_stage_durations(s: dict) -> dict[str, float]:
     (an upper bound of estimated_specimen_length), and the start gap of the smallest particle."""
     t_comp = compaction_duration_upper_bound(s)
     length = s["box"]["z"] - 2.0 * s["compaction"]["wall_velocity"][2] * t_comp
-    if s.get("test", {}).get("kind") == "direct_tension":    # the loading stage: tension (demspec.pipeline)
+    if s["test"]["kind"] == "direct_tension":               # the loading stage: tension (demspec.pipeline)
         loading = {"tension": physics.tension_duration(s, max(length, 0.0))}
     else:
         loading = {"compression": physics.compression_duration(s, max(length, 0.0),

@@ -54,9 +54,13 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
     stages = {
         "compaction": compaction_time,
         "stabilisation": scenario["fragmentation"]["stabilisation_time"],
-        "compression": physics.compression_duration(scenario, length_after,
-                                                    physics.compression_wall_gap(float(radii.min()))),
     }
+    if scenario["test"]["kind"] == "direct_tension":     # the loading stage: tension, over the free length
+        free = length_after - 2.0 * physics.grip_thickness(float(radii.max()))
+        stages["tension"] = physics.tension_duration(scenario, max(free, 0.0))
+    else:
+        stages["compression"] = physics.compression_duration(scenario, length_after,
+                                                             physics.compression_wall_gap(float(radii.min())))
     table = physics.stiffness_table(classes, m)
     return {
         "n_particles": int(len(radii)),

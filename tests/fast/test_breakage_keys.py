@@ -132,6 +132,6 @@ def test_breakage_deck_lines(tmp_path):
 def test_tension_deck_both_engines(tmp_path):
     for engine, overrides in (("lammps", ROT), ("liggghts", [])):
         text = _render(overrides + ["test.kind='direct_tension'"], tmp_path / engine, "tension")
-        assert "fix             move_zhi grip_zhi move linear 0 0 0.5" in text
+        assert "fix             move_zhi grip_zhi move linear 0 0 0.5 units box" in text
         assert "variable wall_zhi_force_N equal c_grip_zhi_fz" in text
         assert "break yes" not in text

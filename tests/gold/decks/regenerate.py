@@ -1,4 +1,5 @@
-"""Golden rendered decks and job scripts: every deck of tiny, mono and poly in both engines at both speed presets, and their Slurm chain.
+"""Golden rendered decks and job scripts: every deck of tiny, mono and poly in both engines at both speed presets (and of
+poly-breakage and poly-tension in LAMMPS), and their Slurm chain.
 
     .venv/bin/python tests/gold/decks/regenerate.py            # rewrite the references (commit them with a reason)
     .venv/bin/python tests/gold/decks/regenerate.py --check    # compare only; exit 1 and name what differs
@@ -23,6 +24,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 SCENARIOS = ("tiny", "mono", "poly")
 ENGINES = ("liggghts", "lammps")
+LAMMPS_SCENARIOS = ("poly-breakage", "poly-tension")   # breakable bonds: LAMMPS only (LIGGGHTS refuses them)
 PRESETS = ("paper", "fast")              # speed.preset: the decks' own rates, and the fast preset
 PROFILE = ROOT / "decks" / "cluster-example.toml"
 
@@ -33,7 +35,8 @@ def render_case(name: str, engine: str, out: Path, preset: str = "paper") -> Non
     import numpy as np
 
     from demspec.generator import physics
-    from demspec.generator.decks import compression_deck, stabilisation_deck
+    from demspec.generator.decks import compression_deck, stabilisation_deck, tension_deck
+    from demspec.pipeline import test_kind
     from demspec.generator.generate import generate
     from demspec.generator.scenario import load_scenario
     from demspec.runner import rundir
@@ -55,8 +58,12 @@ def render_case(name: str, engine: str, out: Path, preset: str = "paper") -> Non
                            n_bonds, longest)
         rest = {"dump": "../compaction/final.dump", "step": 123456} if engine == "lammps" else None
         lo, hi = (positions - radii[:, None]).min(axis=0), (positions + radii[:, None]).max(axis=0)
-        compression_deck(s, classes, radii, out / "in.compression", "specimen.data", n_bonds, longest,
-                         lo, hi, "meshes", rest_state=rest)
+        if test_kind(s).loading == ("tension",):
+            tension_deck(s, classes, radii, out / "in.tension", "specimen.data", n_bonds, longest, lo, hi,
+                         rest_state=rest)
+        else:
+            compression_deck(s, classes, radii, out / "in.compression", "specimen.data", n_bonds, longest,
+                             lo, hi, "meshes", rest_state=rest)
         generated = rundir.read_generate(run_dir)
         for job in render_jobs(s, run_dir, load_profile(PROFILE), generated["physics"]):
             (out / job.script.name).write_text(normalise(job.text, run_dir.resolve()))
@@ -77,6 +84,10 @@ def render_all(target: Path) -> None:
             for preset in PRESETS:
                 render_case(name, engine, target / (f"{name}-{engine}" + ("" if preset == "paper" else f"-{preset}")),
                             preset)
+    for name in LAMMPS_SCENARIOS:
+        for preset in PRESETS:
+            render_case(name, "lammps", target / (f"{name}-lammps" + ("" if preset == "paper" else f"-{preset}")),
+                        preset)
 
 
 def differences(reference: Path, rendered: Path) -> list[str]:

@@ -1,0 +1,107 @@
+"""Bonds that break, in the real LAMMPS, on lattice bars whose peak is known by hand (demspec's own decks: each bar
+is a demspec scenario, a file packing of touching spheres run through every stage; tests/support/lattice.py).
+
+- Direct tension of a 3 x 3 x 12 bar (R = 1 mm, nearest-neighbour bonds): the 9 axial bonds of any cross-section
+  carry the whole pull, so the peak grip force is 9 f_rc = 9 sigma_t pi r_b^2. Tolerance 0.5 %: the excess over the
+  static value is dynamic (the bond dashpots, gamma_n m_ij times the stretching rate 2 v / 11 of each bond, ~1e-6 N,
+  and the inertia of the bar, which accelerates as the grips start), linear in the speed; the LAMMPS prototype
+  measured +0.03 % at 0.01 m/s and +0.08 % at 0.02 m/s on a softer bar. Two speeds a factor 2 apart agree to 0.1 %.
+- The first bonds to break are axial ones (the midpoints of the broken bonds lie between two layers), and the run
+  stops past the peak (compression.stop = "post_peak") long before the strain cap.
+- Below the first break the force-strain curve is the unbreakable run's (breakage = "none", whole-body contact
+  exclusion): the same E to 1 %.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import demspec
+from tests.support.lattice import R, SPACING, bar_scenario
+
+SIGMA_T, TAU_S, LAMBDA = 2e6, 4e6, 0.5
+F_RC = SIGMA_T * math.pi * (LAMBDA * R) ** 2          # N, f_rc = sigma_t A
+
+
+@pytest.fixture(scope="session")
+def lammps():
+    """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
+    from demspec.runner.engine import resolve
+
+    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
+    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
+    return engine["executable"]
+
+
+@pytest.fixture(scope="module")
+def bars(tmp_path_factory, lammps):
+    root = tmp_path_factory.mktemp("bars")
+    out = {}
+    for name, kwargs in (("v01", {"velocity": 0.01}), ("v02", {"velocity": 0.02}),
+                         ("intact", {"velocity": 0.01, "breakage": "none", "final_strain": 3e-4})):
+        scenario = bar_scenario(root / name, name=name, **kwargs)
+        run = root / name / "run"
+        demspec("run", scenario, "-o", run, "--no-progress", "--no-post", check=True, timeout=900)
+        out[name] = run
+    return out
+
+
+def thermo(run):
+    t = pd.read_csv(run / "tension" / "thermo.csv")
+    t["pull_N"] = (t["wall_zlo_force_N"] - t["wall_zhi_force_N"]) / 2.0
+    gap = t["wall_zhi_position_m"] - t["wall_zlo_position_m"]
+    t["strain"] = gap / gap.iloc[0] - 1.0
+    return t
+
+
+def broken(run):
+    rows = []
+    text = (run / "tension" / "broken_bonds.dump").read_text().split("ITEM: NUMBER OF ENTRIES\n")
+    for block in text[1:]:
+        lines = block.splitlines()
+        n = int(lines[0])
+        columns = lines[2].split()[2:]
+        rows += [dict(zip(columns, map(float, line.split()))) for line in lines[3:3 + n]]
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("name", ["v01", "v02"])
+def test_peak_force_is_nine_tensile_limits(bars, name):
+    t = thermo(bars[name])
+    ratio = t["pull_N"].max() / (9 * F_RC)
+    assert abs(ratio - 1.0) < 5e-3, ratio
+    # both grips carry the same pull (the bar is in equilibrium at the peak)
+    peak = t["pull_N"].idxmax()
+    assert abs(t["wall_zlo_force_N"][peak] + t["wall_zhi_force_N"][peak]) < 1e-2 * t["pull_N"][peak]
+
+
+def test_two_speeds_agree(bars):
+    a, b = (thermo(bars[n])["pull_N"].max() for n in ("v01", "v02"))
+    assert abs(b / a - 1.0) < 1e-3
+
+
+def test_axial_bonds_break_first_and_the_run_stops_past_the_peak(bars):
+    t = thermo(bars["v01"])
+    cat = broken(bars["v01"])
+    assert len(cat) >= 9 and list(cat.columns[:6]) == ["id1", "id2", "time", "x", "y", "z"]
+    first = cat[cat["time"] == cat["time"].min()]
+    layer = (first["zref"] - 4 * R) / SPACING                 # lattice layers at 4 mm + k x 2 mm
+    assert np.allclose(layer % 1.0, 0.5, atol=1e-6)            # midpoints between two layers: axial bonds
+    assert len(first) % 9 == 0
+    assert t["n_bonds_broken"].iloc[-1] >= 9
+    stage = pd.read_json(bars["v01"] / "tension" / "stage.json", typ="series")
+    assert stage["steps"] < stage["steps_planned"] / 2          # fix halt: past the peak, far below the cap
+    assert t["pull_N"].iloc[-1] < 0.7 * t["pull_N"].max()
+
+
+def test_below_the_first_break_the_curve_is_the_unbreakable_one(bars):
+    t, u = thermo(bars["v01"]), thermo(bars["intact"])
+    first = t.index[t["n_bonds_broken"] > 0][0]
+    window = slice(int(0.2 * first), int(0.8 * first))
+    e_break = np.polyfit(t["strain"][window], t["pull_N"][window], 1)[0]
+    e_intact = np.polyfit(u["strain"][window], u["pull_N"][window], 1)[0]
+    assert abs(e_break / e_intact - 1.0) < 1e-2
