@@ -221,7 +221,8 @@ def failure_facts(scenario: dict, stage: str, dt: float) -> dict:
     from demspec.generator import estimates, physics
 
     facts = {"dt_s": dt, "wall_speed_m_per_s": {"compaction": max(scenario["compaction"]["wall_velocity"]),
-                                                "compression": scenario["compression"]["wall_velocity"]}.get(stage)}
+                                                "compression": scenario["compression"]["wall_velocity"],
+                                                "tension": scenario["compression"]["wall_velocity"]}.get(stage)}
     try:
         m = scenario["material"]
         springs = 2 if stage != "compaction" and scenario["fragmentation"]["contacts"] == "keep" else 1

@@ -135,3 +135,23 @@ def test_tension_deck_both_engines(tmp_path):
         assert "fix             move_zhi grip_zhi move linear 0 0 0.5 units box" in text
         assert "variable wall_zhi_force_N equal c_grip_zhi_fz" in text
         assert "break yes" not in text
+
+
+def test_a_run_has_the_stages_of_its_test_kind(tmp_path):
+    """A direct-tension scenario runs compaction, fragmentation, stabilisation, tension: naming compression is
+    refused, and its Slurm chain is those four stages then post."""
+    from demspec.errors import StageError
+    from demspec.runner.chain import render_jobs, script_name
+    from demspec.runner.jobs import physics_of
+    from demspec.runner.profile import load_profile
+    from demspec.runner.stages import RunContext, run_stages
+
+    s = load_scenario(DECKS / "tiny.toml", ["test.kind='direct_tension'"])
+    with pytest.raises(StageError, match="compression: not a stage of test.kind = 'direct_tension'"):
+        run_stages(RunContext(tmp_path / "run", s, progress=False, log=lambda m: None), ("compression",))
+    from demspec.generator.generate import generate
+
+    generate(s, tmp_path / "run")
+    jobs = render_jobs(s, tmp_path / "run", load_profile(None), physics_of(s, tmp_path / "run", generated=True))
+    assert [j.stage for j in jobs] == ["compaction", "fragmentation", "stabilisation", "tension", "post"]
+    assert script_name("post", s) == "05-post.sh"
