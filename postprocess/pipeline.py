@@ -590,10 +590,16 @@ def _post_compression(run: _PostRun, d):
     return mod, nu
 
 
+def _post_tension(run: _PostRun, d):
+    """Direct tension (test.kind = "direct_tension"): the loading stage's metrics from its grips zlo, zhi, read as
+    the compression's end walls; nothing when the run has no tension stage (a compression run keeps its own)."""
+    return _post_compression(run, d) if d is not None else (None, None)
+
+
 #: the post function of each stage, keyed by the stage table's names (demspec.pipeline.STAGES): post(run, folder)
 #: fills the summary from RUN_DIR/<stage>/ (None when the stage has not started) and returns what the plots need
 POST = {"compaction": _post_compaction, "fragmentation": _post_fragmentation,
         "stabilisation": _post_stabilisation, "compression": _post_compression,
-        "tension": _post_compression}   # direct tension: the loading stage's metrics from its grips (zlo, zhi)
+        "tension": _post_tension}
 if set(POST) != set(ALL_STAGES):
     raise ImportError(f"postprocess.pipeline.POST: its stages {sorted(POST)} differ from demspec.pipeline.STAGES")

@@ -8,7 +8,7 @@
     RUN_DIR/jobs/jobs.json             the submitted chain: stage, script, job id, dependency, output files
     RUN_DIR/jobs/NN-<stage>.<jobid>.out / .err    each job's output
 
-The job steps are demspec.pipeline.JOB_STEPS (every stage of the table, then post). The scripts are rendered from
+The job steps are demspec.pipeline.job_steps(scenario) (the stages of its test kind, then post). The scripts are rendered from
 templates/hpc/slurm.sh.j2, which extends templates/hpc/base.sh.j2 (pysqa style: the base holds the shell part, the
 scheduler child only its directives). Every job runs `demspec run` on the run directory's own resolved
 scenario.toml, so a job does exactly what `demspec run --stages <stage>` does locally, with the same completion
@@ -30,7 +30,7 @@ from typing import Callable
 
 from demspec.errors import LockError, SchedulerError, UsageError
 from demspec.layout import JOBS_JSON, deck_name, partial_dir, scenario_path, summary_path
-from demspec.pipeline import DESCRIPTIONS, ENGINE_STAGES, JOB_STEPS, POST, POST_DESCRIPTION, job_steps, stages_for
+from demspec.pipeline import DESCRIPTIONS, ENGINE_STAGES, JOB_STEPS, POST, POST_DESCRIPTION, job_steps
 from demspec.runner import rundir, scheduler
 from demspec.runner.current import is_current, recorded_same
 from demspec.runner.jobs import (Job, allocation_context, demspec_command, dry_run_text, jobs_dir, last_error_line,
@@ -64,7 +64,7 @@ def done_stages(run_dir: Path, scenario: dict | None = None, states: dict | None
 
 def script_name(stage: str, scenario: dict | None = None) -> str:
     """NN-<stage>.sh, NN its place among the scenario's job steps (demspec.pipeline.job_steps)."""
-    steps = job_steps(scenario) if scenario is not None else JOB_STEPS
+    steps = job_steps(scenario or {})        # no scenario: the default test kind's steps
     return f"{steps.index(stage) + 1:02d}-{stage}.sh"
 
 

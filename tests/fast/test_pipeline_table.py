@@ -33,7 +33,10 @@ def test_the_slurm_job_steps_come_from_the_table():
 
     assert JOB_STEPS == STAGES + (POST,)
     assert list(load_profile(None)["walltime"]) == list(JOB_STEPS)
-    assert [chain.script_name(s) for s in JOB_STEPS] == [f"{i + 1:02d}-{s}.sh" for i, s in enumerate(JOB_STEPS)]
+    for scenario in ({}, {"test": {"kind": "direct_tension"}}):
+        steps = pipeline.job_steps(scenario)
+        assert set(steps) <= set(JOB_STEPS)
+        assert [chain.script_name(s, scenario) for s in steps] == [f"{i + 1:02d}-{s}.sh" for i, s in enumerate(steps)]
     assert set(chain.STEP_DESCRIPTIONS) == set(JOB_STEPS)
     assert all(chain.STEP_DESCRIPTIONS[s.name] == s.description for s in TABLE)
 
