@@ -32,7 +32,8 @@ def write_bar(path: Path, nx: int, ny: int, nz: int, radius: float = R, spacing_
 def bar_scenario(folder: Path, name: str = "bar", nx: int = 3, ny: int = 3, nz: int = 12, breakage: str = "strength",
                  tensile: float = 2e6, shear: float = 4e6, radius_ratio: float = 0.5, velocity: float = 0.01,
                  final_strain: float = 0.002, stop: str = "post_peak", spacing_xy: float = SPACING,
-                 engine: str = "lammps", bond_model: str = "rotational", thermo_interval: int = 1) -> Path:
+                 engine: str = "lammps", bond_model: str = "rotational", thermo_interval: int = 1,
+                 damping: float = 1e5) -> Path:
     """A scenario TOML (and its lattice CSV) in `folder`: the bar bonded, released for a few steps, then pulled."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -42,6 +43,9 @@ def bar_scenario(folder: Path, name: str = "bar", nx: int = 3, ny: int = 3, nz: 
         "box": box,
         "packing": {"kind": "file", "path": f"{name}.csv"},
         "timestep": {"beta": 20.0},
+        # the bond dashpots (gamma m_ij, Eq. 7-8) at ~5 % of critical damping, as the LAMMPS prototype's bar: the
+        # grips start at full speed, and an undamped bar rings (its peak then depends on the phase of the ringing)
+        "material": {"damping_normal": damping, "damping_tangential": damping},
         # the walls stay far away: the compaction only hands the lattice on (a few steps)
         "compaction": {"wall_velocity": [1e-6, 1e-6, 1e-6], "stop": "time", "time": 2e-6},
         "fragmentation": {"overlap_factor_alpha": 1.05, "bond_model": bond_model, "bond_damping": "none",
