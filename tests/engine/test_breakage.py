@@ -108,3 +108,52 @@ def test_below_the_first_break_the_curve_is_the_unbreakable_one(bars):
     e_break = np.polyfit(t["strain"][window], t["pull_N"][window], 1)[0]
     e_intact = np.polyfit(u["strain"][window], u["pull_N"][window], 1)[0]
     assert abs(e_break / e_intact - 1.0) < 1e-2
+
+
+# ---- shear governs --------------------------------------------------------------------------------------------
+# Nine bonds side by side: two 3 x 3 layers 2.1 R apart (alpha 1.06 bonds the nine vertical pairs only; the layers'
+# spheres are 2.2 R apart), each layer one grip (centres within 2 R_max of an end), sigma_t = 1e20 Pa (the tensile
+# and bending limits out of reach), tau_s = 2 MPa. The deck is demspec's rendered tension deck with its load
+# direction turned from z to x: the top grip moves along +x, the bottom one stays, the grip forces are summed along
+# x. Neither end of a bond turns (fix move), so each bond carries V / 9 as shear (it tilts by ~6e-3 rad at the
+# peak: cos = 0.99998; its stretch gives F_r ~ 2e-4 N): the peak is 9 f_sc within 0.5 % (the shear dashpots add
+# gamma_s m_ij v = 0.15 % at 0.005 m/s; measured 1.0021). Columns with a free sphere between the grips do not work as a check: with
+# the contact patch's soft bending springs the free sphere turns and the column sways without shearing its bonds.
+
+def shear_run(root, lammps):
+    from demspec.generator.scenario import load_scenario
+    from demspec.runner.engine import resolve, run_engine
+    from demspec.runner.stages import PREPARE, RunContext
+    from demspec.runner.thermo import write_thermo_csv
+
+    scenario = bar_scenario(root, name="columns", nx=3, ny=3, nz=2, spacing_xy=2.2 * R, spacing_z=2.1 * R,
+                            alpha=1.06, tensile=1e20, shear=2e6, velocity=0.005, final_strain=0.45)
+    run = root / "run"
+    demspec("run", scenario, "-o", run, "--stages", "compaction,fragmentation,stabilisation", "--no-progress",
+            "--no-post", check=True)
+    s = load_scenario(scenario)
+    work = run / "shear"
+    work.mkdir()
+    prep = PREPARE["tension"](RunContext(run, s, progress=False, log=lambda m: None), work)
+    deck = (work / "in.tension").read_text()
+    speed = f"{s['compression']['wall_velocity']:.10g}"
+    for old, new in ((f"move linear 0 0 -{speed} units box", "move linear 0 0 0 units box"),
+                     (f"move linear 0 0 {speed} units box", f"move linear {speed} 0 0 units box"),
+                     ("reduce sum fz", "reduce sum fx")):
+        assert old in deck, old
+        deck = deck.replace(old, new)
+    (work / "in.shear").write_text(deck)
+    engine = resolve(dict(s["engine"], executable=lammps))
+    result = run_engine(engine, "in.shear", work, "shear", prep.meta["steps"], progress=False)
+    t = write_thermo_csv(result.stdout, prep.meta["thermo_columns"], work / "thermo.csv")
+    return t, prep.meta["steps"]
+
+
+def test_peak_shear_force_is_nine_shear_limits(tmp_path, lammps):
+    t, planned = shear_run(tmp_path, lammps)
+    f_sc = TAU_S / 2 * math.pi * (LAMBDA * R) ** 2            # tau_s = 2 MPa here
+    shear = (t["wall_zlo_force_N"] - t["wall_zhi_force_N"]) / 2.0
+    ratio = shear.max() / (9 * f_sc)
+    assert abs(ratio - 1.0) < 5e-3, ratio
+    assert t["n_bonds_broken"].iloc[-1] >= 9
+    assert int(t["step"].iloc[-1]) < planned                   # stopped past the peak

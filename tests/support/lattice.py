@@ -17,27 +17,27 @@ SPACING = 2 * R          # m, touching neighbours
 
 
 def write_bar(path: Path, nx: int, ny: int, nz: int, radius: float = R, spacing_xy: float = SPACING,
-              margin: float = 4 * R) -> dict:
+              margin: float = 4 * R, spacing_z: float = SPACING) -> dict:
     """x,y,z,radius CSV of an nx x ny x nz lattice (ids fall with z); the box {x, y, z} around it."""
     rows = ["x,y,z,radius"]
     for k in reversed(range(nz)):
         for j in range(ny):
             for i in range(nx):
-                rows.append(f"{margin + i * spacing_xy!r},{margin + j * spacing_xy!r},{margin + k * SPACING!r},{radius!r}")
+                rows.append(f"{margin + i * spacing_xy!r},{margin + j * spacing_xy!r},{margin + k * spacing_z!r},{radius!r}")
     Path(path).write_text("\n".join(rows) + "\n")
     return {"x": 2 * margin + (nx - 1) * spacing_xy, "y": 2 * margin + (ny - 1) * spacing_xy,
-            "z": 2 * margin + (nz - 1) * SPACING}
+            "z": 2 * margin + (nz - 1) * spacing_z}
 
 
 def bar_scenario(folder: Path, name: str = "bar", nx: int = 3, ny: int = 3, nz: int = 12, breakage: str = "strength",
                  tensile: float = 2e6, shear: float = 4e6, radius_ratio: float = 0.5, velocity: float = 0.01,
                  final_strain: float = 0.002, stop: str = "post_peak", spacing_xy: float = SPACING,
                  engine: str = "lammps", bond_model: str = "rotational", thermo_interval: int = 1,
-                 damping: float = 1e5) -> Path:
+                 damping: float = 1e5, spacing_z: float = SPACING, alpha: float = 1.05) -> Path:
     """A scenario TOML (and its lattice CSV) in `folder`: the bar bonded, released for a few steps, then pulled."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    box = write_bar(folder / f"{name}.csv", nx, ny, nz, spacing_xy=spacing_xy)
+    box = write_bar(folder / f"{name}.csv", nx, ny, nz, spacing_xy=spacing_xy, spacing_z=spacing_z)
     doc = {
         "name": name, "seed": 10007,
         "box": box,
@@ -48,7 +48,7 @@ def bar_scenario(folder: Path, name: str = "bar", nx: int = 3, ny: int = 3, nz: 
         "material": {"damping_normal": damping, "damping_tangential": damping},
         # the walls stay far away: the compaction only hands the lattice on (a few steps)
         "compaction": {"wall_velocity": [1e-6, 1e-6, 1e-6], "stop": "time", "time": 2e-6},
-        "fragmentation": {"overlap_factor_alpha": 1.05, "bond_model": bond_model, "bond_damping": "none",
+        "fragmentation": {"overlap_factor_alpha": alpha, "bond_model": bond_model, "bond_damping": "none",
                           "stabilisation_time": 2e-6, "trajectory_particles": 0, "breakage": breakage,
                           "bond_tensile_strength": tensile, "bond_shear_strength": shear,
                           "bond_radius_ratio": radius_ratio},
