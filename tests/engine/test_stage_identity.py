@@ -20,10 +20,11 @@ from conftest import DECKS, DEMSPEC, ROOT, demspec
 
 from demspec.generator import render
 from demspec.generator.scenario import load_scenario
+from demspec.pipeline import stages_for
 from demspec.runner import rundir
 from demspec.runner.stages import RunContext, run_stages, stage_states
 
-STAGES = rundir.STAGES
+STAGES = stages_for({})        # the stages of the default test kind (uniaxial compression), as tiny runs them
 QUIET = ("--no-progress", "--no-post")
 
 
