@@ -189,6 +189,7 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
         "n_bonds": n_bonds,
         "viscous": bond_damping(scenario, classes),
         "remove_rigid_motion": scenario["fragmentation"]["remove_rigid_motion"] == "yes",
+        "release_at_rest": scenario["fragmentation"]["release_velocities"] == "zero",
         # fragmentation.bond_model = "rotational" (LAMMPS only): bpm/rotational bonds turn the particles, whose
         # orientations fix nve/bpm/sphere integrates
         "bond_model": scenario["fragmentation"]["bond_model"],

@@ -157,6 +157,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "bond_damping": Key("str", "viscous", choices=("viscous", "none")),
         "bond_damping_rate": Key("float", 0.0, **NONNEG),
         "remove_rigid_motion": Key("str", "yes", choices=("yes", "no")),
+        # "compaction": the bonded body keeps the compaction's velocities | "zero": it is released at rest (every
+        # velocity and spin zeroed at bonding; with rest_length "current" it is then at its reference state)
+        "release_velocities": Key("str", "compaction", choices=("compaction", "zero")),
         "stabilisation_time": Key("float", 0.06, **NONNEG),
         "trajectory_particles": Key("int", 100, **NONNEG),
         # "none": bonds never break (the paper) | "strength": LAMMPS bpm/rotational breaks a bond on
@@ -430,6 +433,9 @@ def _cross_checks(s: dict, base_dir: Path | None) -> None:
                             "needs engine.name = 'lammps' (LIGGGHTS bonds are central harmonic springs; "
                             "use 'central')")
     _check_breakage(s)
+    if s["engine"]["name"] == "liggghts" and s["fragmentation"]["release_velocities"] == "zero":
+        raise ScenarioError("fragmentation.release_velocities", "zero",
+                            "needs engine.name = 'lammps' (LIGGGHTS 3.8's `set` cannot zero the spins; use 'compaction')")
     if s["engine"]["name"] == "lammps" and s["fragmentation"]["rest_length"] == "contact":
         # LAMMPS BPM bonds take their rest length from the distance at the first force computation
         raise ScenarioError("fragmentation.rest_length", "contact",

@@ -45,6 +45,7 @@ BAD = [
     (ROT + ["compression.stop='post_peak'"], "compression.stop = 'post_peak': needs fragmentation.breakage = 'strength'"),
     (["fragmentation.breakage='brittle'"], "fragmentation.breakage = 'brittle': must be one of 'none', 'strength'"),
     (["test.kind='shear'"], "test.kind = 'shear': must be one of 'uniaxial_compression', 'direct_tension'"),
+    (["fragmentation.release_velocities='zero'"], "fragmentation.release_velocities = 'zero': needs engine.name = 'lammps'"),
 ]
 
 
