@@ -665,12 +665,14 @@ def _line_fit(x, y) -> dict:
             "x_hi": float(x.max()), "n_points": int(len(x))}
 
 
-def loaded_rows(thermo: pd.DataFrame, table: pd.DataFrame, p_min_Pa: float = 0.0) -> np.ndarray:
+def loaded_rows(thermo: pd.DataFrame, table: pd.DataFrame, p_min_Pa: float = 0.0,
+                stress: str = "end_wall_pressure_Pa") -> np.ndarray:
     """Boolean per compression row: the specimen is loaded, i.e. the walls have reached it (axial strain > 0),
     BOTH end walls carry a force and the end-wall pressure exceeds ``p_min_Pa`` (Pa; the pipeline passes
-    1e-6 x material.youngs_modulus, far below any real loading and far above round-off forces)."""
+    1e-6 x material.youngs_modulus, far below any real loading and far above round-off forces). ``stress``: the
+    table's stress column (a direct tension's grips: postprocess.strength.tension_table)."""
     eps = table["axial_strain"].to_numpy(dtype=float)
-    p = table["end_wall_pressure_Pa"].to_numpy(dtype=float)
+    p = table[stress].to_numpy(dtype=float)
     f_lo = thermo["wall_zlo_force_N"].abs().to_numpy(dtype=float)
     f_hi = thermo["wall_zhi_force_N"].abs().to_numpy(dtype=float)
     with np.errstate(invalid="ignore"):
@@ -680,7 +682,8 @@ def loaded_rows(thermo: pd.DataFrame, table: pd.DataFrame, p_min_Pa: float = 0.0
 def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float | None = None,
                         e_window: tuple[float, float] | None = None, r2_min: float = 0.995,
                         slope_tol: float = 0.05, min_points: int = 6, p_min_Pa: float = 0.0,
-                        source: str = "compression/thermo.csv") -> dict:
+                        source: str = "compression/thermo.csv", *, table: pd.DataFrame | None = None,
+                        stress: str = "end_wall_pressure_Pa", last_row: int | None = None) -> dict:
     """Macroscopic Young's modulus E (Pa) = slope of end-wall pressure vs axial strain.
 
     thermo : the compression stage's thermo DataFrame (columns of docs/ARCHITECTURE.md).
@@ -691,15 +694,22 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
         ``min_points`` loaded rows (:func:`loaded_rows`) and a positive slope whose pressure rise over the window
         exceeds p_min_Pa and 1 % of the window's largest pressure; otherwise E_Pa is None, ``reason`` says why
         and a warning is issued.
+    table, stress : a loading table made elsewhere (a direct tension's, postprocess.strength.tension_table, with
+        L0 and A0 given) and its stress column, instead of :func:`compression_table`'s end-wall pressure.
+    last_row : the automatic rule looks only at rows up to this index (a test run to failure: the pre-peak curve,
+        postprocess.strength); None = every row.
     Returns {E_Pa, window_strain [lo, hi], r2, n_points, rule, rule_satisfied, L0_m, A0_m2, intercept_Pa,
     i0, i1, reason, table} (table: :func:`compression_table` output with boolean columns ``loaded``, ``in_fit``).
     """
-    table, L0, A0 = compression_table(thermo, L0, A0, source)
+    if table is None:
+        table, L0, A0 = compression_table(thermo, L0, A0, source)
     eps = table["axial_strain"].to_numpy()
-    p = table["end_wall_pressure_Pa"].to_numpy()
-    is_loaded = loaded_rows(thermo, table, p_min_Pa)
+    p = table[stress].to_numpy()
+    is_loaded = loaded_rows(thermo, table, p_min_Pa, stress)
     table["loaded"] = is_loaded
     loaded = np.flatnonzero(is_loaded)
+    if last_row is not None:
+        loaded = loaded[loaded <= last_row]              # the pre-peak curve only
     result = {"E_Pa": None, "window_strain": None, "r2": None, "n_points": 0, "L0_m": L0, "A0_m2": A0,
               "rule": None, "rule_satisfied": None, "intercept_Pa": None, "reason": None}
     table["in_fit"] = False
