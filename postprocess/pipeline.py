@@ -17,7 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from . import fits, marks, metrics
+from . import failure, fits, marks, metrics, strength
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
 from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES  # noqa: F401  (HEADLINES: read here)
@@ -271,12 +271,14 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
 
     run = _PostRun(summary, art, errors, why, scenario, packing, radii,
                    {"tr_frac": tr_frac, "tr_rows": tr_rows, "rel_tol": rel_tol, "e_window": e_window,
-                    "r2_min": r2_min, "slope_tol": slope_tol})
+                    "r2_min": r2_min, "slope_tol": slope_tol}, run_dir=run_dir)
     for st in ALL_STAGES:                     # each stage's post function, in pipeline order (POST)
         run.results[st] = POST[st](run, dirs[st])
     comp, frames, fit15, fit16, fit16_mask, comp_thermo = run.results["compaction"]
     stab, robust, traj = run.results["stabilisation"]
     mod, nu = run.results["compression"]
+    tension_mod = (run.results.get("tension") or (None, None))[0]
+    fail = run.results.get("failure")               # a test run to failure (postprocess.failure)
 
     # ---------------------------------------------------------------- VTK: final.dump, else the last frame of particles.dump
     if vtk:
@@ -297,8 +299,9 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
             # ParaView time series: vtk/<stage>.pvd over every frame (the frames themselves in vtk/<stage>/)
             with errors.guard(f"{st} VTK time series"):
                 th = read_thermo(d / "thermo.csv") if (d / "thermo.csv").exists() else None
+                broken = fail["catalogue"] if fail and fail["stage"] == st else None
                 series = write_stage_series(_stage_frames(d, required=("id", "x", "y", "z")), th,
-                                            stage_wall_meshes(run_dir, d, th), vdir, st)
+                                            stage_wall_meshes(run_dir, d, th), vdir, st, broken)
                 art["vtk"] += series[:1]
 
     # ---------------------------------------------------------------- what the figures and report say beside the paper
@@ -327,7 +330,12 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
         "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png", paper)
         if mod else None,
         "fig11": lambda: plots.fig11_poisson(nu["table"], nu, pdir / "fig11_poisson.png") if nu else None,
+        "fig10t": lambda: plots.fig10_compression(tension_mod["table"], tension_mod, pdir / "fig10_tension.png",
+                                                  paper, kind="direct_tension") if tension_mod else None,
     }
+    if fail and draw:
+        from . import plots_failure
+        figures.update(plots_failure.figures(fail, pdir))
     for key, figure in figures.items() if draw else ():
         with errors.guard(f"plot {key}"):
             P[key] = figure()
@@ -356,6 +364,7 @@ class _PostRun:
     radii: np.ndarray | None
     options: dict
     results: dict = field(default_factory=dict)
+    run_dir: Path | None = None
 
 
 def _post_compaction(run: _PostRun, d):
@@ -529,8 +538,7 @@ def _post_compression(run: _PostRun, d):
     particle dumps over the same window (metrics/compression_lateral.csv)."""
     summary, art, errors, why = run.summary, run.art, run.errors, run.why
     e_window, r2_min, slope_tol = (run.options[k] for k in ("e_window", "r2_min", "slope_tol"))
-    youngs = ((run.scenario.get("material") or {}).get("youngs_modulus"))
-    p_min = LOAD_THRESHOLD * float(youngs) if isinstance(youngs, (int, float)) and youngs > 0 else 0.0
+    p_min = _load_threshold(run.scenario)
     mdir = art["mdir"]
     mod = nu = None
     summary["E_macro_Pa"] = summary["E_window_strain"] = summary["E_r2"] = None
@@ -538,12 +546,15 @@ def _post_compression(run: _PostRun, d):
     if d is None:
         return mod, nu
     th = None
+    to_failure = failure.enabled(run.scenario)      # bonds break: E over the pre-peak rows, the strength metrics
     if (d / "thermo.csv").exists():
         with errors.guard("compression metrics"):
             th = _stage_thermo(d / "thermo.csv")
             try:
+                last = (failure.peak_row(metrics.compression_table(th, source=str(d / "thermo.csv"))[0],
+                                         "end_wall_pressure_Pa") if to_failure else None)
                 mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
-                                                  p_min_Pa=p_min, source=str(d / "thermo.csv"))
+                                                  p_min_Pa=p_min, source=str(d / "thermo.csv"), last_row=last)
             except (MissingColumnsError, ValueError) as exc:
                 warnings.warn(f"compression metrics skipped: {exc}")
                 why["E_macro_Pa"] = f"compression metrics skipped: {exc}"
@@ -556,6 +567,10 @@ def _post_compression(run: _PostRun, d):
                 summary["E_rule"] = mod["rule"]
                 if mod["E_Pa"] is None:
                     why["E_macro_Pa"] = mod["reason"]
+        if to_failure and mod is not None:
+            with errors.guard("compression breakage"):
+                run.results["failure"] = failure.post_failure(run, run.run_dir, d, "compression", mod["table"],
+                                                              "end_wall_pressure_Pa", th, mod)
     else:
         why["E_macro_Pa"] = f"{d / 'thermo.csv'} missing"
     if mod is None:
@@ -590,9 +605,60 @@ def _post_compression(run: _PostRun, d):
     return mod, nu
 
 
+def _load_threshold(scenario: dict) -> float:
+    """LOAD_THRESHOLD x material.youngs_modulus [Pa] (0 without a modulus)."""
+    youngs = ((scenario.get("material") or {}).get("youngs_modulus"))
+    return LOAD_THRESHOLD * float(youngs) if isinstance(youngs, (int, float)) and youngs > 0 else 0.0
+
+
+def _post_tension(run: _PostRun, d):
+    """Direct tension (test.kind = "direct_tension"): E from the grips' stress (tensile positive) against the
+    elongation (postprocess.strength.tension_table), metrics/tension.csv; with breakage, over the rows up to the
+    peak, and the strength metrics and the catalogue of broken bonds (postprocess.failure). The summary's E keys
+    are the loading test's: a scenario has one test kind."""
+    summary, art, errors, why = run.summary, run.art, run.errors, run.why
+    e_window, r2_min, slope_tol = (run.options[k] for k in ("e_window", "r2_min", "slope_tol"))
+    mod = None
+    if d is None:
+        return mod, None
+    summary["E_macro_Pa"] = summary["E_window_strain"] = summary["E_r2"] = None
+    if not (d / "thermo.csv").exists():
+        why["E_macro_Pa"] = f"{d / 'thermo.csv'} missing"
+        return mod, None
+    to_failure = failure.enabled(run.scenario)
+    with errors.guard("tension metrics"):
+        source = str(d / "thermo.csv")
+        th = _stage_thermo(d / "thermo.csv")
+        try:
+            table, L0, A0 = strength.tension_table(th, source)
+            mod = metrics.compression_modulus(th, L0, A0, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
+                                              p_min_Pa=_load_threshold(run.scenario), source=source, table=table,
+                                              stress="axial_stress_Pa",
+                                              last_row=failure.peak_row(table, "axial_stress_Pa") if to_failure
+                                              else None)
+        except (MissingColumnsError, ValueError) as exc:
+            warnings.warn(f"tension metrics skipped: {exc}")
+            why["E_macro_Pa"] = f"tension metrics skipped: {exc}"
+        if mod is not None:
+            art["metrics"].append(write_csv(mod["table"], art["mdir"] / "tension.csv"))
+            summary["tension"] = {k: v for k, v in mod.items() if k != "table"}
+            summary["E_macro_Pa"], summary["E_window_strain"] = mod["E_Pa"], mod["window_strain"]
+            summary["E_r2"], summary["E_rule"] = mod["r2"], mod["rule"]
+            if mod["E_Pa"] is None:
+                why["E_macro_Pa"] = mod["reason"]
+    if to_failure and mod is not None:
+        with errors.guard("tension breakage"):
+            run.results["failure"] = failure.post_failure(run, run.run_dir, d, "tension", mod["table"],
+                                                          "axial_stress_Pa", th, mod)
+    return mod, None
+
+
 #: the post function of each stage, keyed by the stage table's names (demspec.pipeline.STAGES): post(run, folder)
-#: fills the summary from RUN_DIR/<stage>/ (None when the stage has not started) and returns what the plots need
+#: fills the summary from RUN_DIR/<stage>/ (None when the stage has not started) and returns what the plots need.
+#: "tension" (direct tension) is registered once the stage table has it.
 POST = {"compaction": _post_compaction, "fragmentation": _post_fragmentation,
         "stabilisation": _post_stabilisation, "compression": _post_compression}
+if "tension" in ALL_STAGES:
+    POST["tension"] = _post_tension
 if set(POST) != set(ALL_STAGES):
     raise ImportError(f"postprocess.pipeline.POST: its stages {sorted(POST)} differ from demspec.pipeline.STAGES")

@@ -386,18 +386,27 @@ def fig9_displacements(traj, path: Path) -> Path | None:
 
 
 # --------------------------------------------------------------------------------------------------- Fig. 10
-def draw_fig10_compression(table, mod: dict, paper: dict | None = None):
+#: what Fig. 10 plots for each test kind: (stress column, y label, title)
+FIG10 = {"uniaxial_compression": ("end_wall_pressure_Pa", "end-wall pressure p (MPa)",
+                                  "Fig. 10: pressure vs axial strain (compression)"),
+         "direct_tension": ("axial_stress_Pa", "grip stress σ (MPa, tensile positive)",
+                            "Fig. 10 (direct tension): stress vs elongation")}
+
+
+def draw_fig10_compression(table, mod: dict, paper: dict | None = None, kind: str = "uniaxial_compression"):
     """Fig. 10: end-wall pressure vs axial strain, the fitted linear segment highlighted, and a line of the
-    paper's slope E (1.78 GPa mono, 3.7 GPa poly) through the start of our fitted segment."""
+    paper's slope E (1.78 GPa mono, 3.7 GPa poly) through the start of our fitted segment. ``kind``
+    "direct_tension": the grips' stress against the elongation (FIG10)."""
     if table is None or not len(table):
         return None
+    stress, ylabel, title = FIG10[kind]
     fig, ax = _figure(6.8, 4.8)
-    ax.plot(table["axial_strain"], table["end_wall_pressure_Pa"] / 1e6, ".-", ms=3, lw=0.8, color="0.4",
+    ax.plot(table["axial_strain"], table[stress] / 1e6, ".-", ms=3, lw=0.8, color="0.4",
             label="DEM")
     Ep = _paper(paper, "E_macro_Pa")
     if mod.get("E_Pa") is not None and "in_fit" in table:
         sel = table["in_fit"].to_numpy(bool)
-        ax.plot(table["axial_strain"][sel], table["end_wall_pressure_Pa"][sel] / 1e6, "o", ms=4, mfc="none",
+        ax.plot(table["axial_strain"][sel], table[stress][sel] / 1e6, "o", ms=4, mfc="none",
                 color="C1", label="fitted segment")
         lo, hi = mod["window_strain"]
         e = np.linspace(lo, hi, 2)
@@ -411,13 +420,14 @@ def draw_fig10_compression(table, mod: dict, paper: dict | None = None):
         ax.plot([], [], color=PAPER_COLOUR, ls=PAPER_LS, label=f"{_tag(paper)}: E = {Ep / 1e9:.3g} GPa (no fit "
                                                                    "of ours to compare)")
     ax.set_xlabel("axial strain ε (1)")
-    ax.set_ylabel("end-wall pressure p (MPa)")
-    ax.set_title("Fig. 10: pressure vs axial strain (compression)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     return _finish(fig, ax)
 
 
-def fig10_compression(table, mod: dict, path: Path, paper: dict | None = None) -> Path | None:
-    fig = draw_fig10_compression(table, mod, paper)
+def fig10_compression(table, mod: dict, path: Path, paper: dict | None = None,
+                      kind: str = "uniaxial_compression") -> Path | None:
+    fig = draw_fig10_compression(table, mod, paper, kind)
     return None if fig is None else _save(fig, path)
 
 

@@ -6,6 +6,8 @@ Per engine stage, in RUN_DIR/vtk/:
   stage's end state (``final.dump``), time in seconds of the stage. Part 0 = the particles
   (``<stage>/particles_<step>.vtp``), part 1 = the walls at that time (``<stage>/walls_<step>.vtp``: the stage's
   wall meshes moved to the positions thermo.csv records; compaction six, compression two, stabilisation none).
+  Part 2 in a test run to failure = the bonds broken so far, a point at each one's midpoint
+  (``<stage>/broken_<step>.vtp``, point data step, axial_strain, mode, angle_to_load_axis_deg).
 - ``<stage>_last.vtk``: the end state alone as a legacy-VTK POLYDATA file.
 
 Particles are vertices with point data radius, velocity (vector), omega (vector), type, contacts, id — whichever
@@ -199,11 +201,31 @@ def write_pvd(entries: list[tuple[float, int, str]], path: str | Path) -> Path:
     return path
 
 
+#: the failure modes of broken_bonds.csv as the integers of the VTK point array ``mode``
+BROKEN_MODES = ("tension", "shear", "bending", "twisting", "unknown")
+
+
+def write_broken_vtp(broken: pd.DataFrame, path: str | Path) -> Path:
+    """Broken bonds (rows of broken_bonds.csv) as VTK XML PolyData: a vertex at each bond's midpoint at its break,
+    point data step, axial_strain, mode (index in BROKEN_MODES), angle_to_load_axis_deg."""
+    points = broken[["x_m", "y_m", "z_m"]].to_numpy(dtype=float)
+    mode = broken["mode"].map({m: k for k, m in enumerate(BROKEN_MODES)}).fillna(len(BROKEN_MODES) - 1)
+    arrays = [_data_array("step", broken["step"].to_numpy(dtype=np.int64)),
+              _data_array("mode", mode.to_numpy(dtype=np.int64)),
+              _data_array("angle_to_load_axis_deg", broken["angle_to_load_axis_deg"].to_numpy(dtype=float))]
+    if "axial_strain" in broken:
+        arrays.insert(1, _data_array("axial_strain", broken["axial_strain"].to_numpy(dtype=float)))
+    return _write_polydata(Path(path), points, verts=np.arange(len(points)), point_arrays=arrays)
+
+
 def write_stage_series(frames: Iterable[Frame], thermo: pd.DataFrame | None, meshes: dict[str, np.ndarray],
-                       out_dir: str | Path, stage: str) -> list[Path]:
+                       out_dir: str | Path, stage: str, broken: pd.DataFrame | None = None) -> list[Path]:
     """``out_dir/<stage>.pvd`` over the frames (particles part 0, walls part 1), one .vtp per frame and part in
     ``out_dir/<stage>/``. Time of a frame: thermo.csv's time_s at its step (else the step number). Returns the
-    paths written, the .pvd first; [] when there is no frame."""
+    paths written, the .pvd first; [] when there is no frame.
+
+    ``broken`` (broken_bonds.csv of a test run to failure): part 2 of each frame = the bonds broken at or before
+    its step, as points (:func:`write_broken_vtp`; in ParaView colour them by ``mode`` or ``axial_strain``)."""
     out_dir = Path(out_dir)
     folder = out_dir / stage
     if folder.is_dir():
@@ -222,6 +244,10 @@ def write_stage_series(frames: Iterable[Frame], thermo: pd.DataFrame | None, mes
             w = write_walls_vtp(walls_at(meshes, thermo, step), folder / f"walls_{step:010d}.vtp")
             written.append(w)
             entries.append((time, 1, f"{stage}/{w.name}"))
+        if broken is not None:
+            b = write_broken_vtp(broken[broken["step"] <= step], folder / f"broken_{step:010d}.vtp")
+            written.append(b)
+            entries.append((time, 2, f"{stage}/{b.name}"))
     if not entries:
         return []
     return [write_pvd(entries, out_dir / f"{stage}.pvd")] + written

@@ -268,3 +268,114 @@ def make_synthetic_run(run_dir: str | Path, stages: Sequence[str] = ("compaction
         stage_json(d, int(th["step"][-1]), 2.0)
         truth.update({"E": S["E"], "L0": Lz, "A0": A})
     return truth
+
+
+# ------------------------------------------------------------------------------------ a test run to failure
+
+BREAKAGE_TOML = '''
+[fragmentation]
+breakage = "strength"
+bond_model = "rotational"
+bond_tensile_strength = 2.0e6
+bond_shear_strength = 4.0e6
+bond_radius_ratio = 0.5
+
+[material]
+youngs_modulus = 2.0e9
+poisson_ratio = 0.25
+tangential_overlap_ratio = 0.01
+density = 2500.0
+damping_normal = 0.0
+damping_tangential = 0.0
+'''
+#: the synthetic run to failure: compressive stress rising with E to the peak at PEAK_STRAIN, then falling
+#: linearly to DROP x the peak at the final strain; broken bonds at BREAK_STEPS (lateral x-bonds, in tension)
+BREAK = {"peak_strain": 0.003, "drop": 0.5, "every": 100}
+
+
+def write_broken_dump(path: str | Path, records: np.ndarray, every: int, last_step: int,
+                      names: str = "id1 id2 time x y z", box=((-0.01, 0.025), (-0.01, 0.025), (0.0, 0.032))) -> Path:
+    """A LAMMPS `dump local` of store/local records (rows id1 id2 step x y z): a block every `every` steps holding
+    the breaks since the previous block (LAMMPS clears the records at each dump), to last_step."""
+    records = np.asarray(records, float).reshape(-1, 6)
+    out = []
+    for t in range(0, last_step + 1, every):
+        rows = records[(records[:, 2] > t - every) & (records[:, 2] <= t)]
+        out += ["ITEM: TIMESTEP", str(t), "ITEM: NUMBER OF ENTRIES", str(len(rows)), "ITEM: BOX BOUNDS ff ff ff"]
+        out += [f"{lo:.16e} {hi:.16e}" for lo, hi in box]
+        out.append(f"ITEM: ENTRIES {names}")
+        out += [f"{int(r[0])} {int(r[1])} {int(r[2])} {r[3]:.6g} {r[4]:.6g} {r[5]:.6g}" for r in rows]
+    Path(path).write_text("\n".join(out) + "\n")
+    return Path(path)
+
+
+def make_breakage_run(run_dir: str | Path, seed: int = 0) -> dict:
+    """make_synthetic_run with bonds that break in its compression: the scenario's breakage keys, a bonded data
+    file of the compression's 4 x 4 x 8 lattice (nearest neighbours, bpm/rotational coefficients), a stress that
+    peaks and falls, thermo n_bonds / n_bonds_broken, orientations (1, 0, 0, 0) in the particle dump and the
+    broken_bonds.dump of lateral x-bonds broken at known steps. Returns the ground truth."""
+    import pandas as pd
+    from demspec.generator.datafile import write_bpm_data
+
+    run = Path(run_dir)
+    truth = make_synthetic_run(run, seed=seed)
+    (run / "scenario.toml").write_text(SYNTH_SCENARIO + BREAKAGE_TOML)
+    d = run / "compression"
+    th = pd.read_csv(d / "thermo.csv")
+    Lz, A = truth["L0"], truth["A0"]
+    gap = th["wall_zhi_position_m"] - th["wall_zlo_position_m"]
+    eps = ((Lz - np.minimum(gap, Lz)) / Lz).to_numpy()
+    et, ep, E = SYNTH["toe_strain"], BREAK["peak_strain"], SYNTH["E"]
+    rise = np.where(eps < et, E * eps ** 2 / (2 * et), E * (eps - et / 2))
+    peak = E * (ep - et / 2)
+    fall = peak * (1 - (1 - BREAK["drop"]) * (eps - ep) / (eps[-1] - ep))
+    pr = np.where(eps <= ep, rise, fall)
+    th["wall_zlo_force_N"], th["wall_zhi_force_N"] = -pr * A, pr * A
+    # the lattice of the compression dumps at its first frame = the bonding state
+    fr = next(iter(_read_frames(d / "particles.dump")))
+    ids, x0 = fr["id"], np.column_stack([fr[c] for c in "xyz"])
+    n = len(ids)
+    order = np.lexsort((x0[:, 0], x0[:, 1], x0[:, 2]))          # x fastest, then y, then z: 4 x 4 x 8
+    grid = np.empty((8, 4, 4), dtype=np.int64)
+    grid.reshape(-1)[:] = order
+    pairs = [(grid[k, j, i], grid[k, j, i + 1]) for k in range(8) for j in range(4) for i in range(3)]   # x-bonds
+    pairs += [(grid[k, j, i], grid[k, j + 1, i]) for k in range(8) for j in range(3) for i in range(4)]  # y-bonds
+    pairs += [(grid[k, j, i], grid[k + 1, j, i]) for k in range(7) for j in range(4) for i in range(4)]  # z-bonds
+    pairs = np.array(pairs, dtype=np.int64)
+    rad = np.full(n, fr["radius"][0])
+    frag = run / "fragmentation"
+    import tomllib
+    material = tomllib.loads(BREAKAGE_TOML)["material"]
+    write_bpm_data(frag / "bonded.data", x0, rad, np.ones(n, int), 2500.0, (-0.01, -0.01, 0.0), (0.025, 0.025, 0.032),
+                   1, pairs, np.ones(len(pairs)), bond_model="rotational", material=material)
+    # x-bonds break: 2 before the peak, the rest after it (every 5th thermo interval, a few at each step)
+    xb = pairs[:96]
+    steps = th["step"].to_numpy()
+    i_peak = int(np.argmax(pr))
+    before = [int(steps[i_peak // 2]) + 37, int(steps[i_peak - 3]) + 41]
+    after = [int(steps[j]) + 13 for j in range(i_peak + 1, len(steps) - 1, 3)]
+    break_steps = sorted(before + [after[k % len(after)] for k in range(len(xb) - 2)])
+    mids = (x0[xb[:, 0]] + x0[xb[:, 1]]) / 2
+    rec = np.column_stack([ids[xb[:, 0]], ids[xb[:, 1]], break_steps, mids])
+    write_broken_dump(d / "broken_bonds.dump", rec, BREAK["every"], int(steps[-1]))
+    nb = np.searchsorted(np.array(break_steps), steps, side="right")
+    th["n_bonds"] = len(pairs) - nb
+    th["n_bonds_broken"] = nb
+    th.to_csv(d / "thermo.csv", index=False)
+    # the compression dump with orientations (every particle unrotated)
+    frames = []
+    for f in _read_frames(d / "particles.dump"):
+        cols = {c: f[c] for c in ("id", "type", "x", "y", "z", "radius")}
+        cols |= {"quatw": np.ones(n), "quati": np.zeros(n), "quatj": np.zeros(n), "quatk": np.zeros(n)}
+        frames.append((f.timestep, f.box.tolist(), cols))
+    write_dump(d / "particles.dump", frames, order=["id", "type", "x", "y", "z", "radius", "quatw", "quati",
+                                                    "quatj", "quatk"])
+    truth.update({"stress": pr, "strain": eps, "steps": steps, "peak_Pa": float(pr.max()),
+                  "peak_strain": float(eps[i_peak]), "break_steps": np.array(break_steps), "n_bonds": len(pairs),
+                  "n_broken": len(xb)})
+    return truth
+
+
+def _read_frames(path):
+    from demspec.runner.readers import iter_dump
+    return list(iter_dump(path, required=("id", "x", "y", "z")))
