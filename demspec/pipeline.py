@@ -40,6 +40,10 @@ class Stage:
 
 
 _ENGINE_OUTPUTS = ("final.dump", "final.restart", "particles.dump")
+#: the metrics of a loading test run to failure (fragmentation.breakage = "strength"; postprocess.strength): in the
+#: summary only when the bonds break, so they are metrics (sweeps, calibrate) but no headlines
+FAILURE_METRICS = ("strength_Pa", "strain_at_peak", "n_bonds_broken", "bonds_broken_fraction",
+                   "crack_initiation_stress_Pa")
 
 TABLE: tuple[Stage, ...] = (
     Stage("compaction", "engine", (), WALLS, _ENGINE_OUTPUTS, "compaction.in.j2",
@@ -54,7 +58,7 @@ TABLE: tuple[Stage, ...] = (
            "ke_translational_final_J", "ke_rotational_final_J"), ("distortion_percent",),
           "load-free stabilisation of the bonded body (Section 4.2)", "4.2"),
     Stage("compression", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
-          "compression.in.j2", ("E_macro_Pa", "E_r2", "nu_macro"), ("E_macro_Pa", "nu_macro"),
+          "compression.in.j2", ("E_macro_Pa", "E_r2", "nu_macro") + FAILURE_METRICS, ("E_macro_Pa", "nu_macro"),
           "uniaxial compression between the two end walls (Section 4.3)", "4.3"),
 )
 

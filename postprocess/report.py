@@ -39,9 +39,16 @@ ROWS = [
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
+    ("strength_Pa", "strength, peak axial stress ({stress_sense})", "MPa", 1e-6,
+     "test run to failure; E above over the pre-peak window; paper: bonds do not break"),
+    ("strain_at_peak", "axial strain at the peak", "1", 1, ""),
+    ("crack_initiation_stress_Pa", "crack initiation stress", "MPa", 1e-6, "{crack_rule}"),
+    ("n_bonds_broken", "broken bonds", "1", 1, "{broken_fraction} of the specimen's bonds; by mode: {modes}"),
     ("nu_macro", "macroscopic Poisson ratio nu", "1", 1,
      "lateral/axial strain of the outer particle layers over the E window; paper: not reported"),
 ]
+#: rows shown only when the summary has the key (a test run to failure)
+OPTIONAL_ROWS = {"strength_Pa", "strain_at_peak", "crack_initiation_stress_Pa", "n_bonds_broken"}
 
 
 def ours_flat(summary: dict) -> dict:
@@ -103,10 +110,15 @@ def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
     stat = s.get("distortion_statistic") or {}
     band = (f"{stat['min_percent']:.3g} to {stat['max_percent']:.3g}" if stat.get("min_percent") is not None
             else "—")
+    brk = s.get("breakage") or {}
+    frac = s.get("bonds_broken_fraction")
     return {"alpha": fmt(frag.get("overlap_factor_alpha", "?")),
             "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
             "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
-            "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band}
+            "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band,
+            "stress_sense": "tensile" if brk.get("test_kind") == "direct_tension" else "compressive", "crack_rule": brk.get("crack_initiation_rule") or "—",
+            "broken_fraction": "—" if frac is None else f"{100 * frac:.3g} %",
+            "modes": ", ".join(f"{m} {n}" for m, n in (brk.get("modes") or {}).items() if n) or "—"}
 
 
 def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
@@ -118,6 +130,8 @@ def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
     for key, label, unit, scale, note in ROWS:
         if key == "T_transition_paper_speed" and (summary.get("compaction_wall_speed_factor") or 1.0) == 1.0:
             continue                                           # the paper's wall speed: T_1 itself compares
+        if key in OPTIONAL_ROWS and key not in summary:
+            continue
         rows.append({"label": label.format(**values), "unit": unit, "ours": fmt(ours.get(key), scale),
                      "paper": fmt(paper.get(PAPER_KEY.get(key, key)), scale) if paper else "—",
                      "note": note.format(**values)})
@@ -148,6 +162,12 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
     }
     if "nu_macro" in summary:
         out["nu"] = summary["nu_macro"]
+    if "strength_Pa" in summary:                                           # a test run to failure
+        brk = summary.get("breakage") or {}
+        out.update({k: summary.get(k) for k in ("strength_Pa", "strain_at_peak", "crack_initiation_stress_Pa",
+                                                "n_bonds_broken", "bonds_broken_fraction")})
+        out["test_kind"] = brk.get("test_kind")
+        out["broken_bonds_csv"] = brk.get("catalogue_csv")
     out["wall_time_s"] = {st: info.get("wall_time_s") for st, info in (summary.get("stages") or {}).items()}
     report = run_dir / "report.html"
     out["report_html"] = str(report) if report.is_file() else None
@@ -177,6 +197,17 @@ def format_headline(h: dict) -> str:
         lo, hi = h["E_window_strain"] or (None, None)
         lines.append(f"  E                   {h['E_Pa'] / 1e9:.4g} GPa (R^2 = {num(h['E_r2'], '.5f')}, "
                      f"axial strain {num(lo, '.3g')} to {num(hi, '.3g')})")
+    if "strength_Pa" in h:
+        sense = "tensile" if h.get("test_kind") == "direct_tension" else "compressive"
+        if h["strength_Pa"] is None:
+            lines.append("  strength            — (no stress-strain curve)")
+        else:
+            lines.append(f"  strength            {h['strength_Pa'] / 1e6:.4g} MPa {sense} at axial strain "
+                         f"{num(h['strain_at_peak'], '.3g')} (E above: pre-peak window)")
+        ci, frac = h.get("crack_initiation_stress_Pa"), h.get("bonds_broken_fraction")
+        lines.append(f"  broken bonds        {num(h['n_bonds_broken'], 'd')}"
+                     f"{'' if frac is None else f' ({100 * frac:.3g} % of the bonds)'}; crack initiation "
+                     f"{'—' if ci is None else f'{ci / 1e6:.4g} MPa'}; catalogue {h.get('broken_bonds_csv') or '—'}")
     if "nu" in h:
         lines.append(f"  nu                  {num(h['nu'])}")
     if h["wall_time_s"]:
@@ -220,6 +251,20 @@ FIGURE_CAPTIONS = {
              "(red), and a line of the paper's E ({material}) through the start of our segment (green).",
     "fig11": "Fig. 11 (not in the paper) — lateral vs axial strain of the body's outer particle layers per "
              "compression dump frame; the frames inside the E window and the fitted Poisson ratio nu.",
+    "fig10t": "Fig. 10 (direct tension) — the grips' stress (tensile positive) vs the elongation between them: the "
+              "fitted linear segment and our E in tension.",
+    "fig12": "Fig. 12 (not in the paper) — the stress-strain curve to the stop of the test run to failure, its peak "
+             "(the strength), the crack initiation ({crack_rule}) and E over the pre-peak window; dashed, right "
+             "axis: the count of broken bonds.",
+    "fig13": "Fig. 13 (not in the paper) — where the bonds broke: the midpoints of the broken bonds at their break "
+             "in the x-z and y-z projections, coloured by the axial strain then, over the particles at the bonding "
+             "state (grey).",
+    "fig14": "Fig. 14 (not in the paper) — the angle between each broken bond and the load axis (0° along the load, "
+             "90° across it), stacked by failure mode (the dominant term of LAMMPS's criterion), against the "
+             "distribution of all the specimen's bonds scaled to the same count: a bar above the line is an "
+             "orientation that breaks more than its share.",
+    "fig15": "Fig. 15 (not in the paper) — the cumulative count of broken bonds against the axial strain, by failure "
+             "mode; dotted: the strain at the peak stress.",
 }
 
 
@@ -231,6 +276,7 @@ def figure_caption(key: str, summary: dict) -> str:
               "speed": (f"; walls {k:.4g} x the paper's speed, top axis = time at the paper's speed, on which the "
                         f"paper's T_1 is drawn" if k != 1 else ""),
               "f_Pa": fmt((summary.get("fit_eq16") or {}).get("f")),
+              "crack_rule": (summary.get("breakage") or {}).get("crack_initiation_rule") or "—",
               "inert": f" {inert['note'][0].upper()}{inert['note'][1:]}." if inert else ""}
     return FIGURE_CAPTIONS[key].format(**values) if key in FIGURE_CAPTIONS else f"Figure {key}"
 

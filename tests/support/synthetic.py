@@ -319,7 +319,7 @@ def make_breakage_run(run_dir: str | Path, seed: int = 0) -> dict:
 
     run = Path(run_dir)
     truth = make_synthetic_run(run, seed=seed)
-    (run / "scenario.toml").write_text(SYNTH_SCENARIO + BREAKAGE_TOML)
+    (run / "scenario.toml").write_text(SYNTH_SCENARIO.replace('name = "liggghts"', 'name = "lammps"') + BREAKAGE_TOML)
     d = run / "compression"
     th = pd.read_csv(d / "thermo.csv")
     Lz, A = truth["L0"], truth["A0"]
