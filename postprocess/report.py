@@ -116,7 +116,8 @@ def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
             "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
             "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
             "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band,
-            "stress_sense": "tensile" if brk.get("test_kind") == "direct_tension" else "compressive", "crack_rule": brk.get("crack_initiation_rule") or "—",
+            "stress_sense": "tensile" if brk.get("test_kind") == "direct_tension" else "compressive",
+            "crack_rule": brk.get("crack_initiation_rule") or "—",
             "broken_fraction": "—" if frac is None else f"{100 * frac:.3g} %",
             "modes": ", ".join(f"{m} {n}" for m, n in (brk.get("modes") or {}).items() if n) or "—"}
 
@@ -207,7 +208,8 @@ def format_headline(h: dict) -> str:
         ci, frac = h.get("crack_initiation_stress_Pa"), h.get("bonds_broken_fraction")
         lines.append(f"  broken bonds        {num(h['n_bonds_broken'], 'd')}"
                      f"{'' if frac is None else f' ({100 * frac:.3g} % of the bonds)'}; crack initiation "
-                     f"{'—' if ci is None else f'{ci / 1e6:.4g} MPa'}; catalogue {h.get('broken_bonds_csv') or '—'}")
+                     f"{'—' if ci is None else f'{ci / 1e6:.4g} MPa'}; "
+                     f"catalogue {h.get('broken_bonds_csv') or '—'}")
     if "nu" in h:
         lines.append(f"  nu                  {num(h['nu'])}")
     if h["wall_time_s"]:

@@ -4,7 +4,8 @@ the sweep report.
     SWEEP_DIR/sweep.csv              one row per variant: variant (its directory), the varied keys (column names =
                                      the full keys as given), status, then every scalar of its summary.json
     SWEEP_DIR/plots/<metric>_vs_<key>.png      E_macro_Pa, nu_macro, Z_after_bonding, D_transition,
-                                     distortion_percent against each varied key (one line per combination of the
+                                     distortion_percent (strength_Pa too in a sweep of runs to failure)
+                                     against each varied key (one line per combination of the
                                      other keys; the paper's value of the variants' specimen as a line). A metric
                                      flat against the key (relative spread below FLAT_SPREAD in every line: D_1
                                      against alpha, whose compaction is shared) gets no plot but a line in the
@@ -27,8 +28,10 @@ from .report import _img_b64
 from demspec.layout import SWEEP_CSV, summary_path
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
-HEADLINE = ("E_macro_Pa", "nu_macro", "Z_after_bonding", "D_transition", "distortion_percent")
+#: strength_Pa only in a sweep of runs to failure (absent from the table otherwise: no plot, no column)
+HEADLINE = ("E_macro_Pa", "nu_macro", "Z_after_bonding", "D_transition", "distortion_percent", "strength_Pa")
 LABELS = {"E_macro_Pa": ("E (GPa)", 1e-9), "nu_macro": ("Poisson ratio nu", 1.0),
+          "strength_Pa": ("strength (MPa)", 1e-6),
           "Z_after_bonding": ("Z after bonding", 1.0), "D_transition": ("transition density D_1", 1.0),
           "distortion_percent": ("shape distortion (%)", 1.0)}
 DPI = 110
