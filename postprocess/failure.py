@@ -20,13 +20,14 @@ import numpy as np
 import pandas as pd
 
 from demspec.layout import METRICS
-from demspec.pipeline import DEFAULT_TEST_KIND, FAILURE_METRICS
+from demspec.pipeline import DEFAULT_TEST_KIND
 from demspec.runner.rundir import iter_dump, stage_folder
 
 from . import breakage, strength
 
-#: the summary's top-level keys of a test run to failure (demspec.pipeline's Stage.metrics of the loading stages)
-STRENGTH_KEYS = FAILURE_METRICS
+#: the summary's top-level keys of a test run to failure (in demspec.pipeline's Stage.metrics of the loading stages)
+STRENGTH_KEYS = ("strength_Pa", "strain_at_peak", "n_bonds_broken", "bonds_broken_fraction",
+                 "crack_initiation_stress_Pa")
 
 
 def enabled(scenario: dict) -> bool:

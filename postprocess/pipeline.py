@@ -650,7 +650,29 @@ def _post_tension(run: _PostRun, d):
         with errors.guard("tension breakage"):
             run.results["failure"] = failure.post_failure(run, run.run_dir, d, "tension", mod["table"],
                                                           "axial_stress_Pa", th, mod)
-    return mod, None
+    nu = None
+    summary["nu_macro"] = None
+    if mod is not None and mod["E_Pa"] is not None:
+        with errors.guard("tension Poisson ratio"):
+            layers, info = metrics.layer_table(_stage_frames(d), th)
+            if len(layers) < 2:
+                why["nu_macro"] = f"{d}: {len(layers)} particle dump frame(s), at least 2 needed"
+            else:
+                # the grips do not stretch: the axial strain is the grips' elongation (shortening < 0), not the
+                # outer layers' (the grip layers themselves)
+                lateral = metrics.lateral_strain_table(layers)
+                lateral["axial_strain_layers"] = -np.interp(lateral["step"], mod["table"]["step"],
+                                                            mod["table"]["axial_strain"])
+                steps = mod["table"]["step"].to_numpy()
+                nu = metrics.poisson_ratio(lateral, mod["table"], (int(steps[mod["i0"]]), int(steps[mod["i1"]])))
+                art["metrics"].append(write_csv(nu["table"], art["mdir"] / "tension_lateral.csv"))
+                summary.update({"nu_macro": nu["nu"], "nu_r2": nu["r2"], "nu_frames": nu["n_frames"],
+                                "nu_window_step": nu["window_step"], "nu_layers": info,
+                                "nu_method": nu["method"] + "; direct tension: lateral contraction of the outer x "
+                                                            "and y layers against the grips' elongation"})
+                if nu["nu"] is None:
+                    why["nu_macro"] = nu["reason"]
+    return mod, nu
 
 
 #: the post function of each stage, keyed by the stage table's names (demspec.pipeline.STAGES): post(run, folder)

@@ -243,6 +243,19 @@ def test_post_tension_gives_e_in_tension_and_strength(tmp_path):
                   "xmin_m": 0.0, "xmax_m": 0.01, "ymin_m": 0.0, "ymax_m": 0.01, "zmin_m": 0.0,
                   "zmax_m": 0.02 * (1 + eps), "n_bonds": 300 - (steps > 4000) * 10,
                   "n_bonds_broken": (steps > 4000) * 10}).to_csv(d / "thermo.csv", index=False)
+    # an affine bar: elongation eps between the grips, lateral contraction nu eps
+    from tests.support.synthetic import write_dump
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(4), np.arange(8), indexing="ij"), -1).reshape(-1, 3)
+    x0 = (g + 0.5) * np.array([0.0025, 0.0025, 0.0025])
+    nu_true = 0.2
+    frames = []
+    for k in range(0, len(steps), 5):
+        f = np.array([1 - nu_true * eps[k], 1 - nu_true * eps[k], 1 + eps[k]])
+        x = x0 * f
+        frames.append((int(steps[k]), [(0, 0.01), (0, 0.01), (0, 0.03)],
+                       {"id": np.arange(1, len(x) + 1), "type": np.ones(len(x), int), "x": x[:, 0], "y": x[:, 1],
+                        "z": x[:, 2], "radius": np.full(len(x), 0.001)}))
+    write_dump(d / "particles.dump", frames, order=["id", "type", "x", "y", "z", "radius"])
     scenario = {"fragmentation": {"breakage": "strength", "bond_tensile_strength": 1e6, "bond_shear_strength": 1e6},
                 "test": {"kind": "direct_tension"}}
     run = pp._PostRun({}, {"metrics": [], "plots": {}, "vtk": [], "mdir": tmp_path / "metrics"}, pp._Errors(), {},
@@ -257,5 +270,6 @@ def test_post_tension_gives_e_in_tension_and_strength(tmp_path):
     assert s["n_bonds_broken"] == 10 and s["bonds_broken_fraction"] == pytest.approx(10 / 300)
     assert s["breakage"]["test_kind"] == "direct_tension" and "tensile" in s["breakage"]["stress_sense"]
     assert s["crack_initiation_stress_Pa"] == pytest.approx(sig[steps > 4000][0])
+    assert s["nu_macro"] == pytest.approx(nu_true, rel=1e-6) and "grips' elongation" in s["nu_method"]
     assert (tmp_path / "metrics" / "tension.csv").is_file()
     assert (tmp_path / "metrics" / "tension_stress_strain.csv").is_file()
