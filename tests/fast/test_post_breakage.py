@@ -219,9 +219,9 @@ def test_catalogue_goes_to_metrics_when_the_stage_is_a_store_link(tmp_path):
 
 def test_a_run_without_breakage_has_none_of_the_new_keys(tmp_path):
     make_synthetic_run(tmp_path)
-    s = post(tmp_path, report=False, vtk=False)
+    s = post(tmp_path, report=False, vtk=False, plots=False)
     assert not set(failure.STRENGTH_KEYS) & set(s) and "breakage" not in s
-    assert not any(k.startswith("fig1") and k not in ("fig10", "fig11") for k in s["plots"])
+    assert not (tmp_path / "compression" / "broken_bonds.csv").exists()
     assert "metrics/compression_stress_strain.csv" not in s["metrics_files"]
     gold = json.loads((Path(__file__).parents[1] / "gold" / "tiny" / "summary.json").read_text())
     assert not set(failure.STRENGTH_KEYS) & set(gold)
