@@ -24,6 +24,11 @@ TEST_LABEL = {"uniaxial_compression": ("axial stress σ (MPa, compressive positi
               "direct_tension": ("axial stress σ (MPa, tensile positive)", "direct tension")}
 
 
+def _strain_axis(ax) -> None:
+    """Strain ticks as a x 10^k (small strains otherwise print as long overlapping decimals)."""
+    ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3), useMathText=True)
+
+
 def _labels(fail: dict) -> tuple[str, str]:
     return TEST_LABEL.get(fail.get("kind"), TEST_LABEL["uniaxial_compression"])
 
@@ -50,6 +55,7 @@ def draw_fig12_stress_strain(fail: dict):
         ax.plot(e, (mod["E_Pa"] * e + mod["intercept_Pa"]) / 1e6, "r-", lw=2.5, alpha=0.6,
                 label=f"E = {mod['E_Pa'] / 1e9:.3g} GPa (pre-peak window)")
     ax.set_xlabel("axial strain ε (1)")
+    _strain_axis(ax)
     ax.set_ylabel(ylabel)
     ax.set_ylim(bottom=min(0.0, float(np.nanmin(curve["axial_stress_Pa"])) / 1e6))
     count = None
@@ -155,6 +161,7 @@ def draw_fig15_modes(fail: dict):
     if peak is not None:
         ax.axvline(peak, color="C3", ls=":", lw=1, label=f"peak stress (ε = {peak:.3g})")
     ax.set_xlabel("axial strain ε (1)")
+    _strain_axis(ax)
     ax.set_ylabel("broken bonds (cumulative count)")
     ax.set_xlim(left=0)
     ax.set_title("Broken bonds against strain, by failure mode")
