@@ -41,9 +41,12 @@ class Stage:
 
 
 _ENGINE_OUTPUTS = ("final.dump", "final.restart", "particles.dump")
-#: what a loading stage gives (the strength metrics only when fragmentation.breakage = "strength")
-_LOADING_METRICS = ("E_macro_Pa", "E_r2", "nu_macro", "strength_Pa", "strain_at_peak", "n_bonds_broken",
-                    "crack_initiation_stress_Pa")
+#: the metrics of a loading test run to failure (fragmentation.breakage = "strength"; postprocess.strength): in the
+#: summary only when the bonds break, so they are metrics (sweeps, calibrate) but no headlines
+FAILURE_METRICS = ("strength_Pa", "strain_at_peak", "n_bonds_broken", "bonds_broken_fraction",
+                   "crack_initiation_stress_Pa")
+#: what a loading stage gives (the failure metrics only when fragmentation.breakage = "strength")
+_LOADING_METRICS = ("E_macro_Pa", "E_r2", "nu_macro") + FAILURE_METRICS
 
 TABLE: tuple[Stage, ...] = (
     Stage("compaction", "engine", (), WALLS, _ENGINE_OUTPUTS, "compaction.in.j2",
