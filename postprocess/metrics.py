@@ -775,7 +775,8 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
 TRUST_MIN_POINTS = 20
 
 
-def modulus_trust(mod: dict, slope_tol: float = 0.05, min_points: int = TRUST_MIN_POINTS) -> dict:
+def modulus_trust(mod: dict, slope_tol: float = 0.05, min_points: int = TRUST_MIN_POINTS,
+                  last_row: int | None = None, cap_fraction: float | None = None) -> dict:
     """Whether the E of :func:`compression_modulus` can be trusted, and how much more axial strain it needs if not.
 
     Criterion (both must hold):
@@ -784,6 +785,9 @@ def modulus_trust(mod: dict, slope_tol: float = 0.05, min_points: int = TRUST_MI
       (b) settled: E_tail, the least-squares slope of the end-wall pressure over the LAST HALF of the loaded
           segment (by strain), is within ``slope_tol`` (the E window rule's tolerance) of E:
           |E_tail - E| / E <= slope_tol. A curve still stiffening (bedding not finished) fails (b).
+    A test run to failure (``last_row`` = the peak's row, ``cap_fraction`` = 0.5): the segment ends at the peak and
+    holds only the rows below cap_fraction x the peak stress, the pre-crack part whose slope E is (near the peak
+    the curve softens as bonds break: that is failure, not bedding).
     More strain needed: for (b) the loaded strain span again (the loaded segment doubled, so that its last half
     lies past the strain reached now: an estimate, the curve beyond is not known); for (a) the missing rows times
     the median strain per loaded row; the larger of the two.
@@ -799,8 +803,13 @@ def modulus_trust(mod: dict, slope_tol: float = 0.05, min_points: int = TRUST_MI
     eps = table["axial_strain"].to_numpy(float)
     p = table["end_wall_pressure_Pa"].to_numpy(float)
     loaded = np.flatnonzero(table["loaded"].to_numpy(bool))
-    seg = np.arange(loaded[0], len(eps))
+    seg = np.arange(loaded[0], len(eps) if last_row is None else min(len(eps), last_row + 1))
     seg = seg[np.isfinite(eps[seg]) & np.isfinite(p[seg])]
+    if cap_fraction is not None and len(seg):
+        seg = seg[p[seg] <= cap_fraction * float(np.max(p[seg]))]
+        loaded = loaded[np.isin(loaded, seg)]
+    if not len(seg):
+        return out
     lo, hi = float(eps[seg].min()), float(eps[seg].max())
     out.update(n_loaded=int(len(loaded)), loaded_strain=[lo, hi])
     more = []
