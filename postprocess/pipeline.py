@@ -20,7 +20,7 @@ import pyarrow.csv as pa_csv
 from . import failure, fits, marks, metrics, strength
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
-from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES  # noqa: F401  (HEADLINES: read here)
+from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES, stages_for  # noqa: F401  (HEADLINES: read here)
 from demspec.runner.rundir import (MissingColumnsError, generate_summary, iter_dump, read_json, read_last_frame,
                                    ThermoError, read_packing, read_thermo, stage_folder)
 from .vtk import stage_wall_meshes, write_stage_series, write_vtk_points
@@ -270,10 +270,15 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     # ---------------------------------------------------------------- stage.json
     stages = {}
     dirs = {}
+    try:                                          # the specimen stages and the scenario's test kind's loading stage
+        wanted = stages_for(scenario or {})
+    except (KeyError, TypeError, AttributeError):  # a scenario.toml of an unknown test kind: every stage
+        wanted = ALL_STAGES
     for st in ALL_STAGES:
         d, status = stage_dir(run_dir, st)
-        summary["stage_status"][st] = status
         dirs[st] = d
+        if st in wanted or d is not None:        # a loading stage of another test kind is not "missing"
+            summary["stage_status"][st] = status
         if d is None:
             continue
         if status == "partial":
