@@ -35,6 +35,10 @@ Rules (also in postprocess/README.md):
 * Outer layers (:func:`outer_layers`, :func:`layer_displacement`): the robust counterpart of the bounding box;
   the robust shape distortion (:func:`robust_distortion_table`) and the Poisson ratio (:func:`poisson_ratio`,
   over the dump frames inside the E window) are measured on them.
+
+Size: ~830 lines, over the project's ~500: pure functions on DataFrames for every stage, grouped by stage below
+(geometry and outer layers, compaction, stabilisation, compression and the fit's trust), sharing the column-name
+conventions; the compression group is the candidate for a module of its own.
 """
 from __future__ import annotations
 

@@ -32,6 +32,8 @@ it. Later decks name files as ../<stage>/<file>, which resolve through the link.
 one writer (a lock STORE/<stage>/<identity>.lock). Every run directory linked to an entry is listed in
 STORE/.users/<stage>/<identity> (one absolute path a line, `place`), so that `demspec clean --stages STORE` can drop
 the entries no run directory links to any more (runner/store.py).
+
+Size: a little over ~500 lines: the records, identities, store placement and lock of one run directory.
 """
 from __future__ import annotations
 

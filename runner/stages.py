@@ -34,6 +34,10 @@ API (used by `demspec run`, `demspec status/submit` and the sweeps):
         Read-only (renders into a temporary folder): for each stage "state" (done / changed / ready / waiting),
         "identity" (of its current inputs; None while an upstream stage is not done), "recorded" (identity in its
         stage.json), "source" (local / store / None), "in_store" (the store holds the current identity), "detail".
+
+Size: ~600 lines, over the project's ~500: the prepare function of every stage and the bookkeeping that makes them
+resumable (identities, the partial folder, the store) are kept together so that one file shows what each stage
+consumes; the next split is the prepare functions into a module of their own.
 """
 from __future__ import annotations
 
