@@ -43,6 +43,17 @@ def _file_packing_radii(path: str, version) -> np.ndarray:
     return radii
 
 
+def radius_range(s: dict) -> tuple[float, float]:
+    """Smallest and largest radius [m] known before the packing is built."""
+    p = s["packing"]
+    if p["kind"] == "lattice":
+        return p["radius"], p["radius"]
+    if p["kind"] == "jiang":
+        return p["radius_min"], p["radius_max"]
+    radii = file_packing_radii(p["path"])
+    return float(radii.min()), float(radii.max())
+
+
 def smallest_radius(s: dict) -> float:
     """Smallest particle radius [m]: the lattice radius, the jiang law's radius_min, or the smallest CSV radius."""
     p = s["packing"]

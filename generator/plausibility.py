@@ -154,7 +154,7 @@ def check_reachable(s: dict) -> None:
     E/10 (with plausibility on)."""
     c = s["compaction"]
     if c["stop"] == "density":
-        r_min, r_max = _radius_range(s)
+        r_min, r_max = estimates.radius_range(s)
         mono = r_max <= r_min * (1 + 1e-9)
         limit = PACKING_LIMIT_MONO if mono else PACKING_LIMIT_POLY
         if c["target_density"] > limit:
@@ -175,14 +175,6 @@ def check_reachable(s: dict) -> None:
                 "10 % of the radii (likely Pa and kPa mixed up)")
 
 
-def _radius_range(s: dict) -> tuple[float, float]:
-    p = s["packing"]
-    if p["kind"] == "lattice":
-        return p["radius"], p["radius"]
-    if p["kind"] == "jiang":
-        return p["radius_min"], p["radius_max"]
-    radii = estimates.file_packing_radii(p["path"])
-    return float(radii.min()), float(radii.max())
 
 
 def check_packing(s: dict, set_keys=()) -> None:

@@ -420,7 +420,7 @@ def _cross_checks(s: dict, base_dir: Path | None, set_keys: tuple[str, ...] = ()
         p["path"] = str(path.resolve())
         estimates.file_packing_radii(p["path"])   # the checked CSV reader: a bad file is refused here, by line
 
-    r_min, r_max = _radius_range(s)
+    r_min, r_max = estimates.radius_range(s)
     n_classes = physics.size_class_count(r_min, r_max, s["timestep"]["size_class_tolerance"])
     if n_classes > limits.MAX_SIZE_CLASSES:
         raise ScenarioError("timestep.size_class_tolerance", s["timestep"]["size_class_tolerance"],
@@ -495,16 +495,6 @@ def _check_breakage(s: dict) -> None:
                                 "needs fragmentation.breakage = 'strength' (without breakage the stress has no "
                                 "peak: use stop = 'strain')")
 
-
-def _radius_range(s: dict) -> tuple[float, float]:
-    """Smallest and largest radius [m] known before the packing is built."""
-    p = s["packing"]
-    if p["kind"] == "lattice":
-        return p["radius"], p["radius"]
-    if p["kind"] == "jiang":
-        return p["radius_min"], p["radius_max"]
-    radii = estimates.file_packing_radii(p["path"])
-    return float(radii.min()), float(radii.max())
 
 
 def _check_time_step(s: dict) -> None:
