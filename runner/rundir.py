@@ -3,19 +3,8 @@
 Everything that reads or writes a run directory (runner.stages, runner.chain, postprocess, the CLI) takes the names
 below from here (or from demspec.layout, where they are defined); no other module spells a path of the run directory.
 
-    RUN_DIR/
-      scenario.toml              the resolved scenario (every key, defaults filled in)          generate
-      packing.csv                id,x,y,z,radius (SI), ids 1..N = the engine atom ids             generate
-      generate.json              {"scenario", "scenario_hash", "packing": {..}, "physics": {..}} generate
-      inputs/packing.data        engine data file of the packing (atom type = size class)         generate
-      inputs/meshes/wall_<w>.stl the six box walls, w in WALLS                                    generate
-      inputs/in.compaction       the rendered compaction deck (run from RUN_DIR/compaction/)      generate
-      <stage>.partial/           a stage at work (its deck rendered first, then run)              runner.stages
-      <stage>/                   a completed stage (a folder, or a link into a stage store)       runner.stages
-        stage.json               its record, written last: identity, inputs, steps, timing
-      .lock                      the one writer of this run directory (see `lock`)
-      jobs/                      `demspec submit`: NN-<stage>.sh, their output, jobs.json         runner.chain
-      metrics/ plots/ vtk/ summary.json report.md report.html compare-<run>/                     postprocess
+The layout itself (every file of RUN_DIR and who writes it) is drawn once, in demspec/layout.py's docstring, and
+described in docs/run-directory.md.
 
 Stages: the table demspec.pipeline.TABLE (name, kind, upstream stages, walls, outputs, template, metrics) is the
 one description; the names are re-exported here (STAGES, STAGE_KINDS, ENGINE_STAGES, UPSTREAM, ...).

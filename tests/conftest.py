@@ -21,7 +21,7 @@ DECKS = ROOT / "decks"
 DEMSPEC = Path(sys.executable).parent / "demspec"
 
 #: the fixtures that need an engine or the test Slurm (here and in the test modules): their tests get the marker
-ENGINE_FIXTURES = {"liggghts", "lammps", "lammps_binary"}
+ENGINE_FIXTURES = {"liggghts", "lammps"}
 SLURM_FIXTURES = {"slurm", "slurm_conf"}
 
 
@@ -51,6 +51,16 @@ def liggghts():
     path = shutil.which("liggghts")
     assert path, "liggghts is not installed: run `make install` (apt-get install liggghts)"
     return path
+
+
+@pytest.fixture(scope="session")
+def lammps():
+    """The LAMMPS binary of the `lammps[mpi]` wheel. FAILS (not skips) when missing, as for LIGGGHTS."""
+    from demspec.runner.engine import resolve
+
+    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
+    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
+    return engine["executable"]
 
 
 @pytest.fixture(scope="session")

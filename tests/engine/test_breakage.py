@@ -16,7 +16,6 @@ is a demspec scenario, a file packing of touching spheres run through every stag
 from __future__ import annotations
 
 import math
-import shutil
 
 import numpy as np
 import pandas as pd
@@ -27,16 +26,6 @@ from tests.support.lattice import R, SPACING, bar_scenario
 
 SIGMA_T, TAU_S, LAMBDA = 2e6, 4e6, 0.5
 F_RC = SIGMA_T * math.pi * (LAMBDA * R) ** 2          # N, f_rc = sigma_t A
-
-
-@pytest.fixture(scope="session")
-def lammps():
-    """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
-    from demspec.runner.engine import resolve
-
-    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
-    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
-    return engine["executable"]
 
 
 @pytest.fixture(scope="module")

@@ -30,16 +30,6 @@ SIDE = ("xlo", "xhi", "ylo", "yhi")
 WALLS = SIDE + ("zlo", "zhi")
 
 
-@pytest.fixture(scope="session")
-def lammps():
-    """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
-    from demspec.runner.engine import resolve
-
-    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
-    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
-    return engine["executable"]
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, liggghts, lammps):
     root = tmp_path_factory.mktemp("engines")

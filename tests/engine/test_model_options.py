@@ -33,16 +33,6 @@ SMALL_POLY = ["name=poly-small", "box.x=0.02", "box.y=0.02", "box.z=0.04", "pack
               "output.dump_interval=200", "engine.name=lammps", "engine.executable=lmp", "engine.ranks=1"]
 
 
-@pytest.fixture(scope="module")
-def lammps():
-    """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
-    from demspec.runner.engine import resolve
-
-    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
-    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
-    return engine["executable"]
-
-
 def _sets(*overrides):
     return [a for o in overrides for a in ("--set", o)]
 

@@ -9,26 +9,15 @@ and `demspec post` must exit 1 naming the missing result.
 from __future__ import annotations
 
 import json
-import shutil
 
 import pytest
 
 from conftest import DECKS, demspec
 
 
-@pytest.fixture(scope="module")
-def lammps_binary():
-    """The LAMMPS binary of the `lammps[mpi]` wheel (make install). FAILS when missing, as for LIGGGHTS."""
-    from demspec.runner.engine import resolve
-
-    engine = resolve({"name": "lammps", "executable": "lmp", "mpi_launcher": "mpirun", "ranks": 1})
-    assert shutil.which(engine["executable"]), "LAMMPS is not installed: run `make install` (pip lammps[mpi])"
-    return engine["executable"]
-
-
 @pytest.mark.parametrize("engine", ["liggghts", "lammps"])
 def test_walls_that_barely_touch_give_no_e(engine, tmp_path, request):
-    request.getfixturevalue("liggghts" if engine == "liggghts" else "lammps_binary")
+    request.getfixturevalue("liggghts" if engine == "liggghts" else "lammps")
     run = tmp_path / "run"
     proc = demspec("run", DECKS / "tiny.toml", "-o", run, "--no-progress", "--set", f"engine.name={engine}",
                    "--set", "compression.final_strain=1e-6", timeout=900)
