@@ -36,6 +36,8 @@ __all__ = [
     "bond_report",
     "write_bonds_csv",
     "bond_strength_limits",
+    "overlap_at_bonding",
+    "stored_force_over_strength",
 ]
 
 
@@ -171,6 +173,7 @@ def bond_report(bonds: BondSet, positions, radii, n_contacts_before) -> dict:
         "longest_rest_length_m": float(bonds.rest_length.max()) if m else 0.0,
         "max_distance_over_sum_radii": float(ratio.max()) if m else 0.0,
         "n_bonds_overlapping_at_bonding": int(np.count_nonzero(ratio < 1.0)) if m else 0,
+        "overlap_at_bonding": overlap_at_bonding(bonds, r) if m else None,
         "initial_bond_strain": {
             "min": float(strain.min()) if m else 0.0,
             "max": float(strain.max()) if m else 0.0,
@@ -181,6 +184,38 @@ def bond_report(bonds: BondSet, positions, radii, n_contacts_before) -> dict:
         },
     }
     return report
+
+
+def overlap_at_bonding(bonds: BondSet, radii) -> dict:
+    """The compaction's overlaps that the bonds take over: delta_0 = max(0, R_i + R_j - |x_ij|) [m] of each bonded
+    pair, as a fraction of R_i + R_j, and the Hooke contact force it carried, F_0 = k_n delta_0 [N] (Eq. 9's k_n,
+    the bond's normal stiffness). Stress-free bonds (rest length "current", contacts excluded) forget F_0; a pair
+    whose bond breaks gets its contact back at delta_0, so F_0 is what a break releases at once."""
+    r = np.asarray(radii, float)
+    sum_r = r[bonds.pairs[:, 0]] + r[bonds.pairs[:, 1]]
+    delta = np.maximum(sum_r - bonds.distance, 0.0)
+    force = bonds.stiffness * delta
+    over = delta > 0
+    if not over.any():
+        return {"n": 0, "median_fraction": 0.0, "max_fraction": 0.0, "median_force_N": 0.0, "max_force_N": 0.0}
+    frac = delta[over] / sum_r[over]
+    return {"n": int(over.sum()), "median_fraction": float(np.median(frac)), "max_fraction": float(frac.max()),
+            "median_force_N": float(np.median(force[over])), "max_force_N": float(force[over].max())}
+
+
+def stored_force_over_strength(bonds: BondSet, radii, tensile_strength: float, shear_strength: float,
+                               radius_ratio: float) -> dict:
+    """F_0 / f_rc over the overlapping bonds (F_0 of overlap_at_bonding, f_rc = sigma_t A of
+    bond_strength_limits): above 1, a break gives the pair more contact force than the bond could ever hold."""
+    r = np.asarray(radii, float)
+    ri, rj = r[bonds.pairs[:, 0]], r[bonds.pairs[:, 1]]
+    delta = np.maximum(ri + rj - bonds.distance, 0.0)
+    over = delta > 0
+    if not over.any():
+        return {"median": 0.0, "max": 0.0, "n_above_1": 0}
+    f_rc = bond_strength_limits(ri[over], rj[over], tensile_strength, shear_strength, radius_ratio)["f_rc"]
+    q = bonds.stiffness[over] * delta[over] / f_rc
+    return {"median": float(np.median(q)), "max": float(q.max()), "n_above_1": int(np.count_nonzero(q > 1.0))}
 
 
 def write_bonds_csv(bonds: BondSet, path) -> None:

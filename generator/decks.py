@@ -145,10 +145,18 @@ def compaction_deck(scenario: dict, classes: physics.SizeClasses, radii, solid_v
     else:
         stop_description = (f"mean side-wall pressure >= {c['target_pressure']:g} Pa, checked every "
                             f"{ctx['thermo_interval']} steps, at most {c['max_time']:g} s")
+    unload = None
+    if c["unload"] == "pressure":
+        # the walls retrace their compaction paths at the same speeds; the cap is the compaction's own step count
+        unload = {"pressure": c["unload_pressure"], "max_steps": steps}
+        stop_description += (f"; then unloading: the walls back off at the same speeds until the mean pressure on "
+                             f"the six walls is <= {c['unload_pressure']:g} Pa (checked every "
+                             f"{ctx['thermo_interval']} steps, at most {steps} steps)")
     ctx.update({
         "walls": walls,
         "data_file": data_file,
         "steps": steps,
+        "unload": unload,
         "stop": c["stop"],
         "target_pressure": c["target_pressure"],
         "stop_description": stop_description,

@@ -123,6 +123,9 @@ def check_units(s: dict) -> None:
         _refuse("compaction.target_pressure", c["target_pressure"], f"{c['target_pressure']:g} Pa is below "
                 f"{PRESSURE_MIN_E:g} E = {p_min:.3g} Pa (met at the first touch): pressures are in Pa (likely MPa "
                 f"meant: {c['target_pressure']:g} MPa = {c['target_pressure'] * 1e6:g} Pa)")
+    if c["unload"] == "pressure" and c["unload_pressure"] > PRESSURE_MAX_E * E:
+        _refuse("compaction.unload_pressure", c["unload_pressure"], f"above E/10 = {PRESSURE_MAX_E * E:g} Pa: pressures "
+                f"are in Pa (likely Pa and kPa mixed up)")
     if p["kind"] in ("lattice", "jiang"):       # a particle larger than the box: a radius in mm (1.9 for 1.9 mm)
         key = "packing.radius" if p["kind"] == "lattice" else "packing.radius_max"
         r = p[key.split(".")[1]]

@@ -154,6 +154,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "target_density": Key("float", 0.0, lambda v: 0 <= v < 1, "must be in [0, 1)"),
         "target_pressure": Key("float", 0.0, **NONNEG),
         "max_time": Key("float", 0.0, **NONNEG),
+        # "none": the packing is bonded as compacted (the paper) | "pressure": after the stop the walls back off at
+        # their compaction speeds until the mean wall pressure is <= unload_pressure, then it is bonded (PFC's
+        # reduction of the locked-in stress before bonds are installed; docs/breakage.md)
+        "unload": Key("str", "none", choices=("none", "pressure")),
+        "unload_pressure": Key("float", 0.0, **NONNEG),
     },
     "fragmentation": {
         "overlap_factor_alpha": Key("float", 1.4, lambda v: v >= 1, "must be >= 1 (Eq. 5: alpha >= 1)"),
@@ -440,6 +445,13 @@ def _cross_checks(s: dict, base_dir: Path | None, set_keys: tuple[str, ...] = ()
         if c["max_time"] <= 0:
             raise ScenarioError("compaction.max_time", c["max_time"],
                                 "must be > 0 when compaction.stop = 'pressure' (the run ends there if p is never reached)")
+    if c["unload"] == "pressure":
+        if c["unload_pressure"] <= 0:
+            raise ScenarioError("compaction.unload_pressure", c["unload_pressure"],
+                                "must be > 0 Pa when compaction.unload = 'pressure' (the mean wall pressure to back off to)")
+        if c["stop"] == "pressure" and c["unload_pressure"] >= c["target_pressure"]:
+            raise ScenarioError("compaction.unload_pressure", c["unload_pressure"],
+                                f"must be below compaction.target_pressure = {c['target_pressure']:g} Pa (it unloads)")
     for axis, v in zip("xyz", c["wall_velocity"]):
         travel = 2 * v * estimates.compaction_duration_upper_bound(s)
         if travel >= box[axis]:

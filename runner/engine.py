@@ -278,6 +278,11 @@ def lost_atoms_advice(facts: dict | None) -> str:
         parts[-1] += f" (critical step {facts['dt_critical_s']:.4g} s)"
     if facts.get("wall_speed_m_per_s"):
         parts.append(f"wall speed {facts['wall_speed_m_per_s']:.4g} m/s")
+    if facts.get("stored_overlaps"):
+        return ("; " + ", ".join(parts) + ": particles were thrown out of the body, most likely by broken bonds "
+                "giving their pairs back the compaction's overlaps at once (fragmentation.json "
+                "stored_force_over_f_rc: " + facts["stored_overlaps"] + "); compaction.unload = \"pressure\" "
+                "lowers them before bonding (docs/breakage.md)")
     return ("; " + ", ".join(parts) + ": particles crossed a wall or left the box, most likely because the time "
             "step is too large for this packing (lower timestep.dt or raise timestep.beta) or the walls move too "
             "fast for the contact stiffness (lower the wall speed)")

@@ -54,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from demspec.errors import StageError  # noqa: F401  (part of this API)
-from demspec.pipeline import STAGE, STAGES, TABLE, UPSTREAM, stages_for, test_kind
+from demspec.pipeline import SPECIMEN_STAGES, STAGE, STAGES, TABLE, UPSTREAM, stages_for, test_kind
 from demspec.runner import rundir
 from demspec.runner.engine import engine_version, failure_facts, run_engine, stage_ranks
 from demspec.runner.thermo import write_thermo_csv
@@ -336,6 +336,18 @@ ENGINE_OUTPUTS: dict[str, tuple[str, ...]] = {s.name: s.outputs for s in TABLE i
 
 # ---- execute: run a prepared stage in its partial folder ---------------------------------------------------------
 
+def _stored_overlaps(ctx: RunContext, stage: str) -> str:
+    """For a loading stage with breakage: the fragmentation's count of bonds whose compaction overlap carried more
+    contact force than their tensile limit ("N of M bonds, F_0 / f_rc up to X"), or ""."""
+    if stage in SPECIMEN_STAGES or ctx.scenario["fragmentation"]["breakage"] != "strength":
+        return ""
+    report = rundir.read_json(ctx.stage_dir("fragmentation") / "fragmentation.json") or {}
+    stored = report.get("stored_force_over_f_rc") or {}
+    if not stored.get("n_above_1"):
+        return ""
+    return f"{stored['n_above_1']} of {report.get('n_bonds')} bonds, F_0 / f_rc up to {stored['max']:.3g}"
+
+
 def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
     """Run the deck of `prep` in its folder, parse thermo.csv, check the outputs; the stage.json record."""
     engine, stage, partial = ctx.scenario["engine"], prep.stage, prep.workdir
@@ -344,8 +356,11 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
     engine = dict(engine, ranks=ranks)
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
             f"{ranks} rank(s) ({rule}) in {partial}")
-    result = run_engine(engine, rundir.deck_name(stage), partial, stage, steps, progress=ctx.progress,
-                        facts=failure_facts(ctx.scenario, stage, dt))
+    facts = failure_facts(ctx.scenario, stage, dt)
+    stored = _stored_overlaps(ctx, stage)
+    if stored:
+        facts["stored_overlaps"] = stored
+    result = run_engine(engine, rundir.deck_name(stage), partial, stage, steps, progress=ctx.progress, facts=facts)
     thermo = write_thermo_csv(result.stdout, columns, partial / "thermo.csv")
     if thermo.empty:
         raise StageError(f"{stage}: no thermo rows in {result.stdout}")
@@ -405,6 +420,13 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
     report = bond_report(bonds, positions, radii, n_contacts_before)
     report.update({"overlap_factor_alpha": p["overlap_factor_alpha"], "rest_length": p["rest_length"]})
+    strength = p.get("bond_material") or {}
+    if "bond_tensile_strength" in strength:
+        from demspec.generator.bonds import stored_force_over_strength
+
+        report["stored_force_over_f_rc"] = stored_force_over_strength(
+            bonds, radii, strength["bond_tensile_strength"], strength["bond_shear_strength"],
+            strength["bond_radius_ratio"])
     report["n_loose"] = loose["n_loose"]
     report["loose"] = loose
     lo, hi = box_bounds({"box": p["box"]})
@@ -443,6 +465,13 @@ def run_python_stage(ctx: RunContext, prep: Prepared) -> dict:
     ctx.log(f"fragmentation: {report['n_bonds']} bonds, Z {report['z_before']:.3f} -> {report['z_after']:.3f}, "
             f"bonds per particle {report['bonds_per_particle']['min']}..{report['bonds_per_particle']['max']}, "
             f"longest bond {report['longest_bond_m']:.4g} m")
+    stored = report.get("stored_force_over_f_rc")
+    if stored and stored["n_above_1"]:
+        ov = report["overlap_at_bonding"]
+        ctx.log(f"fragmentation: WARNING {stored['n_above_1']} of {report['n_bonds']} bonds hold compaction overlaps "
+                f"whose contact force exceeds their tensile limit (F_0 / f_rc median {stored['median']:.3g}, max "
+                f"{stored['max']:.3g}; overlap median {100 * ov['median_fraction']:.2g} % of R_i + R_j): a break "
+                "releases it at once; compaction.unload = \"pressure\" lowers it (docs/breakage.md)")
     loose = report.get("loose") or {}
     if loose.get("n_loose"):
         where = ", ".join(f"{k} {v}" for k, v in (loose.get("where") or {}).items())
