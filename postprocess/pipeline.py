@@ -437,7 +437,18 @@ def _post_compaction(run: _PostRun, d):
             frames = metrics.frames_table(d / "particles.dump", comp_thermo, radii_by_id, comp, rel_tol)
             art["metrics"].append(write_csv(frames, mdir / "compaction_frames.csv"))
     if comp is not None:
-        cs = metrics.compaction_summary(comp, frames, threshold_fraction=tr_frac, k=tr_rows)
+        loading = comp
+        unloads = bool(run.scenario) and (run.scenario.get("compaction") or {}).get("unload", "none") != "none"
+        if unloads:
+            # compaction.unload: the walls turn back at the densest row; the paper's measures (T_1, D_1, Z, Eq. 16)
+            # are those of the loading branch, the unloaded state is what the fragmentation bonds
+            turn = int(np.argmax(comp["packing_density"].to_numpy()))
+            loading = comp.iloc[: turn + 1]
+        cs = metrics.compaction_summary(loading, frames, threshold_fraction=tr_frac, k=tr_rows)
+        if unloads:
+            cs["unloading_from_s"] = float(comp["time_s"].iloc[turn])
+            cs["D_unloaded"] = float(comp["packing_density"].iloc[-1])
+            summary["D_unloaded"] = cs["D_unloaded"]
         summary["compaction"] = cs
         summary.update({k: cs[k] for k in ("D_initial", "D_transition", "T_transition", "Z_min", "Z_max")})
         summary["D_final"] = cs["D_final"]
@@ -450,6 +461,7 @@ def _post_compaction(run: _PostRun, d):
         if "side_wall_pressure_Pa" in comp:
             p = comp["side_wall_pressure_Pa"]
             fit16_mask = ((comp["time_s"] >= T1) if T1 is not None else (p > 0)) & (p > 0)
+            fit16_mask &= comp.index.isin(loading.index)
             try:
                 fit16 = fits.fit_pressure(comp["packing_density"][fit16_mask], p[fit16_mask])
                 fit16["fit_rows"] = "t >= T_1 and p > 0" if T1 is not None else "p > 0 (no transition found)"

@@ -98,6 +98,11 @@ def draw_fig4_compaction(comp, summary: dict, paper: dict | None = None) -> Figu
             ax.axvline(T1, color="r", ls="--", lw=1, label=lab)
         if D1 is not None:
             b.plot([T1], [D1], "ro", label=f"D_1 = {D1:.4g} (ours)")
+    t_unload = (summary.get("compaction") or {}).get("unloading_from_s")
+    if t_unload is not None:
+        for ax in (a, b):
+            ax.axvspan(t_unload, float(t.max()), color="0.85", zorder=0,
+                       label=f"unloading before bonding (compaction.unload), from t = {t_unload:.4g} s")
     if paper:
         tmin, tmax = float(t.min()), float(t.max())
         T1p, D1p = _paper(paper, "T_transition"), _paper(paper, "D_transition")

@@ -23,7 +23,9 @@ TARGET = 1e5
 def _run(tmp_path, engine, unload: bool):
     out = tmp_path / f"{engine}-{'unload' if unload else 'plain'}"
     args = ["run", DECKS / "tiny.toml", "--set", f"engine.name='{engine}'", "--stages", "compaction,fragmentation",
-            "-o", out, "--no-progress", "--no-post"]
+            "-o", out, "--no-progress"]
+    if not unload:
+        args.append("--no-post")
     if unload:
         args += ["--set", "compaction.unload='pressure'", "--set", f"compaction.unload_pressure={TARGET}"]
     demspec(*args, check=True)
@@ -49,3 +51,7 @@ def test_unloading_lowers_the_overlaps_the_bonds_take_over(tmp_path, engine, req
     else:
         assert unloaded["median_fraction"] < 0.005
     assert s_compacted["stage"] == "compaction"
+    # post: the paper's measures on the loading branch, the unloaded density beside them
+    summary = json.loads((out / "summary.json").read_text())["compaction"]
+    assert summary["unloading_from_s"] < thermo["time_s"].iloc[-1]
+    assert summary["D_unloaded"] < summary["D_final"]
