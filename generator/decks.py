@@ -276,6 +276,20 @@ def breakage_context(scenario: dict, radii, interval: int, force_expression: str
     }
 
 
+#: axial strain [-] between two thermo rows (and broken-bond records) of a loading stage with breakage: a peak near
+#: 1e-3 of strain (the paper's poly specimen) gets ~50 rows before it, and modulus_trust asks for 20 loaded rows
+FAILURE_ROW_STRAIN = 2.0e-5
+
+
+def failure_row_interval(scenario: dict, length: float, dt: float, thermo_interval: int) -> int:
+    """The thermo interval [steps] of a loading stage with breakage: at most output.thermo_interval, and at most the
+    steps in which the two ends (each at compression.wall_velocity v [m/s]) strain the length L [m] by
+    FAILURE_ROW_STRAIN: n = floor(FAILURE_ROW_STRAIN L / (2 v dt))."""
+    v = scenario["compression"]["wall_velocity"]
+    n = int(FAILURE_ROW_STRAIN * length / (2.0 * v * dt))
+    return max(1, min(int(thermo_interval), n))
+
+
 def _breakage_steps(steps: int, interval: int) -> int:
     """The stage's steps rounded up to a whole number of breakage intervals (the run ends on a dump local step)."""
     return -(-steps // interval) * interval
@@ -316,6 +330,8 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
     for name, position, speed in (("zlo", wall_lo[2], c["wall_velocity"]), ("zhi", wall_hi[2], -c["wall_velocity"])):
         walls.append({"name": name, "axis": 2, "mesh": f"{mesh_dir}/{mesh_name(name)}", "velocity": [0.0, 0.0, speed],
                       "speed": speed, "position": float(position)})
+    if scenario["fragmentation"]["breakage"] == "strength":
+        ctx["thermo_interval"] = failure_row_interval(scenario, length, ctx["dt"], ctx["thermo_interval"])
     breakage = breakage_context(scenario, radii, ctx["thermo_interval"],
                                 "(abs(v_wall_zlo_force_N)+abs(v_wall_zhi_force_N))/2")
     ctx.update({
@@ -360,6 +376,8 @@ def tension_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path:
     steps = physics.steps(physics.tension_duration(scenario, free_length), ctx["dt"])
     walls = [{"name": name, "axis": 2, "velocity": [0.0, 0.0, speed], "speed": speed, "position": position}
              for name, position, speed in (("zlo", planes[0], -c["wall_velocity"]), ("zhi", planes[1], c["wall_velocity"]))]
+    if scenario["fragmentation"]["breakage"] == "strength":
+        ctx["thermo_interval"] = failure_row_interval(scenario, free_length, ctx["dt"], ctx["thermo_interval"])
     breakage = breakage_context(scenario, radii, ctx["thermo_interval"], "(v_wall_zlo_force_N-v_wall_zhi_force_N)/2")
     ctx.update({
         "walls": walls,

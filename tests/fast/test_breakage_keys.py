@@ -3,6 +3,7 @@ written), the strength mapping, and the decks they render (no engine)."""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -118,15 +119,24 @@ def _render(overrides, tmp_path: Path, stage: str) -> str:
 
 
 def test_breakage_deck_lines(tmp_path):
+    from demspec.generator.decks import FAILURE_ROW_STRAIN
+
     text = _render(STRENGTH + ["compression.stop='post_peak'"], tmp_path, "compression")
-    assert "bond_style      bpm/rotational break yes smooth no store/local bond_store 50 id1 id2 time x y z" in text
+    # one interval for thermo rows, broken-bond records and the post-peak check: at most output.thermo_interval
+    # (50 in tiny) and at most FAILURE_ROW_STRAIN of axial strain (both end walls at v over L)
+    n = int(next(line.split()[1] for line in text.splitlines() if line.startswith("thermo ")))
+    s = load_scenario(DECKS / "tiny.toml", STRENGTH)
+    dt = float(next(line.split()[1] for line in text.splitlines() if line.startswith("timestep ")))
+    length = float(re.search(r"of the initial length (\S+) m", text).group(1))
+    assert n == min(50, int(FAILURE_ROW_STRAIN * length / (2 * s["compression"]["wall_velocity"] * dt)))
+    assert f"bond_style      bpm/rotational break yes smooth no store/local bond_store {n} id1 id2 time x y z" in text
     assert "exclude molecule/intra" not in text          # contacts excluded by bond: broken pairs touch again
-    assert "dump            broken_bonds all local 50 broken_bonds.dump" in text
-    assert "fix      post_peak all halt 50 v_past_peak > 0.5 error continue" in text
+    assert f"dump            broken_bonds all local {n} broken_bonds.dump" in text
+    assert f"fix      post_peak all halt {n} v_past_peak > 0.5 error continue" in text
     assert "colname c_quat[1] quatw" in text
     assert "v_n_bonds v_n_bonds_broken" in text
     steps = int(next(line.split()[1] for line in text.splitlines() if line.startswith("run ")))
-    assert steps % 50 == 0                               # the run ends on a broken-bond dump step
+    assert steps % n == 0                                # the run ends on a broken-bond dump step
     assert f"f_rc = {2e6 * math.pi * (0.5 * 1.9e-3) ** 2:.10g} / " in text   # sigma_t pi (0.5 x 1.9 mm)^2, header
 
 
