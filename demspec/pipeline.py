@@ -7,7 +7,8 @@ stage a metric needs), postprocess.pipeline (which post function reads which sta
 anywhere comes from here.
 
 A loading test is chosen by the scenario's test kind (TEST_KINDS): the first three stages make the specimen, the
-test kind names the loading stage(s) that follow: uniaxial compression (`compression`, the default) or direct tension (`tension`). A
+test kind names the loading stage(s) that follow: uniaxial compression (`compression`, the default) direct tension (`tension`) or
+confined compression (`confined`). A
 metric of a loading stage (E_macro_Pa, strength_Pa, ...) comes from the scenario's loading stage: metric_stage()
 and last_stage() take the scenario. docs/ARCHITECTURE.md shows how to add a stage and a test kind.
 
@@ -47,6 +48,9 @@ FAILURE_METRICS = ("strength_Pa", "strain_at_peak", "n_bonds_broken", "bonds_bro
                    "crack_initiation_stress_Pa")
 #: what a loading stage gives (the failure metrics only when fragmentation.breakage = "strength")
 _LOADING_METRICS = ("E_macro_Pa", "E_r2", "nu_macro") + FAILURE_METRICS
+#: what a confined compression adds (postprocess.confined): sigma_3, the servo's largest relative error after the
+#: consolidation, the peak deviatoric stress and the volumetric strain at the end
+CONFINED_METRICS = ("confining_stress_Pa", "servo_error_max", "deviator_peak_Pa", "volumetric_strain_final")
 
 TABLE: tuple[Stage, ...] = (
     Stage("compaction", "engine", (), WALLS, _ENGINE_OUTPUTS, "compaction.in.j2",
@@ -66,6 +70,10 @@ TABLE: tuple[Stage, ...] = (
     Stage("tension", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
           "tension.in.j2", _LOADING_METRICS, ("E_macro_Pa", "nu_macro"),
           "direct tension: the particle layers at both ends (grips zlo, zhi) pulled apart", "-"),
+    # confined (triaxial) compression: the four side walls servo-held at test.confining_stress (docs/confined.md)
+    Stage("confined", "engine", ("stabilisation", "fragmentation", "compaction"), WALLS, _ENGINE_OUTPUTS,
+          "confined.in.j2", _LOADING_METRICS + CONFINED_METRICS, ("E_macro_Pa", "nu_macro"),
+          "confined compression: side walls servo-held at sigma_3, end walls loading", "-"),
 )
 
 STAGE: dict[str, Stage] = {s.name: s for s in TABLE}
@@ -114,6 +122,8 @@ TEST_KINDS: dict[str, TestKind] = {
                                      "uniaxial compression between two planar end walls (Section 4.3)"),
     "direct_tension": TestKind("direct_tension", ("tension",), ("liggghts", "lammps"),
                                "direct tension: the end layers gripped and pulled apart (YADE uniax.py)"),
+    "confined_compression": TestKind("confined_compression", ("confined",), ("liggghts", "lammps"),
+                                     "confined (triaxial) compression at test.confining_stress (docs/confined.md)"),
 }
 
 

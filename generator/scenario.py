@@ -188,6 +188,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "test": {
         # the loading test after the specimen stages (demspec.pipeline.TEST_KINDS)
         "kind": Key("str", DEFAULT_TEST_KIND, choices=tuple(TEST_KINDS)),
+        # sigma_3 [Pa] on the four side faces (test.kind = "confined_compression"; 0 = the uniaxial test)
+        "confining_stress": Key("float", 0.0, check=_non_negative, allowed="must be >= 0 (Pa, compressive)"),
     },
     "compression": {
         "wall_velocity": Key("float", 0.1, **POS),
@@ -455,6 +457,7 @@ def _cross_checks(s: dict, base_dir: Path | None, set_keys: tuple[str, ...] = ()
                             "needs engine.name = 'lammps' (LIGGGHTS bonds are central harmonic springs; "
                             "use 'central')")
     _check_breakage(s)
+    _check_confinement(s)
     if s["engine"]["name"] == "liggghts" and s["fragmentation"]["release_velocities"] == "zero":
         raise ScenarioError("fragmentation.release_velocities", "zero",
                             "needs engine.name = 'lammps' (LIGGGHTS 3.8's `set` cannot zero the spins; use 'compaction')")
@@ -496,6 +499,13 @@ def _check_breakage(s: dict) -> None:
                                 "peak: use stop = 'strain')")
 
 
+def _check_confinement(s: dict) -> None:
+    """test.confining_stress acts only in a confined compression (docs/confined.md)."""
+    sigma3, kind = s["test"]["confining_stress"], s["test"]["kind"]
+    if sigma3 > 0 and kind != "confined_compression":
+        raise ScenarioError("test.confining_stress", sigma3, f"needs test.kind = 'confined_compression' "
+                                                            f"(test.kind = {kind!r} has no side walls)")
+
 
 def _check_time_step(s: dict) -> None:
     """dt (explicit, Eq. 14 or a speed preset's) must be below the critical step of a particle pressed on both
@@ -530,7 +540,7 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
     dt = estimates.stage_time_step(s)
     keys = {"compaction": "compaction.max_time" if s["compaction"]["stop"] == "pressure" else "compaction.time",
             "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity",
-            "tension": "compression.wall_velocity"}
+            "tension": "compression.wall_velocity", "confined": "compression.wall_velocity"}
     if s["compaction"]["stop"] == "density":
         keys["compaction"] = "compaction.target_density"
     n = estimates.estimated_particle_count(s)
@@ -553,7 +563,7 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
                                 f"{math.ceil(n_steps / limits.MAX_THERMO_ROWS)}")
         dumps = n_steps / s["output"]["dump_interval"]
         dump_key = ("output.dump_interval", s["output"]["dump_interval"])
-        if stage in ("compression", "tension"):
+        if stage in ("compression", "tension", "confined"):
             dumps = max(dumps, s["compression"]["final_strain"] / s["compression"]["strain_per_dump"])
             if dumps > n_steps / s["output"]["dump_interval"]:
                 dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])

@@ -22,7 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from . import failure, fits, marks, metrics, strength
+from . import confined, failure, fits, marks, metrics, strength
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
 from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES, stages_for  # noqa: F401  (HEADLINES: read here)
@@ -378,6 +378,9 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     if fail and draw:
         from . import plots_failure
         figures.update(plots_failure.figures(fail, pdir))
+    if run.results.get("confined") and draw:
+        from . import plots_confined
+        figures.update(plots_confined.figures(run.results["confined"], pdir))
     for key, figure in figures.items() if draw else ():
         with errors.guard(f"plot {key}"):
             P[key] = figure()
@@ -747,6 +750,6 @@ def _post_tension(run: _PostRun, d):
 #: "tension" (direct tension) is registered once the stage table has it.
 POST = {"compaction": _post_compaction, "fragmentation": _post_fragmentation,
         "stabilisation": _post_stabilisation, "compression": _post_compression,
-        "tension": _post_tension}
+        "tension": _post_tension, "confined": confined.post_confined}
 if set(POST) != set(ALL_STAGES):
     raise ImportError(f"postprocess.pipeline.POST: its stages {sorted(POST)} differ from demspec.pipeline.STAGES")

@@ -5,6 +5,7 @@
     stabilisation  (engine)  the bonded body relaxes with no walls          Section 4.2
     compression    (engine)  two end walls move towards each other          Section 4.3
     tension        (engine)  direct tension: the end layers pulled apart    (test.kind = "direct_tension")
+    confined       (engine)  side walls servo-held at sigma_3, end walls load (test.kind = "confined_compression")
 
 A scenario runs the stages of its test kind (demspec.pipeline.stages_for): compression or tension after the three
 specimen stages.
@@ -313,6 +314,20 @@ def prepare_tension(ctx: RunContext, workdir: Path) -> Prepared:
     return Prepared("tension", workdir, _engine_parts(ctx, "tension", workdir), _meta(deck_ctx))
 
 
+def prepare_confined(ctx: RunContext, workdir: Path) -> Prepared:
+    """specimen.data, the six wall meshes and in.confined (generator/confined.py: servo-held side walls)."""
+    from demspec.generator.confined import confined_deck
+
+    a = _loading_inputs(ctx, "confined", workdir)
+    try:
+        deck_ctx = confined_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.confined", "specimen.data",
+                                 a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
+                                 rest_state=a["rest_state"])
+    except ValueError as exc:
+        raise StageError(f"confined: {exc}") from None
+    return Prepared("confined", workdir, _engine_parts(ctx, "confined", workdir), _meta(deck_ctx))
+
+
 def _meta(deck_ctx: dict) -> dict:
     return {k: deck_ctx[k] for k in ("steps", "n_particles", "dt", "thermo_columns")}
 
@@ -329,6 +344,7 @@ def _by_stage(registry: dict, what: str) -> dict:
 PREPARE: dict[str, Callable[[RunContext, Path], Prepared]] = _by_stage({
     "compaction": prepare_compaction, "fragmentation": prepare_fragmentation,
     "stabilisation": prepare_stabilisation, "compression": prepare_compression, "tension": prepare_tension,
+    "confined": prepare_confined,
 }, "runner.stages.PREPARE")
 #: the files that make an engine stage complete (the table's Stage.outputs)
 ENGINE_OUTPUTS: dict[str, tuple[str, ...]] = {s.name: s.outputs for s in TABLE if s.is_engine}

@@ -1,0 +1,77 @@
+"""The servo walls of the confined compression (test.kind = "confined_compression"; docs/confined.md): the gains
+from the specimen's stiffness, the consolidation criterion and the stage's length. SI units throughout.
+
+The law, the same in both engines: each servo wall moves along its inward normal at
+
+    v = K_v [ e + (1 / T_i) integral(e dt) ],   e = sigma_t - sigma_w                               (S1)
+
+sigma_w = |F_w| / A_w [Pa] the wall's measured normal stress (compressive positive), A_w its current face area from
+the walls' positions, sigma_t = test.confining_stress. LIGGGHTS 3.8 (mesh/surface/stress/servo, ctrlPV force) takes
+the target FORCE sigma_t A_w as an equal-style variable (updated every step as the body shortens) and moves at
+v = vel_max (kp e_F + ki integral(e_F dt)) / |F_t|, e_F = F_t - |F_w|, so kp = K_v sigma_t / vel_max and
+ki = kp / T_i give (S1). LAMMPS: `fix controller` (every step, alpha = K_v, kp = 1, ki = 1 / T_i [1/s]) integrates
+the wall's inward displacement, an internal variable that moves its `region plane`.
+
+The gains come from the body's stiffness, not from the scenario:
+
+    k_sigma = E_est / a                   stress per unit displacement of one wall, body of width a [m]  (S2)
+    t_w     = a / sqrt(E_est / rho_b)     one P-wave transit across the body, rho_b = rho phi [kg/m^3]  (S3)
+    tau_s   = SERVO_TIME_FACTOR t_w       the servo's time constant (the body follows quasi-statically) (S4)
+    K_v     = 1 / (k_sigma tau_s) = a / (E_est tau_s)     [m / (s Pa)]                                  (S5)
+    T_i     = SERVO_INTEGRAL_FACTOR tau_s                                                                (S6)
+
+E_est = material.youngs_modulus, the particles' modulus: the bonded body is softer (E_body < E_est), so the real
+loop is slower than tau_s, never faster (a stable over-estimate). The closed loop of (S1) on a body of stiffness
+E_body / a has the damping ratio zeta = 1/2 sqrt(T_i / tau) with tau = tau_s E_est / E_body: T_i = 4 tau_s gives
+zeta = sqrt(E_body / E_est), critical for E_body = E_est and 0.45 at E_body = E_est / 5. The integral part removes
+the steady error of a wall that must follow a moving face (the Poisson expansion in the loading: a proportional
+servo alone would lag by v_face / K_v). Per step the wall corrects the fraction dt / tau_s of the error seen through
+k_sigma; SERVO_STEP_FRACTION_MAX bounds it.
+"""
+from __future__ import annotations
+
+import math
+
+#: tau_s / t_w (S4): four transits across the body per servo time constant
+SERVO_TIME_FACTOR = 4.0
+#: T_i / tau_s (S6)
+SERVO_INTEGRAL_FACTOR = 4.0
+#: dt / tau_s above this: the body is too small for its time step to be servo-held (a ValueError names it)
+SERVO_STEP_FRACTION_MAX = 0.1
+#: the consolidation ends when every servo wall's stress is within this fraction of sigma_3 ...
+CONSOLIDATION_TOLERANCE = 0.01
+#: ... and the kinetic energy is below this fraction of the elastic energy W_3 = 3 sigma_3^2 V / (2 E_est)
+CONSOLIDATION_KE_FRACTION = 0.01
+#: ... checked every output.thermo_interval steps, at most this many servo time constants tau_s
+CONSOLIDATION_TAU_CAP = 200.0
+
+
+def servo_gains(youngs_modulus: float, density: float, solid_fraction: float, width: float, dt: float) -> dict:
+    """The gains of (S1) for a wall pair across a body of width `width` [m] (docs/confined.md, Eqs. S2-S6):
+    {k_sigma_Pa_per_m, t_wave_s, tau_s, K_v_m_per_s_Pa, T_i_s, step_fraction}."""
+    if width <= 0 or youngs_modulus <= 0 or density <= 0 or not 0 < solid_fraction <= 1 or dt <= 0:
+        raise ValueError(f"servo gains need positive E, rho, width, dt and a solid fraction in (0, 1] "
+                         f"(E {youngs_modulus:g}, rho {density:g}, phi {solid_fraction:g}, a {width:g}, dt {dt:g})")
+    k_sigma = youngs_modulus / width                                          # (S2)
+    t_wave = width / math.sqrt(youngs_modulus / (density * solid_fraction))   # (S3)
+    tau = SERVO_TIME_FACTOR * t_wave                                          # (S4)
+    k_v = 1.0 / (k_sigma * tau)                                               # (S5)
+    return {"k_sigma_Pa_per_m": k_sigma, "t_wave_s": t_wave, "tau_s": tau, "K_v_m_per_s_Pa": k_v,
+            "T_i_s": SERVO_INTEGRAL_FACTOR * tau, "step_fraction": dt / tau}
+
+
+def consolidation_ke_limit(sigma3: float, volume: float, youngs_modulus: float) -> float:
+    """CONSOLIDATION_KE_FRACTION x W_3 [J], W_3 = 3 sigma_3^2 V / (2 E_est): the elastic energy of a body of volume
+    V [m^3] and modulus E_est under the hydrostatic stress sigma_3 [Pa] (nu = 0: three uniaxial parts)."""
+    return CONSOLIDATION_KE_FRACTION * 3.0 * sigma3 ** 2 * volume / (2.0 * youngs_modulus)
+
+
+def consolidation_cap_steps(tau_s: float, dt: float) -> int:
+    """The consolidation's cap in steps: CONSOLIDATION_TAU_CAP servo time constants."""
+    return max(1, int(math.ceil(CONSOLIDATION_TAU_CAP * tau_s / dt)))
+
+
+def estimated_gains(s: dict, width: float, dt: float) -> dict:
+    """servo_gains of scenario `s` before the body is known: its width `width` [m], a solid fraction of 0.6."""
+    m = s["material"]
+    return servo_gains(m["youngs_modulus"], m["density"], 0.6, width, dt)
