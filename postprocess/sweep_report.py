@@ -10,6 +10,8 @@ the sweep report.
                                      flat against the key (relative spread below FLAT_SPREAD in every line: D_1
                                      against alpha, whose compaction is shared) gets no plot but a line in the
                                      report saying so
+    SWEEP_DIR/plots/envelope.png     a sweep over test.confining_stress: the Mohr-Coulomb fit of strength_Pa
+                                     (postprocess/envelope.py), its numbers in the report
     SWEEP_DIR/report.md, report.html the table of headline metrics, the plots, which stages were shared
 """
 from __future__ import annotations
@@ -22,6 +24,7 @@ import jinja2
 import numpy as np
 import pandas as pd
 
+from .envelope import sweep_envelope
 from .marks import PAPER_VALUES
 from .report import _img_b64
 
@@ -197,6 +200,9 @@ def write_sweep_outputs(sweep_dir: Path, reproduction: dict | None = None) -> pd
             path = plot_metric(table, metric, key, others, path)
             if path is not None:
                 plots.append(path)
+    envelope = sweep_envelope(table, keys, sweep_dir / "plots")      # a sweep over test.confining_stress
+    if envelope and envelope.get("plot"):
+        plots.append(envelope.pop("plot"))
     columns = ["variant", *keys, "status", *[m for m in HEADLINE if m in table]]
     rows = [[fmt(r[c] * (LABELS[c][1] if c in LABELS and isinstance(r[c], (int, float)) else 1)) for c in columns]
             for r in table.to_dict("records")]
@@ -209,7 +215,8 @@ def write_sweep_outputs(sweep_dir: Path, reproduction: dict | None = None) -> pd
            "images": {str(p.relative_to(sweep_dir)): _img_b64(p) for p in plots},
            "statuses": table["status"].value_counts().to_dict() if len(table) else {},
            # a reproduction study (bench/studies/reproduce.py): the closest reading per paper number
-           "reproduction": reproduction}
+           "reproduction": reproduction,
+           "envelope": envelope}
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), keep_trailing_newline=True,
                              trim_blocks=True)
     (sweep_dir / "report.md").write_text(env.get_template("sweep.md.j2").render(**ctx))

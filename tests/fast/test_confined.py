@@ -1,0 +1,113 @@
+"""Confined compression without an engine: the Mohr-Coulomb fit on synthetic peaks of known c and phi, its standard
+errors against the scatter of repeated noisy fits, the servo gains (generator/servo.py), the measures of
+postprocess/confined.py on a synthetic linear elastic thermo, and the bad inputs (one line, exit 2, nothing
+written)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import DECKS, demspec
+from demspec.generator import servo
+from demspec.postprocess.confined import confined_table, servo_hold
+from demspec.postprocess.envelope import mohr_coulomb
+
+C, PHI = 10e6, 30.0                                   # Pa, deg
+Q = (1 + math.sin(math.radians(PHI))) / (1 - math.sin(math.radians(PHI)))     # 3
+SIGMA_C = 2 * C * math.sqrt(Q)
+
+
+def test_mohr_coulomb_recovers_c_and_phi_from_exact_points():
+    s3 = np.array([0.0, 2e6, 5e6, 10e6])
+    fit = mohr_coulomb(s3, SIGMA_C + Q * s3)
+    assert fit["q"] == pytest.approx(3.0, rel=1e-12)
+    assert fit["phi_deg"] == pytest.approx(PHI, rel=1e-10)
+    assert fit["cohesion_Pa"] == pytest.approx(C, rel=1e-10)
+    # c = sigma_c (1 - sin phi) / (2 cos phi), the textbook form of (MC3)
+    p = math.radians(fit["phi_deg"])
+    assert fit["cohesion_Pa"] == pytest.approx(fit["sigma_c_Pa"] * (1 - math.sin(p)) / (2 * math.cos(p)), rel=1e-12)
+    assert fit["phi_se_deg"] == pytest.approx(0.0, abs=1e-6) and fit["r2"] == pytest.approx(1.0)
+
+
+def test_mohr_coulomb_standard_errors_match_the_scatter_of_repeated_fits():
+    rng = np.random.default_rng(10007)
+    s3 = np.repeat([0.0, 2e6, 4e6, 8e6], 2)          # 4 confining stresses x 2 seeds
+    noise = 1.5e6
+    fits = [mohr_coulomb(s3, SIGMA_C + Q * s3 + rng.normal(0, noise, len(s3))) for _ in range(2000)]
+    phi, c = np.array([f["phi_deg"] for f in fits]), np.array([f["cohesion_Pa"] for f in fits])
+    se_phi = np.sqrt(np.mean([f["phi_se_deg"] ** 2 for f in fits]))
+    se_c = np.sqrt(np.mean([f["cohesion_se_Pa"] ** 2 for f in fits]))
+    assert abs(phi.mean() - PHI) < 0.1 * phi.std()
+    assert se_phi == pytest.approx(phi.std(), rel=0.1)
+    assert se_c == pytest.approx(c.std(), rel=0.1)
+
+
+def test_mohr_coulomb_refuses_what_it_cannot_fit():
+    with pytest.raises(ValueError, match="two distinct"):
+        mohr_coulomb([1e6, 1e6], [5e6, 6e6])
+    with pytest.raises(ValueError, match="no friction angle"):
+        mohr_coulomb([0.0, 1e6], [5e6, 4e6])
+    two = mohr_coulomb([0.0, 1e6], [5e6, 8e6])
+    assert two["phi_se_deg"] is None and two["q"] == pytest.approx(3.0)
+
+
+def test_servo_gains_follow_the_stiffness():
+    g = servo.servo_gains(13e9, 2300.0, 0.6, 0.04, 1e-7)
+    assert g["K_v_m_per_s_Pa"] * g["k_sigma_Pa_per_m"] * g["tau_s"] == pytest.approx(1.0)      # (S5)
+    assert g["tau_s"] == pytest.approx(servo.SERVO_TIME_FACTOR * 0.04 / math.sqrt(13e9 / (2300 * 0.6)))
+    assert g["T_i_s"] == pytest.approx(servo.SERVO_INTEGRAL_FACTOR * g["tau_s"])
+    assert g["step_fraction"] == pytest.approx(1e-7 / g["tau_s"])
+    stiffer = servo.servo_gains(4 * 13e9, 2300.0, 0.6, 0.04, 1e-7)
+    assert stiffer["K_v_m_per_s_Pa"] == pytest.approx(g["K_v_m_per_s_Pa"] / 2)   # K_v ~ 1/(E t_w) ~ E^-1/2
+
+
+def _elastic_thermo(E=5e9, nu=0.25, sigma3=5e6, a=0.01, L=0.016, n=50):
+    """A linear elastic body: consolidated rows (phase 0), then end walls shortening it with the sides at sigma3."""
+    eps = np.concatenate([np.zeros(3), np.linspace(0, 4e-3, n)])
+    phase = np.r_[np.zeros(3), np.ones(n)]
+    w = a * (1 + nu * eps)
+    gap = L * (1 - eps)
+    rows = {"step": np.arange(len(eps)) * 10, "time_s": np.arange(len(eps)) * 1e-6, "phase": phase,
+            "ke_translational_J": 0.0, "ke_rotational_J": 0.0}
+    pos = {"xlo": -w / 2, "xhi": w / 2, "ylo": -w / 2, "yhi": w / 2, "zlo": -gap / 2, "zhi": gap / 2}
+    for k, v in pos.items():
+        rows[f"wall_{k}_position_m"] = v
+    side = sigma3 * w * gap * (1 + 0.01 * np.sin(np.arange(len(eps))))       # a servo error within 1 %
+    rows.update({"wall_xlo_force_N": -side, "wall_xhi_force_N": side, "wall_ylo_force_N": -side,
+                 "wall_yhi_force_N": side})
+    axial = (sigma3 + E * eps) * a * a
+    rows.update({"wall_zlo_force_N": -axial, "wall_zhi_force_N": axial})
+    for ax, half in (("x", w / 2), ("y", w / 2), ("z", gap / 2)):
+        rows[f"{ax}min_m"], rows[f"{ax}max_m"] = -half, half
+    return pd.DataFrame(rows)
+
+
+def test_confined_table_measures_a_linear_elastic_body():
+    th = _elastic_thermo()
+    table, ref = confined_table(th, 5e6)
+    assert ref["loading_step"] == 20 and ref["L0_m"] == pytest.approx(0.016)
+    slope = np.polyfit(table["axial_strain"], table["axial_stress_Pa"], 1)[0]
+    assert slope == pytest.approx(5e9, rel=1e-9)                              # sigma_1 - sigma_3 = E eps_a
+    nu = np.polyfit(table["axial_strain"], table["lateral_strain"], 1)[0]
+    assert nu == pytest.approx(0.25, rel=1e-9)
+    eps = table["axial_strain"].iloc[-1]
+    assert table["volumetric_strain"].iloc[-1] == pytest.approx(1 - (1 - eps) * (1 + 0.25 * eps) ** 2, rel=1e-9)
+    hold = servo_hold(table, 5e6)
+    assert hold["max"] == pytest.approx(0.01, rel=0.01) and hold["held"]
+    assert servo_hold(table, 0.0) is None
+
+
+@pytest.mark.parametrize("override, message", [
+    ("test.confining_stress=-1e6", "test.confining_stress = -1000000.0: must be >= 0"),
+    ("test.confining_stress=1e6", "needs test.kind = 'confined_compression'"),
+])
+def test_bad_confining_stress_is_one_line_exit_2_nothing_written(tmp_path, override, message):
+    out = tmp_path / "run"
+    proc = demspec("generate", DECKS / "tiny.toml", "--set", override, "-o", out)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert not out.exists()
