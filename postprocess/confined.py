@@ -96,7 +96,8 @@ def servo_hold(table: pd.DataFrame, sigma3: float) -> dict | None:
 
 
 def consolidation_summary(thermo: pd.DataFrame, sigma3: float) -> dict | None:
-    """The consolidation: its steps and time, and each wall's relative stress error at its end. None at
+    """The consolidation: its steps and time, each wall's relative stress error at its end and its largest
+    overshoot (sigma_w / sigma_3 - 1, the PI servo's step response; docs/confined.md). None at
     sigma_3 = 0 or without the phase column."""
     if sigma3 <= 0 or "phase" not in thermo:
         return None
@@ -104,14 +105,17 @@ def consolidation_summary(thermo: pd.DataFrame, sigma3: float) -> dict | None:
     if not len(cons):
         return None
     last = cons.iloc[-1]
-    errors = {}
+    errors, overshoot = {}, {}
     for w in ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi"):
         u, v = [a for a in "xyz" if a != w[0]]
-        area = ((last[f"wall_{u}hi_position_m"] - last[f"wall_{u}lo_position_m"])
-                * (last[f"wall_{v}hi_position_m"] - last[f"wall_{v}lo_position_m"]))
-        errors[w] = float(abs(last[f"wall_{w}_force_N"]) / area / sigma3 - 1.0)
+        area = ((cons[f"wall_{u}hi_position_m"] - cons[f"wall_{u}lo_position_m"])
+                * (cons[f"wall_{v}hi_position_m"] - cons[f"wall_{v}lo_position_m"]))
+        rel = cons[f"wall_{w}_force_N"].abs() / area / sigma3 - 1.0
+        errors[w] = float(rel.iloc[-1])
+        overshoot[w] = float(rel.max())
     return {"steps": int(last["step"] - cons["step"].iloc[0]), "time_s": float(last["time_s"] - cons["time_s"].iloc[0]),
-            "final_errors": errors, "ke_final_J": float(last["ke_translational_J"] + last["ke_rotational_J"])}
+            "final_errors": errors, "overshoot": overshoot,
+            "ke_final_J": float(last["ke_translational_J"] + last["ke_rotational_J"])}
 
 
 def post_confined(run, d):
