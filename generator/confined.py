@@ -96,6 +96,9 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
             "speed": (sign * c["wall_velocity"]) if name in END_WALLS else 0.0,
         })
     area_z = float(size[0] * size[1])
+    rate = 2.0 * c["wall_velocity"] / length
+    lag = (max(servo.loading_lag(m["poisson_ratio"], rate, m["youngs_modulus"], gains[w]["tau_s"], sigma3)
+               for w in SIDE_WALLS) if servoed else 0.0)
     duration = physics.compression_duration(scenario, length, gap)
     steps = physics.steps(duration, dt)
     cap = max(servo.consolidation_cap_steps(gains[w]["tau_s"], dt) for w in WALLS) if servoed else 0
@@ -111,6 +114,8 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
         "park": park,
         "specimen_length": length,
         "solid_fraction": phi,
+        "expected_lag": lag,                    # (S7), with nu = material.poisson_ratio
+        "strain_rate": rate,
         "consolidation": {
             "tolerance": servo.CONSOLIDATION_TOLERANCE,
             "ke_limit_J": servo.consolidation_ke_limit(sigma3, volume, m["youngs_modulus"]) if servoed else 0.0,

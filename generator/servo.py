@@ -27,6 +27,15 @@ zeta = sqrt(E_body / E_est), critical for E_body = E_est and 0.45 at E_body = E_
 the steady error of a wall that must follow a moving face (the Poisson expansion in the loading: a proportional
 servo alone would lag by v_face / K_v). Per step the wall corrects the fraction dt / tau_s of the error seen through
 k_sigma; SERVO_STEP_FRACTION_MAX bounds it.
+
+What the servo cannot hold: at the start of the loading each side face starts to move outwards at
+v_f = nu eps_dot a / 2 (eps_dot the axial strain rate, both end walls: 2 v / L). A proportional servo would lag by
+v_f / K_v; the integral part removes that lag over ~T_i, and the largest error left is a fraction of it:
+
+    e_lag = SERVO_LAG_PEAK nu eps_dot E_est tau_s / (2 sigma_3)      relative to sigma_3                    (S7)
+
+(SERVO_LAG_PEAK from a first-order model of the loop, 0.5-0.6 for E_body / E_est = 0.2-0.33). The servo's 2 % goal
+needs sigma_3 >= SERVO_LAG_PEAK nu eps_dot E_est tau_s / (2 x 0.02); the deck header states e_lag.
 """
 from __future__ import annotations
 
@@ -58,6 +67,16 @@ def servo_gains(youngs_modulus: float, density: float, solid_fraction: float, wi
     k_v = 1.0 / (k_sigma * tau)                                               # (S5)
     return {"k_sigma_Pa_per_m": k_sigma, "t_wave_s": t_wave, "tau_s": tau, "K_v_m_per_s_Pa": k_v,
             "T_i_s": SERVO_INTEGRAL_FACTOR * tau, "step_fraction": dt / tau}
+
+
+#: the largest error after a step in the face's velocity as a fraction of the proportional lag (S7)
+SERVO_LAG_PEAK = 0.6
+
+
+def loading_lag(nu: float, strain_rate: float, youngs_modulus: float, tau_s: float, sigma3: float) -> float:
+    """(S7): the expected largest relative servo error at the start of the loading [-] (nu [-], strain rate [1/s],
+    E_est [Pa], tau_s [s], sigma_3 [Pa] > 0)."""
+    return SERVO_LAG_PEAK * nu * strain_rate * youngs_modulus * tau_s / (2.0 * sigma3)
 
 
 def consolidation_ke_limit(sigma3: float, volume: float, youngs_modulus: float) -> float:
