@@ -83,16 +83,22 @@ def confined_table(thermo: pd.DataFrame, sigma3: float) -> tuple[pd.DataFrame, d
                  "loading_step": int(th["step"].iloc[0])}
 
 
-def servo_hold(table: pd.DataFrame, sigma3: float) -> dict | None:
+def servo_hold(table: pd.DataFrame, sigma3: float, peak_row: int | None = None) -> dict | None:
     """How well the servo held sigma_3 after the consolidation: per side wall the largest |e_w| over the loading
-    rows, the largest of them and its wall, and the mean lateral stress's largest error. None at sigma_3 = 0."""
+    rows, the largest of them and its wall, and the mean lateral stress's largest error; with peak_row (a test run
+    to failure) also the largest |e_w| up to the peak (`max_to_peak`; a failing body dilates faster than any servo
+    follows). None at sigma_3 = 0."""
     if sigma3 <= 0:
         return None
     per_wall = {w: float(np.nanmax(np.abs(table[f"servo_error_{w}"]))) for w in SIDE_WALLS}
     worst = max(per_wall, key=per_wall.get)
     mean_err = float(np.nanmax(np.abs(table["lateral_stress_Pa"] / sigma3 - 1.0)))
-    return {"per_wall": per_wall, "max": per_wall[worst], "wall": worst, "mean_lateral_max": mean_err,
-            "rows": int(len(table)), "goal": 0.02, "held": per_wall[worst] <= 0.02}
+    out = {"per_wall": per_wall, "max": per_wall[worst], "wall": worst, "mean_lateral_max": mean_err,
+           "rows": int(len(table)), "goal": 0.02, "held": per_wall[worst] <= 0.02}
+    if peak_row is not None:
+        head = table.iloc[:peak_row + 1]
+        out["max_to_peak"] = float(max(np.nanmax(np.abs(head[f"servo_error_{w}"])) for w in SIDE_WALLS))
+    return out
 
 
 def consolidation_summary(thermo: pd.DataFrame, sigma3: float) -> dict | None:
@@ -152,7 +158,7 @@ def post_confined(run, d):
                                           slope_tol=slope_tol, p_min_Pa=_load_threshold(run.scenario),
                                           source=source, table=table, stress="deviator_Pa", last_row=peak)
         table = mod["table"]
-        hold = servo_hold(table, sigma3)
+        hold = servo_hold(table, sigma3, peak)
         result = {"table": table, "mod": mod, "nu": None, "hold": hold, "sigma3": sigma3, "reference": ref,
                   "consolidation": consolidation_summary(th, sigma3), "thermo": th}
         summary.update({"E_macro_Pa": mod["E_Pa"], "E_window_strain": mod["window_strain"], "E_r2": mod["r2"],
