@@ -136,9 +136,11 @@ def estimated_stage_durations(s: dict) -> dict[str, float]:
     length = s["box"]["z"] - 2.0 * s["compaction"]["wall_velocity"][2] * t_comp
     if s["test"]["kind"] == "direct_tension":               # the loading stage: tension (demspec.pipeline)
         loading = {"tension": physics.tension_duration(s, max(length, 0.0))}
-    elif s["test"]["kind"] == "confined_compression":      # its loading phase (generator/confined.py)
-        loading = {"confined": physics.compression_duration(s, max(length, 0.0),
-                                                            physics.compression_wall_gap(smallest_radius(s)))}
+    elif s["test"]["kind"] == "confined_compression":      # the consolidation's cap and the loading
+        from demspec.generator.servo import consolidation_cap_time
+        loading = {"confined": consolidation_cap_time(s, (s["box"]["x"], s["box"]["y"], max(length, 0.0)))
+                   + physics.compression_duration(s, max(length, 0.0),
+                                                  physics.compression_wall_gap(smallest_radius(s)))}
     else:
         loading = {"compression": physics.compression_duration(s, max(length, 0.0),
                                                                physics.compression_wall_gap(smallest_radius(s)))}

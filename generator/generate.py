@@ -58,8 +58,10 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
     if scenario["test"]["kind"] == "direct_tension":     # the loading stage: tension, over the free length
         free = length_after - 2.0 * physics.grip_thickness(float(radii.max()))
         stages["tension"] = physics.tension_duration(scenario, max(free, 0.0))
-    elif scenario["test"]["kind"] == "confined_compression":   # its loading phase (the consolidation: a cap)
-        stages["confined"] = physics.compression_duration(scenario, length_after, 0.0)
+    elif scenario["test"]["kind"] == "confined_compression":   # the consolidation's cap and the loading
+        from demspec.generator.servo import consolidation_cap_time
+        stages["confined"] = (consolidation_cap_time(scenario, (box["x"], box["y"], length_after))
+                              + physics.compression_duration(scenario, length_after, 0.0))
     else:
         stages["compression"] = physics.compression_duration(scenario, length_after,
                                                              physics.compression_wall_gap(float(radii.min())))

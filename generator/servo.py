@@ -52,7 +52,7 @@ CONSOLIDATION_TOLERANCE = 0.01
 #: ... and the kinetic energy is below this fraction of the elastic energy W_3 = 3 sigma_3^2 V / (2 E_est)
 CONSOLIDATION_KE_FRACTION = 0.01
 #: ... checked every output.thermo_interval steps, at most this many servo time constants tau_s
-CONSOLIDATION_TAU_CAP = 200.0
+CONSOLIDATION_TAU_CAP = 100.0
 
 
 def servo_gains(youngs_modulus: float, density: float, solid_fraction: float, width: float, dt: float) -> dict:
@@ -88,6 +88,16 @@ def consolidation_ke_limit(sigma3: float, volume: float, youngs_modulus: float) 
 def consolidation_cap_steps(tau_s: float, dt: float) -> int:
     """The consolidation's cap in steps: CONSOLIDATION_TAU_CAP servo time constants."""
     return max(1, int(math.ceil(CONSOLIDATION_TAU_CAP * tau_s / dt)))
+
+
+def consolidation_cap_time(s: dict, widths) -> float:
+    """The consolidation's cap [s] of scenario `s` before the body is known: CONSOLIDATION_TAU_CAP tau_s of its
+    widest wall pair (widths [m]: the body's x, y and z extents or their bounds), a solid fraction of 0.6; 0 at
+    sigma_3 = 0 (no consolidation)."""
+    if s["test"]["kind"] != "confined_compression" or s["test"]["confining_stress"] <= 0:
+        return 0.0
+    m = s["material"]
+    return CONSOLIDATION_TAU_CAP * servo_gains(m["youngs_modulus"], m["density"], 0.6, max(widths), 1.0)["tau_s"]
 
 
 def estimated_gains(s: dict, width: float, dt: float) -> dict:

@@ -168,6 +168,10 @@ def post_confined(run, d):
                         "volumetric_strain_final": float(table["volumetric_strain"].iloc[-1])})
         if mod["E_Pa"] is None:
             why["E_macro_Pa"] = mod["reason"]
+        cons = result["consolidation"]
+        if cons and max(abs(e) for e in cons["final_errors"].values()) > 0.01:
+            warnings.warn(f"{d}: the consolidation reached its cap before every wall held sigma_3 within 1 % "
+                          f"(final errors {', '.join(f'{w} {e:+.2%}' for w, e in cons['final_errors'].items())})")
         nu_walls = None
         if mod["E_Pa"] is not None and sigma3 > 0:
             sel = table["in_fit"].to_numpy(bool)
