@@ -111,3 +111,17 @@ def test_bad_confining_stress_is_one_line_exit_2_nothing_written(tmp_path, overr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
     assert not out.exists()
+
+
+def test_the_sweep_report_fits_the_envelope_over_the_confining_stress(tmp_path):
+    from demspec.postprocess.envelope import sweep_envelope
+
+    s3 = np.repeat([0.0, 2e6, 4e6, 8e6], 2)
+    table = pd.DataFrame({"test.confining_stress": s3, "seed": [10007, 10009] * 4,
+                          "strength_Pa": SIGMA_C + Q * s3 + np.tile([1e5, -1e5], 4)})
+    fit = sweep_envelope(table, ["test.confining_stress", "seed"], tmp_path / "plots")
+    assert fit["n"] == 8 and fit["phi_deg"] == pytest.approx(PHI, abs=0.5)
+    assert fit["plot"].name == "envelope.png" and fit["plot"].stat().st_size > 0
+    assert sweep_envelope(table, ["seed"], tmp_path) is None                 # not a sweep over sigma_3
+    flat = table.assign(strength_Pa=5e6 - s3)
+    assert "no friction angle" in sweep_envelope(flat, ["test.confining_stress"], tmp_path)["error"]
