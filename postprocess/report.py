@@ -266,6 +266,11 @@ FIGURE_CAPTIONS = {
              "band, median and largest.",
     "fig10": "Fig. 10 — end-wall pressure vs axial strain in compression: the fitted linear segment and our E "
              "(red), and a line of the paper's E ({material}) through the start of our segment (green).",
+    "fig_confined": "Confined compression (docs/confined.md) — left: the deviatoric stress q = sigma_1 - sigma_3 "
+                    "against the axial strain, the E fit in red; right: the volumetric strain (compaction > 0) and "
+                    "the lateral strain (expansion > 0).",
+    "fig_servo": "Confined compression — each side wall's (sigma_w - sigma_3) / sigma_3 through the consolidation "
+                 "and the loading; dashed: the servo's 2 % goal.",
     "fig11": "Fig. 11 (not in the paper) — lateral vs axial strain of the body's outer particle layers per "
              "compression dump frame; the frames inside the E window and the fitted Poisson ratio nu.",
     "fig10t": "Fig. 10 (direct tension) — the grips' stress (tensile positive) vs the elongation between them: the "
