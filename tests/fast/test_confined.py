@@ -125,3 +125,65 @@ def test_the_sweep_report_fits_the_envelope_over_the_confining_stress(tmp_path):
     assert sweep_envelope(table, ["seed"], tmp_path) is None                 # not a sweep over sigma_3
     flat = table.assign(strength_Pa=5e6 - s3)
     assert "no friction angle" in sweep_envelope(flat, ["test.confining_stress"], tmp_path)["error"]
+
+
+def _render(tmp_path, engine, sigma3):
+    from demspec.generator import physics
+    from demspec.generator.confined import confined_deck
+    from demspec.generator.scenario import load_scenario
+
+    s = load_scenario(DECKS / "tiny.toml", [f"engine.name='{engine}'", "test.kind='confined_compression'",
+                                            f"test.confining_stress={sigma3}"])
+    radii = np.full(200, 0.0019)
+    classes = physics.classes_for_radii(radii, s["timestep"]["size_class_tolerance"])
+    lo, hi = np.array([0.0006, 0.0006, 0.0006]), np.array([0.0194, 0.0194, 0.0306])
+    deck = tmp_path / engine / "in.confined"
+    deck.parent.mkdir(parents=True)
+    ctx = confined_deck(s, classes, radii, deck, "specimen.data", 600, 0.004, lo, hi, "meshes")
+    return ctx, deck.read_text()
+
+
+@pytest.mark.parametrize("engine", ["liggghts", "lammps"])
+def test_the_confined_deck_carries_the_servo_gains(tmp_path, engine):
+    ctx, text = _render(tmp_path, engine, 2e6)
+    walls = {w["name"]: w for w in ctx["walls"]}
+    for name, w in walls.items():
+        width = (0.0188 if name[0] in "xy" else 0.03)
+        g = w["gains"]
+        assert g["k_sigma_Pa_per_m"] == pytest.approx(13e9 / width)                                  # (S2)
+        assert w["K_v"] * g["k_sigma_Pa_per_m"] * g["tau_s"] == pytest.approx(1.0)                   # (S5)
+        assert (tmp_path / engine / "meshes" / f"wall_{name}.stl").is_file()
+    if engine == "liggghts":
+        for name, w in walls.items():
+            assert w["kp"] * w["vel_max"] == pytest.approx(w["K_v"] * 2e6)       # kp = K_v sigma_3 / vel_max
+            assert f"fix wall_{name} all mesh/surface/stress/servo" in text
+        assert "target_val v_wall_xlo_target_N" in text and "variable wall_xlo_target_N equal 2000000*v_wall_xlo_area_m2" in text
+        assert "fix_modify wall_zlo servo/ctrlParam 1 0 0" in text and "fix_modify wall_xlo" not in text
+    else:
+        assert text.count("controller 1 ") == 6 and "unfix    servo_zlo" in text and "unfix    servo_xlo" not in text
+    assert "label consolidation_loop" in text and ctx["consolidation"]["cap_steps"] > 0
+    assert ctx["thermo_columns"][-1] == "phase"
+
+
+@pytest.mark.parametrize("engine", ["liggghts", "lammps"])
+def test_zero_confinement_renders_the_uniaxial_loading(tmp_path, engine):
+    ctx, text = _render(tmp_path, engine, 0.0)
+    assert "servo" not in text.split("# ---- boundary")[1] and "consolidation_loop" not in text
+    sides = [w for w in ctx["walls"] if w["side"]]
+    assert all(abs(w["position"] - (0.0006 - 0.0019 if w["name"].endswith("lo") else
+                                    (0.0194 if w["name"][0] in "xy" else 0.0306) + 0.0019)) < 1e-12 for w in sides)
+    ends = {w["name"]: w for w in ctx["walls"] if not w["side"]}
+    assert ends["zlo"]["speed"] == pytest.approx(0.5) and ends["zhi"]["speed"] == pytest.approx(-0.5)
+
+
+def test_a_body_too_thin_for_its_time_step_is_refused(tmp_path):
+    from demspec.generator import physics
+    from demspec.generator.confined import confined_deck
+    from demspec.generator.scenario import load_scenario
+
+    s = load_scenario(DECKS / "tiny.toml", ["test.kind='confined_compression'", "test.confining_stress=1e6"])
+    radii = np.full(8, 0.0019)
+    classes = physics.classes_for_radii(radii, 0.05)
+    lo, hi = np.zeros(3), np.array([1e-5, 1e-5, 1e-5])            # tau_s ~ dt: no servo can hold it
+    with pytest.raises(ValueError, match="too thin for its time step"):
+        confined_deck(s, classes, radii, tmp_path / "in.confined", "specimen.data", 4, 0.004, lo, hi, "meshes")
