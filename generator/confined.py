@@ -40,9 +40,11 @@ def _write_mesh(directory: Path, wall: str, lo, hi) -> None:
 
 def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                   n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                  rest_state: dict | None = None) -> dict:
+                  rest_state: dict | None = None, network_moduli=None) -> dict:
     """Render in.confined (see the module docstring). body_lo, body_hi [m]: the stabilised body's extent (particle
-    surfaces). ValueError when the time step is too long for the servo (servo.SERVO_STEP_FRACTION_MAX)."""
+    surfaces). network_moduli: the bonds' E_est along x, y, z [Pa] (servo.network_modulus, Eq. S0; None:
+    material.youngs_modulus). ValueError when the time step is too long for the servo
+    (servo.SERVO_STEP_FRACTION_MAX)."""
     ctx = bonded_context(scenario, classes, radii, "confined", data_file, n_bonds, longest_bond)
     c, m = scenario["compression"], scenario["material"]
     sigma3 = float(scenario["test"]["confining_stress"])
@@ -60,7 +62,12 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
     # the meshes reach 25 % beyond the body in their own plane (the body expands, the walls move)
     margin = 0.25 * size
     mesh_dir_path = Path(deck_path).parent / mesh_dir
-    gains = {name: servo.servo_gains(m["youngs_modulus"], m["density"], phi, float(size[wall_axis(name)]), dt)
+    factor = 2.0 if scenario["fragmentation"]["contacts"] == "keep" else 1.0
+    if network_moduli is None:
+        e_est = [float(m["youngs_modulus"])] * 3
+    else:
+        e_est = [min(factor * float(e), factor * float(m["youngs_modulus"])) for e in network_moduli]
+    gains = {name: servo.servo_gains(e_est[wall_axis(name)], m["density"], phi, float(size[wall_axis(name)]), dt)
              for name in WALLS}
     worst = max(g["step_fraction"] for g in gains.values())
     if servoed and worst > servo.SERVO_STEP_FRACTION_MAX:
@@ -97,11 +104,13 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
         })
     area_z = float(size[0] * size[1])
     rate = 2.0 * c["wall_velocity"] / length
-    lag = (max(servo.loading_lag(m["poisson_ratio"], rate, m["youngs_modulus"], gains[w]["tau_s"], sigma3)
+    lag = (max(servo.loading_lag(m["poisson_ratio"], rate, e_est[wall_axis(w)], gains[w]["tau_s"], sigma3)
                for w in SIDE_WALLS) if servoed else 0.0)
     duration = physics.compression_duration(scenario, length, gap)
     steps = physics.steps(duration, dt)
-    cap = max(servo.consolidation_cap_steps(gains[w]["tau_s"], dt) for w in WALLS) if servoed else 0
+    # the cap: CONSOLIDATION_TAU_CAP tau_s of the widest pair with material.youngs_modulus (as before the run)
+    cap = (servo.consolidation_cap_steps(servo.servo_gains(m["youngs_modulus"], m["density"], 0.6, float(size.max()),
+                                                           dt)["tau_s"], dt) if servoed else 0)
     check = int(ctx["thermo_interval"])
     deviator_force = "(abs(v_wall_zlo_force_N)+abs(v_wall_zhi_force_N))/2" + (
         f"-{sigma3!r}*v_wall_zlo_area_m2" if servoed else "")
@@ -118,12 +127,15 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
         "strain_rate": rate,
         "consolidation": {
             "tolerance": servo.CONSOLIDATION_TOLERANCE,
-            "ke_limit_J": servo.consolidation_ke_limit(sigma3, volume, m["youngs_modulus"]) if servoed else 0.0,
+            "ke_limit_J": servo.consolidation_ke_limit(sigma3, volume, max(e_est)) if servoed else 0.0,
             "ke_fraction": servo.CONSOLIDATION_KE_FRACTION,
             "check_interval": check,
             "cap_steps": -(-cap // check) * check if servoed else 0,
         },
-        "end_target_N": END_TARGET_FACTOR * m["youngs_modulus"] * area_z,
+        "end_target_N": END_TARGET_FACTOR * max(e_est + [float(m["youngs_modulus"])]) * area_z,
+        "E_est": e_est,
+        "E_est_source": ("the bonds' network modulus (generator/servo.py, Eq. S0)" if network_moduli is not None
+                         else "material.youngs_modulus"),
         "steps": _breakage_steps(steps, breakage["interval"]) if breakage else steps,
         "rest_state": rest_state,
         "dump_interval": physics.compression_dump_interval(scenario, length, dt),

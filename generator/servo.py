@@ -12,7 +12,16 @@ v = vel_max (kp e_F + ki integral(e_F dt)) / |F_t|, e_F = F_t - |F_w|, so kp = K
 ki = kp / T_i give (S1). LAMMPS: `fix controller` (every step, alpha = K_v, kp = 1, ki = 1 / T_i [1/s]) integrates
 the wall's inward displacement, an internal variable that moves its `region plane`.
 
-The gains come from the body's stiffness, not from the scenario:
+The gains come from the body's stiffness, not from the scenario. E_est along axis a is the bonded network's
+upper-bound modulus
+
+    E_est,a = (1 / V) sum_b k_b (dx_b,a)^2          [Pa]                                                   (S0)
+
+over the bonds b (stiffness k_b [N/m] of Eq. 9, dx_b,a the a-component of the bond vector at the stabilised state,
+V the body's volume): the affine (Voigt) estimate with every bond carrying its full stiffness along its length and,
+at most, as much across it (k_t <= k_n), so no real body of these bonds is stiffer; doubled with
+fragmentation.contacts = "keep" (a contact beside each bond). It is capped at material.youngs_modulus times the
+same factor; without the bonds (a deck rendered alone) E_est = material.youngs_modulus.
 
     k_sigma = E_est / a                   stress per unit displacement of one wall, body of width a [m]  (S2)
     t_w     = a / sqrt(E_est / rho_b)     one P-wave transit across the body, rho_b = rho phi [kg/m^3]  (S3)
@@ -20,8 +29,8 @@ The gains come from the body's stiffness, not from the scenario:
     K_v     = 1 / (k_sigma tau_s) = a / (E_est tau_s)     [m / (s Pa)]                                  (S5)
     T_i     = SERVO_INTEGRAL_FACTOR tau_s                                                                (S6)
 
-E_est = material.youngs_modulus, the particles' modulus: the bonded body is softer (E_body < E_est), so the real
-loop is slower than tau_s, never faster (a stable over-estimate). The closed loop of (S1) on a body of stiffness
+The body is at most as stiff as E_est (E_body <= E_est), so the real loop is slower than tau_s, never faster (a stable
+over-estimate). The closed loop of (S1) on a body of stiffness
 E_body / a has the damping ratio zeta = 1/2 sqrt(T_i / tau) with tau = tau_s E_est / E_body: T_i = 4 tau_s gives
 zeta = sqrt(E_body / E_est), critical for E_body = E_est and 0.45 at E_body = E_est / 5. The integral part removes
 the steady error of a wall that must follow a moving face (the Poisson expansion in the loading: a proportional
@@ -51,8 +60,22 @@ SERVO_STEP_FRACTION_MAX = 0.1
 CONSOLIDATION_TOLERANCE = 0.01
 #: ... and the kinetic energy is below this fraction of the elastic energy W_3 = 3 sigma_3^2 V / (2 E_est)
 CONSOLIDATION_KE_FRACTION = 0.01
-#: ... checked every output.thermo_interval steps, at most this many servo time constants tau_s
+#: ... checked every output.thermo_interval steps, at most this many time constants tau_s of the widest wall pair
+#: computed with E_est = material.youngs_modulus (the same cap before the run, consolidation_cap_time; the network's
+#: E_est (S0) is lower and its tau_s longer, by sqrt(E / E_est,a): ~1.3 on a cubic lattice, ~2.3 on the poly body)
 CONSOLIDATION_TAU_CAP = 100.0
+
+
+def network_modulus(delta, stiffness, volume: float) -> list[float]:
+    """(S0): E_est along x, y, z [Pa] of a bonded network: sum_b k_b dx_b,a^2 / V. delta (n_bonds x 3) [m] the bond
+    vectors, stiffness (n_bonds) [N/m], volume [m^3] the body's."""
+    import numpy as np
+
+    d = np.asarray(delta, dtype=float).reshape(-1, 3)
+    k = np.asarray(stiffness, dtype=float)
+    if volume <= 0:
+        raise ValueError(f"network modulus needs a positive volume ({volume:g} m^3)")
+    return [float(v) for v in (k[:, None] * d ** 2).sum(axis=0) / volume]
 
 
 def servo_gains(youngs_modulus: float, density: float, solid_fraction: float, width: float, dt: float) -> dict:

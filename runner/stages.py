@@ -318,11 +318,21 @@ def prepare_confined(ctx: RunContext, workdir: Path) -> Prepared:
     """specimen.data, the six wall meshes and in.confined (generator/confined.py: servo-held side walls)."""
     from demspec.generator.confined import confined_deck
 
+    from demspec.generator.servo import network_modulus
+
     a = _loading_inputs(ctx, "confined", workdir)
+    frame = final_state(ctx.stage_dir("stabilisation"))
+    position = dict(zip(np.asarray(frame.ids, dtype=np.int64).tolist(), frame.positions()))
+    bonds = pd.read_csv(ctx.stage_dir("fragmentation") / "bonds.csv")
+    held = [n for n, (i, j) in enumerate(zip(bonds["i_id"], bonds["j_id"])) if i in position and j in position]
+    delta = np.array([position[bonds["i_id"][n]] - position[bonds["j_id"][n]] for n in held]).reshape(-1, 3)
+    volume = float(np.prod(np.asarray(a["body_hi"]) - np.asarray(a["body_lo"])))
     try:
         deck_ctx = confined_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.confined", "specimen.data",
                                  a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
-                                 rest_state=a["rest_state"])
+                                 rest_state=a["rest_state"],
+                                 network_moduli=network_modulus(delta, bonds["stiffness_N_per_m"].to_numpy()[held],
+                                                                volume))
     except ValueError as exc:
         raise StageError(f"confined: {exc}") from None
     return Prepared("confined", workdir, _engine_parts(ctx, "confined", workdir), _meta(deck_ctx))
