@@ -7,8 +7,8 @@ the lateral strain ratio its nu, whatever sigma_3. Tolerances: E 1 %, nu 2 %. Wh
 by (1 - 2 nu) d / E: with the servo's 2 % goal at sigma_3 = 5 MPa, <= 0.3 % of E over a 0.4 % strain window;
 (ii) the consolidated body is prestrained (sigma_3 / E ~ 1e-3), which changes the spring network's geometry by as
 much; (iii) the engineering stress uses the cross-section at the start of the loading. Measured (LIGGGHTS, LAMMPS):
-E +0.37 %, +0.42 %; nu -0.08 %, +0.10 %. At sigma_3 = 0 the deck is the uniaxial loading: E and nu agree to 1e-9.
-The servo holds sigma_3 within its 2 % goal on every side wall after the consolidation (measured 1.1 %, 1.7 %).
+E +0.40 %, +0.42 %; nu -0.01 %, +0.13 %. At sigma_3 = 0 the deck is the uniaxial loading: E and nu agree to 1e-9.
+The servo holds sigma_3 within its 2 % goal on every side wall after the consolidation (measured 1.2 %, 1.3 %).
 """
 from __future__ import annotations
 
