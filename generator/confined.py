@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from demspec.generator import physics, servo
-from demspec.generator.decks import _breakage_steps, _loading_columns, bonded_context, breakage_context
+from demspec.generator.decks import (_breakage_steps, _loading_columns, bonded_context, breakage_context,
+                                     failure_row_interval)
 from demspec.generator.render import render_to
 from demspec.generator.walls import inward_direction, wall_axis, wall_rectangle, stl_text
 from demspec.layout import END_WALLS, SIDE_WALLS, WALLS, mesh_name
@@ -111,6 +112,8 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
     # the cap: CONSOLIDATION_TAU_CAP tau_s of the widest pair with material.youngs_modulus (as before the run)
     cap = (servo.consolidation_cap_steps(servo.servo_gains(m["youngs_modulus"], m["density"], 0.6, float(size.max()),
                                                            dt)["tau_s"], dt) if servoed else 0)
+    if scenario["fragmentation"]["breakage"] == "strength":      # rows every FAILURE_ROW_STRAIN at most
+        ctx["thermo_interval"] = failure_row_interval(scenario, length, dt, ctx["thermo_interval"])
     check = int(ctx["thermo_interval"])
     deviator_force = "(abs(v_wall_zlo_force_N)+abs(v_wall_zhi_force_N))/2" + (
         f"-{sigma3!r}*v_wall_zlo_area_m2" if servoed else "")
