@@ -41,11 +41,12 @@ def _write_mesh(directory: Path, wall: str, lo, hi) -> None:
 
 def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                   n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                  rest_state: dict | None = None, network_moduli=None) -> dict:
+                  rest_state: dict | None = None, network_moduli=None, loose_ids=()) -> dict:
     """Render in.confined (see the module docstring). body_lo, body_hi [m]: the stabilised body's extent (particle
     surfaces). network_moduli: the bonds' E_est along x, y, z [Pa] (servo.network_modulus, Eq. S0; None:
-    material.youngs_modulus). ValueError when the time step is too long for the servo
-    (servo.SERVO_STEP_FRACTION_MAX)."""
+    material.youngs_modulus). loose_ids (1-based, generator.loose): loose particles the body keeps; the walls then
+    act on the held particles only (as in the uniaxial compression), body_lo/body_hi being the held body's extent.
+    ValueError when the time step is too long for the servo (servo.SERVO_STEP_FRACTION_MAX)."""
     ctx = bonded_context(scenario, classes, radii, "confined", data_file, n_bonds, longest_bond)
     c, m = scenario["compression"], scenario["material"]
     sigma3 = float(scenario["test"]["confining_stress"])
@@ -144,7 +145,7 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
         "dump_interval": physics.compression_dump_interval(scenario, length, dt),
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
         "breakage": breakage,
-        "loose_ids": [],
+        "loose_ids": [int(i) for i in loose_ids],
         "thermo_columns": _loading_columns("confined", breakage) + ["phase"],
     })
     render_to(deck_path, scenario["engine"]["name"], "confined.in.j2", ctx)

@@ -330,7 +330,7 @@ def prepare_confined(ctx: RunContext, workdir: Path) -> Prepared:
     try:
         deck_ctx = confined_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.confined", "specimen.data",
                                  a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
-                                 rest_state=a["rest_state"],
+                                 rest_state=a["rest_state"], loose_ids=a["loose_ids"],
                                  network_moduli=network_modulus(delta, bonds["stiffness_N_per_m"].to_numpy()[held],
                                                                 volume))
     except ValueError as exc:

@@ -187,3 +187,21 @@ def test_a_body_too_thin_for_its_time_step_is_refused(tmp_path):
     lo, hi = np.zeros(3), np.array([1e-5, 1e-5, 1e-5])            # tau_s ~ dt: no servo can hold it
     with pytest.raises(ValueError, match="too thin for its time step"):
         confined_deck(s, classes, radii, tmp_path / "in.confined", "specimen.data", 4, 0.004, lo, hi, "meshes")
+
+
+@pytest.mark.parametrize("engine", ["liggghts", "lammps"])
+def test_the_walls_load_the_held_body_only(tmp_path, engine):
+    from demspec.generator import physics
+    from demspec.generator.confined import confined_deck
+    from demspec.generator.scenario import load_scenario
+
+    s = load_scenario(DECKS / "tiny.toml", [f"engine.name='{engine}'", "test.kind='confined_compression'",
+                                            "test.confining_stress=1e6"])
+    radii = np.full(200, 0.0019)
+    classes = physics.classes_for_radii(radii, 0.05)
+    lo, hi = np.array([0.0006, 0.0006, 0.0006]), np.array([0.0194, 0.0194, 0.0306])
+    deck = tmp_path / "in.confined"
+    confined_deck(s, classes, radii, deck, "specimen.data", 600, 0.004, lo, hi, "meshes", loose_ids=[7, 9])
+    text = deck.read_text()
+    assert "group    loose id 7 9" in text or "group           loose id 7 9" in text
+    assert ("fix walls held wall/gran" in text) if engine == "liggghts" else ("heldclass1 wall/gran/region" in text)
