@@ -1,0 +1,129 @@
+"""The servo walls of the confined compression (test.kind = "confined_compression"; docs/confined.md): the gains
+from the specimen's stiffness, the consolidation criterion and the stage's length. SI units throughout.
+
+The law, the same in both engines: each servo wall moves along its inward normal at
+
+    v = K_v [ e + (1 / T_i) integral(e dt) ],   e = sigma_t - sigma_w                               (S1)
+
+sigma_w = |F_w| / A_w [Pa] the wall's measured normal stress (compressive positive), A_w its current face area from
+the walls' positions, sigma_t = test.confining_stress. LIGGGHTS 3.8 (mesh/surface/stress/servo, ctrlPV force) takes
+the target FORCE sigma_t A_w as an equal-style variable (updated every step as the body shortens) and moves at
+v = vel_max (kp e_F + ki integral(e_F dt)) / |F_t|, e_F = F_t - |F_w|, so kp = K_v sigma_t / vel_max and
+ki = kp / T_i give (S1). LAMMPS: `fix controller` (every step, alpha = K_v, kp = 1, ki = 1 / T_i [1/s]) integrates
+the wall's inward displacement, an internal variable that moves its `region plane`.
+
+The gains come from the body's stiffness, not from the scenario. E_est along axis a is the bonded network's
+upper-bound modulus
+
+    E_est,a = (1 / V) sum_b k_b (dx_b,a)^2          [Pa]                                                   (S0)
+
+over the bonds b (stiffness k_b [N/m] of Eq. 9, dx_b,a the a-component of the bond vector at the stabilised state,
+V the body's volume): the affine (Voigt) estimate with every bond carrying its full stiffness along its length and,
+at most, as much across it (k_t <= k_n), so no real body of these bonds is stiffer; doubled with
+fragmentation.contacts = "keep" (a contact beside each bond). It is capped at material.youngs_modulus times the
+same factor; without the bonds (a deck rendered alone) E_est = material.youngs_modulus.
+
+    k_sigma = E_est / a                   stress per unit displacement of one wall, body of width a [m]  (S2)
+    t_w     = a / sqrt(E_est / rho_b)     one P-wave transit across the body, rho_b = rho phi [kg/m^3]  (S3)
+    tau_s   = SERVO_TIME_FACTOR t_w       the servo's time constant (the body follows quasi-statically) (S4)
+    K_v     = 1 / (k_sigma tau_s) = a / (E_est tau_s)     [m / (s Pa)]                                  (S5)
+    T_i     = SERVO_INTEGRAL_FACTOR tau_s                                                                (S6)
+
+The body is at most as stiff as E_est (E_body <= E_est), so the real loop is slower than tau_s, never faster (a stable
+over-estimate). The closed loop of (S1) on a body of stiffness
+E_body / a has the damping ratio zeta = 1/2 sqrt(T_i / tau) with tau = tau_s E_est / E_body: T_i = 4 tau_s gives
+zeta = sqrt(E_body / E_est), critical for E_body = E_est and 0.45 at E_body = E_est / 5. The integral part removes
+the steady error of a wall that must follow a moving face (the Poisson expansion in the loading: a proportional
+servo alone would lag by v_face / K_v). Per step the wall corrects the fraction dt / tau_s of the error seen through
+k_sigma; SERVO_STEP_FRACTION_MAX bounds it.
+
+What the servo cannot hold: at the start of the loading each side face starts to move outwards at
+v_f = nu eps_dot a / 2 (eps_dot the axial strain rate, both end walls: 2 v / L). A proportional servo would lag by
+v_f / K_v; the integral part removes that lag over ~T_i, and the largest error left is a fraction of it:
+
+    e_lag = SERVO_LAG_PEAK nu eps_dot E_est tau_s / (2 sigma_3)      relative to sigma_3                    (S7)
+
+(SERVO_LAG_PEAK from a first-order model of the loop, 0.5-0.6 for E_body / E_est = 0.2-0.33). The servo's 2 % goal
+needs sigma_3 >= SERVO_LAG_PEAK nu eps_dot E_est tau_s / (2 x 0.02); the deck header states e_lag.
+"""
+from __future__ import annotations
+
+import math
+
+#: tau_s / t_w (S4): four transits across the body per servo time constant
+SERVO_TIME_FACTOR = 4.0
+#: T_i / tau_s (S6)
+SERVO_INTEGRAL_FACTOR = 4.0
+#: dt / tau_s above this: the body is too small for its time step to be servo-held (a ValueError names it)
+SERVO_STEP_FRACTION_MAX = 0.1
+#: the consolidation ends when every servo wall's stress is within this fraction of sigma_3 ...
+CONSOLIDATION_TOLERANCE = 0.01
+#: ... and the kinetic energy is below this fraction of the elastic energy W_3 = 3 sigma_3^2 V / (2 E_est)
+CONSOLIDATION_KE_FRACTION = 0.01
+#: ... checked every output.thermo_interval steps, at most this many time constants tau_s of the widest wall pair
+#: computed with E_est = material.youngs_modulus (the same cap before the run, consolidation_cap_time; the network's
+#: E_est (S0) is lower and its tau_s longer, by sqrt(E / E_est,a): ~1.3 on a cubic lattice, ~2.3 on the poly body)
+CONSOLIDATION_TAU_CAP = 100.0
+
+
+def network_modulus(delta, stiffness, volume: float) -> list[float]:
+    """(S0): E_est along x, y, z [Pa] of a bonded network: sum_b k_b dx_b,a^2 / V. delta (n_bonds x 3) [m] the bond
+    vectors, stiffness (n_bonds) [N/m], volume [m^3] the body's."""
+    import numpy as np
+
+    d = np.asarray(delta, dtype=float).reshape(-1, 3)
+    k = np.asarray(stiffness, dtype=float)
+    if volume <= 0:
+        raise ValueError(f"network modulus needs a positive volume ({volume:g} m^3)")
+    return [float(v) for v in (k[:, None] * d ** 2).sum(axis=0) / volume]
+
+
+def servo_gains(youngs_modulus: float, density: float, solid_fraction: float, width: float, dt: float) -> dict:
+    """The gains of (S1) for a wall pair across a body of width `width` [m] (docs/confined.md, Eqs. S2-S6):
+    {k_sigma_Pa_per_m, t_wave_s, tau_s, K_v_m_per_s_Pa, T_i_s, step_fraction}."""
+    if width <= 0 or youngs_modulus <= 0 or density <= 0 or not 0 < solid_fraction <= 1 or dt <= 0:
+        raise ValueError(f"servo gains need positive E, rho, width, dt and a solid fraction in (0, 1] "
+                         f"(E {youngs_modulus:g}, rho {density:g}, phi {solid_fraction:g}, a {width:g}, dt {dt:g})")
+    k_sigma = youngs_modulus / width                                          # (S2)
+    t_wave = width / math.sqrt(youngs_modulus / (density * solid_fraction))   # (S3)
+    tau = SERVO_TIME_FACTOR * t_wave                                          # (S4)
+    k_v = 1.0 / (k_sigma * tau)                                               # (S5)
+    return {"k_sigma_Pa_per_m": k_sigma, "t_wave_s": t_wave, "tau_s": tau, "K_v_m_per_s_Pa": k_v,
+            "T_i_s": SERVO_INTEGRAL_FACTOR * tau, "step_fraction": dt / tau}
+
+
+#: the largest error after a step in the face's velocity as a fraction of the proportional lag (S7)
+SERVO_LAG_PEAK = 0.6
+
+
+def loading_lag(nu: float, strain_rate: float, youngs_modulus: float, tau_s: float, sigma3: float) -> float:
+    """(S7): the expected largest relative servo error at the start of the loading [-] (nu [-], strain rate [1/s],
+    E_est [Pa], tau_s [s], sigma_3 [Pa] > 0)."""
+    return SERVO_LAG_PEAK * nu * strain_rate * youngs_modulus * tau_s / (2.0 * sigma3)
+
+
+def consolidation_ke_limit(sigma3: float, volume: float, youngs_modulus: float) -> float:
+    """CONSOLIDATION_KE_FRACTION x W_3 [J], W_3 = 3 sigma_3^2 V / (2 E_est): the elastic energy of a body of volume
+    V [m^3] and modulus E_est under the hydrostatic stress sigma_3 [Pa] (nu = 0: three uniaxial parts)."""
+    return CONSOLIDATION_KE_FRACTION * 3.0 * sigma3 ** 2 * volume / (2.0 * youngs_modulus)
+
+
+def consolidation_cap_steps(tau_s: float, dt: float) -> int:
+    """The consolidation's cap in steps: CONSOLIDATION_TAU_CAP servo time constants."""
+    return max(1, int(math.ceil(CONSOLIDATION_TAU_CAP * tau_s / dt)))
+
+
+def consolidation_cap_time(s: dict, widths) -> float:
+    """The consolidation's cap [s] of scenario `s` before the body is known: CONSOLIDATION_TAU_CAP tau_s of its
+    widest wall pair (widths [m]: the body's x, y and z extents or their bounds), a solid fraction of 0.6; 0 at
+    sigma_3 = 0 (no consolidation)."""
+    if s["test"]["kind"] != "confined_compression" or s["test"]["confining_stress"] <= 0:
+        return 0.0
+    m = s["material"]
+    return CONSOLIDATION_TAU_CAP * servo_gains(m["youngs_modulus"], m["density"], 0.6, max(widths), 1.0)["tau_s"]
+
+
+def estimated_gains(s: dict, width: float, dt: float) -> dict:
+    """servo_gains of scenario `s` before the body is known: its width `width` [m], a solid fraction of 0.6."""
+    m = s["material"]
+    return servo_gains(m["youngs_modulus"], m["density"], 0.6, width, dt)
