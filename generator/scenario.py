@@ -217,6 +217,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                "must be >= 10 (kappa = k_n/(d p): overlaps ~ d/kappa must be small)"),
         "dt_fraction": Key("float", FAST_CRITERIA["dt_fraction"], lambda v: 0 < v <= 0.5,
                            "must be in (0, 0.5] (a fraction of the critical time step)"),
+        "failure_round_trips": Key("float", FAST_CRITERIA["failure_round_trips"], lambda v: v >= 1,
+                                   "must be >= 1 (elastic wave round trips per bond failure strain)"),
     },
     "output": {
         "thermo_interval": Key("int", 1000, lambda v: v >= 1, "must be an integer >= 1"),

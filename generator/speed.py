@@ -9,7 +9,7 @@ from demspec.generator.estimates import compaction_duration_upper_bound, mean_ra
     stage_time_step
 
 
-__all__ = ["FAST_CRITERIA", "SPEED_KEYS", "reference_pressure", "fast_speed", "apply_speed_preset"]
+__all__ = ["FAST_CRITERIA", "SPEED_KEYS", "reference_pressure", "fast_speed", "failure_speed", "apply_speed_preset"]
 
 
 # speed.preset = "fast" replaces the scenario's wall speeds and time step by the values of three criteria. The
@@ -33,6 +33,10 @@ FAST_CRITERIA = {
     # the largest tried that kept every bound above on both specimens (D_1 moved by -0.00004 / -0.0011, Z after
     # bonding by -0.06 / -0.31 %, E by -0.49 / -0.83 %, nu by +0.8 / -0.4 % on poly / mono)
     "dt_fraction": 0.3,
+    # a test to failure (fragmentation.breakage = "strength"): the loading walls move slowly enough that the body
+    # strains by at most 1/N of a bond's tensile failure strain per elastic wave round trip (failure_speed); measured
+    # on the paper's poly specimen: N = 3.4 (the inertial-number speed) moved the strength by +4.4 % against N = 6.9
+    "failure_round_trips": 16.0,
 }
 
 
@@ -64,6 +68,9 @@ def fast_speed(s: dict, specimen_length: float) -> dict:
     factor = rate_max / max(rates)
     v_comp = 0.5 * specimen_length * physics.strain_rate_for_inertial_number(sp["compression_inertial_number_max"], d, rho,
                                                                      p_ref)
+    failure = failure_speed(s) if s["fragmentation"]["breakage"] == "strength" else None
+    if failure is not None and failure["wall_velocity"] < v_comp:
+        v_comp = failure["wall_velocity"]
     dt = sp["dt_fraction"] * physics.scenario_critical_time_step(s, smallest_radius(s))   # 2 springs with contacts kept
     return {
         "reference_pressure_Pa": p_ref, "mean_diameter_m": d,
@@ -77,8 +84,27 @@ def fast_speed(s: dict, specimen_length: float) -> dict:
             "scenario": physics.inertial_number(physics.wall_strain_rate(s["compression"]["wall_velocity"], specimen_length),
                                         d, rho, p_ref),
             "fast": sp["compression_inertial_number_max"]},
+        "compression_failure_cap": failure,
         "dt_s": dt,
     }
+
+
+def failure_speed(s: dict) -> dict:
+    """The end-wall speed [m/s] of a quasi-static test to failure (fragmentation.breakage = "strength").
+
+    Each end moves at v, so the body's axial strain grows by 4 v / c during one round trip 2 L / c of an elastic wave
+    along it (L cancels), with c = sqrt(E / rho) [m/s] the particles' wave speed (an upper bound of the body's: the
+    measured stress steps of the paper's poly specimen repeat every 4 v / c of strain with it). The strain at which a
+    bond between two mean particles (R) breaks in tension is eps_b = f_rc / (k_n 2R) with f_rc = sigma_t pi (lambda R)^2
+    and k_n = 2/3 E/(1 - nu^2) R/2 (Eq. 9): eps_b = 1.5 pi lambda^2 (1 - nu^2) sigma_t / E [-]. Asking for at least
+    N = speed.failure_round_trips round trips per eps_b gives v = eps_b c / (4 N)."""
+    m, f = s["material"], s["fragmentation"]
+    c = (m["youngs_modulus"] / m["density"]) ** 0.5
+    eps_b = 1.5 * 3.141592653589793 * f["bond_radius_ratio"] ** 2 * (1.0 - m["poisson_ratio"] ** 2) \
+        * f["bond_tensile_strength"] / m["youngs_modulus"]
+    n = s["speed"]["failure_round_trips"]
+    return {"wave_speed_m_per_s": c, "bond_failure_strain": eps_b, "round_trips": n,
+            "wall_velocity": eps_b * c / (4.0 * n)}
 
 
 SPEED_KEYS = (("compaction", "wall_velocity"), ("compaction", "time"), ("compaction", "max_time"),
