@@ -7,7 +7,8 @@ stage a metric needs), postprocess.pipeline (which post function reads which sta
 anywhere comes from here.
 
 A loading test is chosen by the scenario's test kind (TEST_KINDS): the first three stages make the specimen, the
-test kind names the loading stage(s) that follow: uniaxial compression (`compression`, the default) or direct tension (`tension`). A
+test kind names the loading stage(s) that follow: uniaxial compression (`compression`, the default), direct tension (`tension`)
+or the Brazilian test of a disc (`brazilian`). A
 metric of a loading stage (E_macro_Pa, strength_Pa, ...) comes from the scenario's loading stage: metric_stage()
 and last_stage() take the scenario. docs/ARCHITECTURE.md shows how to add a stage and a test kind.
 
@@ -66,6 +67,10 @@ TABLE: tuple[Stage, ...] = (
     Stage("tension", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
           "tension.in.j2", _LOADING_METRICS, ("E_macro_Pa", "nu_macro"),
           "direct tension: the particle layers at both ends (grips zlo, zhi) pulled apart", "-"),
+    # the Brazilian test: a disc ([specimen] shape = "disc", axis y) split across its diameter along z
+    Stage("brazilian", "engine", ("stabilisation", "fragmentation", "compaction"), END_WALLS, _ENGINE_OUTPUTS,
+          "brazilian.in.j2", ("tensile_strength_Pa",) + FAILURE_METRICS, ("tensile_strength_Pa",),
+          "Brazilian test: a disc loaded across a diameter between the two end walls", "-"),
 )
 
 STAGE: dict[str, Stage] = {s.name: s for s in TABLE}
@@ -114,6 +119,8 @@ TEST_KINDS: dict[str, TestKind] = {
                                      "uniaxial compression between two planar end walls (Section 4.3)"),
     "direct_tension": TestKind("direct_tension", ("tension",), ("liggghts", "lammps"),
                                "direct tension: the end layers gripped and pulled apart (YADE uniax.py)"),
+    "brazilian": TestKind("brazilian", ("brazilian",), ("lammps",),
+                          "Brazilian test: a disc split between two planar walls (sigma_t = 2 P / (pi D t))"),
 }
 
 

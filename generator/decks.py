@@ -280,7 +280,8 @@ def _loading_columns(stage: str, breakage: dict | None) -> list[str]:
 
 def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                      n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                     rest_state: dict | None = None, loose_ids=()) -> dict:
+                     rest_state: dict | None = None, loose_ids=(), stage: str = "compression",
+                     extra: dict | None = None) -> dict:
     """Render in.compression: end walls start just off the body's ends and move towards each other.
 
     Each wall starts `wall_gap` = 1 % of the smallest radius away from the body and moves at
@@ -290,10 +291,12 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
     loose_ids (1-based, generator.loose): loose particles the body keeps; the end walls then act on the held
     particles only, and the deck also reports the held body's bounding box (held_xmin_m..), which the axial strain
     and the cross-section of E are measured on.
+    stage, extra: another stage of the same end walls (the Brazilian test, generator.brazilian), its deck
+    templates/<engine>/<stage>.in.j2 with `extra` added to the context.
     """
     from demspec.generator.walls import write_wall_meshes
 
-    ctx = bonded_context(scenario, classes, radii, "compression", data_file, n_bonds, longest_bond)
+    ctx = bonded_context(scenario, classes, radii, stage, data_file, n_bonds, longest_bond)
     c = scenario["compression"]
     lo, hi = np.asarray(body_lo, float), np.asarray(body_hi, float)
     length = float(hi[2] - lo[2])
@@ -321,10 +324,11 @@ def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_p
         # the rotational compression starts from the stabilisation's (specimen.data is then unused)
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
         "breakage": breakage,
-        "thermo_columns": _loading_columns("compression", breakage) + (HELD_BBOX_COLUMNS if loose_ids else []),
+        "thermo_columns": _loading_columns(stage, breakage) + (HELD_BBOX_COLUMNS if loose_ids else []),
         "loose_ids": [int(i) for i in loose_ids],
+        **(extra or {}),
     })
-    render_to(deck_path, scenario["engine"]["name"], "compression.in.j2", ctx)
+    render_to(deck_path, scenario["engine"]["name"], f"{stage}.in.j2", ctx)
     return ctx
 
 

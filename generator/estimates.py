@@ -132,13 +132,17 @@ def estimated_stage_durations(s: dict) -> dict[str, float]:
     Compaction by its stop rule (compaction_duration, the density rule from estimated_solid_volume); stabilisation
     fragmentation.stabilisation_time; compression from the longest body the compaction can leave, box.z - 2 v_z t
     (an upper bound of estimated_specimen_length), and the start gap of the smallest particle."""
+    from demspec.generator.shapes import loading_length
+
     t_comp = compaction_duration_upper_bound(s)
     length = s["box"]["z"] - 2.0 * s["compaction"]["wall_velocity"][2] * t_comp
+    length = loading_length(s, length, radius_range(s)[1])   # a carved shape's own length (generator.shapes)
     if s["test"]["kind"] == "direct_tension":               # the loading stage: tension (demspec.pipeline)
         loading = {"tension": physics.tension_duration(s, max(length, 0.0))}
-    else:
-        loading = {"compression": physics.compression_duration(s, max(length, 0.0),
-                                                               physics.compression_wall_gap(smallest_radius(s)))}
+    else:                                                   # compression, or the Brazilian test's end walls
+        stage = "brazilian" if s["test"]["kind"] == "brazilian" else "compression"
+        loading = {stage: physics.compression_duration(s, max(length, 0.0),
+                                                       physics.compression_wall_gap(smallest_radius(s)))}
     return {"compaction": t_comp,
             "stabilisation": s["fragmentation"]["stabilisation_time"],
             **loading}

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from demspec.generator import estimates, physics
+from demspec.generator import estimates, physics, shapes
 from demspec.generator.datafile import write_granular_data
 from demspec.generator.decks import compaction_deck, dt_source
 from demspec.generator.packing import Packing, build_packing
@@ -51,6 +51,7 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
     compaction_time = physics.compaction_duration(scenario, solid)
     # the compression deck measures the body after stabilisation; before the run it is estimated from the packing
     length_after = physics.estimated_specimen_length(scenario, positions, radii, compaction_time)
+    length_after = shapes.loading_length(scenario, length_after, float(radii.max()))   # a carved shape's own
     stages = {
         "compaction": compaction_time,
         "stabilisation": scenario["fragmentation"]["stabilisation_time"],
@@ -58,9 +59,9 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
     if scenario["test"]["kind"] == "direct_tension":     # the loading stage: tension, over the free length
         free = length_after - 2.0 * physics.grip_thickness(float(radii.max()))
         stages["tension"] = physics.tension_duration(scenario, max(free, 0.0))
-    else:
-        stages["compression"] = physics.compression_duration(scenario, length_after,
-                                                             physics.compression_wall_gap(float(radii.min())))
+    else:                                                # compression, or the Brazilian test's end walls
+        stages["brazilian" if scenario["test"]["kind"] == "brazilian" else "compression"] = \
+            physics.compression_duration(scenario, length_after, physics.compression_wall_gap(float(radii.min())))
     table = physics.stiffness_table(classes, m)
     return {
         "n_particles": int(len(radii)),

@@ -20,7 +20,8 @@ from typing import Any, Callable
 
 import tomli_w
 
-from demspec.generator import estimates, limits, physics, plausibility
+from demspec.generator import estimates, limits, physics, plausibility, shapes
+from demspec.generator.shapes import SHAPES
 from demspec.generator.packing_types import FILL_ORDERS, PACKING_KINDS, PROFILES, SCENARIO_SIZE_LAWS, SIZE_BASES
 from demspec.generator.speed import FAST_CRITERIA, apply_speed_preset
 from demspec.pipeline import DEFAULT_TEST_KIND, TEST_KINDS
@@ -106,6 +107,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "x": Key("float", 0.040, **POS),
         "y": Key("float", 0.040, **POS),
         "z": Key("float", 0.160, **POS),
+    },
+    # the specimen carved from the compacted packing at fragmentation (generator/shapes.py, docs/shapes.md)
+    "specimen": {
+        "shape": Key("str", "prism", choices=SHAPES),
+        "diameter": Key("float", 0.0, **NONNEG),      # m, cylinder and disc
+        "height": Key("float", 0.0, **NONNEG),        # m, cylinder (along z)
+        "thickness": Key("float", 0.0, **NONNEG),     # m, disc (along y)
     },
     "packing": {
         "kind": Key("str", "lattice", choices=PACKING_KINDS),
@@ -454,6 +462,7 @@ def _cross_checks(s: dict, base_dir: Path | None, set_keys: tuple[str, ...] = ()
         raise ScenarioError("fragmentation.bond_model", "rotational",
                             "needs engine.name = 'lammps' (LIGGGHTS bonds are central harmonic springs; "
                             "use 'central')")
+    shapes.check(s)                 # the specimen's shape, its box and its test kind
     _check_breakage(s)
     if s["engine"]["name"] == "liggghts" and s["fragmentation"]["release_velocities"] == "zero":
         raise ScenarioError("fragmentation.release_velocities", "zero",
@@ -530,7 +539,7 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
     dt = estimates.stage_time_step(s)
     keys = {"compaction": "compaction.max_time" if s["compaction"]["stop"] == "pressure" else "compaction.time",
             "stabilisation": "fragmentation.stabilisation_time", "compression": "compression.wall_velocity",
-            "tension": "compression.wall_velocity"}
+            "tension": "compression.wall_velocity", "brazilian": "compression.wall_velocity"}
     if s["compaction"]["stop"] == "density":
         keys["compaction"] = "compaction.target_density"
     n = estimates.estimated_particle_count(s)
@@ -553,7 +562,7 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
                                 f"{math.ceil(n_steps / limits.MAX_THERMO_ROWS)}")
         dumps = n_steps / s["output"]["dump_interval"]
         dump_key = ("output.dump_interval", s["output"]["dump_interval"])
-        if stage in ("compression", "tension"):
+        if stage in ("compression", "tension", "brazilian"):
             dumps = max(dumps, s["compression"]["final_strain"] / s["compression"]["strain_per_dump"])
             if dumps > n_steps / s["output"]["dump_interval"]:
                 dump_key = ("compression.strain_per_dump", s["compression"]["strain_per_dump"])

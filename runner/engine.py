@@ -291,7 +291,8 @@ def failure_facts(scenario: dict, stage: str, dt: float) -> dict:
 
     facts = {"dt_s": dt, "wall_speed_m_per_s": {"compaction": max(scenario["compaction"]["wall_velocity"]),
                                                 "compression": scenario["compression"]["wall_velocity"],
-                                                "tension": scenario["compression"]["wall_velocity"]}.get(stage)}
+                                                "tension": scenario["compression"]["wall_velocity"],
+                                                "brazilian": scenario["compression"]["wall_velocity"]}.get(stage)}
     try:
         m = scenario["material"]
         springs = 2 if stage != "compaction" and scenario["fragmentation"]["contacts"] == "keep" else 1

@@ -5,6 +5,7 @@
     stabilisation  (engine)  the bonded body relaxes with no walls          Section 4.2
     compression    (engine)  two end walls move towards each other          Section 4.3
     tension        (engine)  direct tension: the end layers pulled apart    (test.kind = "direct_tension")
+    brazilian      (engine)  a disc split across its diameter               (test.kind = "brazilian")
 
 A scenario runs the stages of its test kind (demspec.pipeline.stages_for): compression or tension after the three
 specimen stages.
@@ -161,7 +162,15 @@ def fragmentation_parameters(scenario: dict) -> dict:
             "size_class_tolerance": scenario["timestep"]["size_class_tolerance"],
             "box": {k: scenario["box"][k] for k in ("x", "y", "z")}, "engine": scenario["engine"]["name"],
             "bond_model": f["bond_model"], "bond_material": bond_material(scenario),
-            "loose_particles": f["loose_particles"]}
+            "loose_particles": f["loose_particles"], **_specimen_parameters(scenario)}
+
+
+def _specimen_parameters(scenario: dict) -> dict:
+    """{"specimen": the [specimen] table} when the specimen is carved (generator.shapes), else {} (a prism's
+    parameters, and so its fragmentation's identity, are those of the box)."""
+    from demspec.generator import shapes
+
+    return {"specimen": shapes.specimen(scenario)} if shapes.is_carved(scenario) else {}
 
 
 def bond_material(scenario: dict) -> dict | None:
@@ -183,13 +192,14 @@ def bond_material(scenario: dict) -> dict | None:
 def fragmentation_code() -> str:
     """Code version of the fragmentation: the source of the modules and functions that compute it (the bond and
     data-file modules whole; of physics the stiffness of Eq. (9) and the size classes it uses)."""
-    from demspec.generator import bonds, datafile, loose, physics
+    from demspec.generator import bonds, datafile, loose, physics, shapes
 
     return rundir.code_digest(bonds, datafile, loose, physics.normal_stiffness, physics.reduced_radius,
                               physics.shear_modulus, physics.SizeClasses, physics.size_class_count,
                               physics.size_classes, physics.classes_for_radii, fragmentation_parameters, bond_material,
                               physics.tangential_spring, physics.tangential_stiffness, physics.particle_mass,
-                              run_fragmentation, _without_loose, _write_rest_dump, final_state)
+                              run_fragmentation, _without_loose, _write_rest_dump, final_state, shapes.carve,
+                              shapes.inside)
 
 
 def prepare_fragmentation(ctx: RunContext, workdir: Path) -> Prepared:
@@ -219,8 +229,11 @@ def _bonded_inputs(ctx: RunContext) -> tuple:
 
 
 def removed_ids(ctx: RunContext) -> list[int]:
-    """The compaction ids the fragmentation removed (fragmentation.loose_particles = "remove"), else []."""
-    return list((_fragmentation_report(ctx).get("loose") or {}).get("removed_ids") or [])
+    """The compaction ids the fragmentation removed: carved away ([specimen] shape, generator.shapes) and loose
+    (fragmentation.loose_particles = "remove"), else []."""
+    report = _fragmentation_report(ctx)
+    carved = (report.get("specimen") or {}).get("carved_ids") or []
+    return sorted(list(carved) + list((report.get("loose") or {}).get("removed_ids") or []))
 
 
 def loose_ids(ctx: RunContext) -> list[int]:
@@ -313,6 +326,18 @@ def prepare_tension(ctx: RunContext, workdir: Path) -> Prepared:
     return Prepared("tension", workdir, _engine_parts(ctx, "tension", workdir), _meta(deck_ctx))
 
 
+def prepare_brazilian(ctx: RunContext, workdir: Path) -> Prepared:
+    """specimen.data (the stabilised disc with its bonds), the two end-wall meshes and in.brazilian (the walls
+    load the disc across its diameter along z: generator.brazilian)."""
+    from demspec.generator.brazilian import brazilian_deck
+
+    a = _loading_inputs(ctx, "brazilian", workdir)
+    deck_ctx = brazilian_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.brazilian", "specimen.data",
+                              a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
+                              rest_state=a["rest_state"], loose_ids=a["loose_ids"])
+    return Prepared("brazilian", workdir, _engine_parts(ctx, "brazilian", workdir), _meta(deck_ctx))
+
+
 def _meta(deck_ctx: dict) -> dict:
     return {k: deck_ctx[k] for k in ("steps", "n_particles", "dt", "thermo_columns")}
 
@@ -329,6 +354,7 @@ def _by_stage(registry: dict, what: str) -> dict:
 PREPARE: dict[str, Callable[[RunContext, Path], Prepared]] = _by_stage({
     "compaction": prepare_compaction, "fragmentation": prepare_fragmentation,
     "stabilisation": prepare_stabilisation, "compression": prepare_compression, "tension": prepare_tension,
+    "brazilian": prepare_brazilian,
 }, "runner.stages.PREPARE")
 #: the files that make an engine stage complete (the table's Stage.outputs)
 ENGINE_OUTPUTS: dict[str, tuple[str, ...]] = {s.name: s.outputs for s in TABLE if s.is_engine}
@@ -378,7 +404,10 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     longest bond, and under "loose" the particles the bonds do not hold rigidly: generator.loose). With
     loose_particles = "remove" the loose particles leave the body: bonded.data and bonds.csv hold the held ones,
     renumbered 1..n_held in id order (fragmentation.json "loose"."removed_ids" names the compaction ids removed;
-    LAMMPS also gets rest.dump, the bonding positions in the new numbering). Reads only the parameters `p`
+    LAMMPS also gets rest.dump, the bonding positions in the new numbering). A carved specimen ([specimen] shape,
+    p["specimen"]) first keeps the compacted particles whose centre lies inside the shape (generator.shapes.carve;
+    fragmentation.json "specimen" names the ids carved away), numbered and written as the loose removal's.
+    Reads only the parameters `p`
     (fragmentation_parameters) and the compaction's outputs."""
     from demspec.generator.bonds import bond_report, build_bonds, write_bonds_csv
     from demspec.generator.datafile import write_specimen_data
@@ -386,6 +415,14 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     from demspec.generator.loose import held_particles, loose_report
 
     frame = final_state(compaction_dir)
+    carved = None
+    if p.get("specimen"):            # [specimen] shape: the particles whose centre lies inside it (generator.shapes)
+        from demspec.generator.shapes import carve
+
+        try:
+            frame, carved = carve(frame, p["box"], p["specimen"])
+        except ValueError as exc:
+            raise StageError(f"fragmentation: {exc}") from None
     positions, radii = frame.positions(), frame["radius"]
     bonds = build_bonds(positions, radii, p["overlap_factor_alpha"], p["youngs_modulus"], p["poisson_ratio"],
                         rest_length=p["rest_length"])
@@ -396,24 +433,28 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     remove = p.get("loose_particles", "keep") == "remove" and loose["n_loose"] > 0
     if remove:
         held = held_particles(positions, bonds.pairs, p["bond_model"])
-        loose["removed_ids"] = [int(i) + 1 for i in np.flatnonzero(~held)]
+        loose["removed_ids"] = [int(i) for i in np.asarray(frame.ids)[~held]]     # compaction ids
         positions, radii = positions[held], np.asarray(radii, float)[held]
         types, velocities = np.asarray(types)[held], velocities[held]
         bonds = _without_loose(bonds, held)
     loose["action"] = "removed before stabilisation" if remove else "kept (fragmentation.loose_particles = keep)"
     thermo = rundir.read_thermo(compaction_dir / "thermo.csv", required=("step", "n_contacts"))
     n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
+    if carved is not None:           # the carved body's own contacts, not the whole packing's
+        n_contacts_before = carved["n_contacts_kept"]
     report = bond_report(bonds, positions, radii, n_contacts_before)
     report.update({"overlap_factor_alpha": p["overlap_factor_alpha"], "rest_length": p["rest_length"]})
     report["n_loose"] = loose["n_loose"]
     report["loose"] = loose
+    if carved is not None:
+        report["specimen"] = carved
     lo, hi = box_bounds({"box": p["box"]})
     write_specimen_data(p["engine"], out / "bonded.data", positions, radii, types, p["density"],
                         lo, hi, classes.count + 1, bonds.pairs, bonds.stiffness, bonds.rest_length,
                         velocities=velocities, title=f"demspec bonded specimen (alpha {p['overlap_factor_alpha']})",
                         bond_model=p["bond_model"], material=p["bond_material"])
     write_bonds_csv(bonds, out / "bonds.csv")
-    if remove and p["engine"] == "lammps":
+    if (remove or carved is not None) and p["engine"] == "lammps":
         _write_rest_dump(out / "rest.dump", int(frame.timestep), positions, lo, hi)
     rundir.write_json(out / "fragmentation.json", report)
     return report
