@@ -22,7 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from . import failure, fits, marks, metrics, strength
+from . import brazilian, failure, fits, marks, metrics, shapes, strength
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
 from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES, stages_for  # noqa: F401  (HEADLINES: read here)
@@ -316,11 +316,13 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
                     "r2_min": r2_min, "slope_tol": slope_tol}, run_dir=run_dir)
     for st in ALL_STAGES:                     # each stage's post function, in pipeline order (POST)
         run.results[st] = POST[st](run, dirs[st])
+    with errors.guard("specimen shape"):
+        shapes.post_specimen(run, dirs)               # a carved specimen: its shape, cut surface and interior
     comp, frames, fit15, fit16, fit16_mask, comp_thermo = run.results["compaction"]
     stab, robust, traj = run.results["stabilisation"]
     mod, nu = run.results["compression"]
     tension_mod = (run.results.get("tension") or (None, None))[0]
-    fail = run.results.get("failure")               # a test run to failure (postprocess.failure)
+    fail = run.results.get("failure") or run.results.get("brazilian")   # a test run to failure (postprocess.failure)
 
     # ---------------------------------------------------------------- VTK: final.dump, else the last frame of particles.dump
     if vtk:
@@ -378,6 +380,9 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     if fail and draw:
         from . import plots_failure
         figures.update(plots_failure.figures(fail, pdir))
+    if draw:
+        from . import plots_shapes                       # a carved specimen's shape, the Brazilian load curve
+        figures.update(plots_shapes.figures(run, pdir))
     for key, figure in figures.items() if draw else ():
         with errors.guard(f"plot {key}"):
             P[key] = figure()
@@ -574,6 +579,13 @@ def _post_stabilisation(run: _PostRun, d):
                     f"{int(layers['step'].iloc[0])}-{int(layers['step'].iloc[-1])} ({len(layers)} frames)")
             else:
                 warnings.warn(f"{d}: {len(layers)} particle dump frame(s): no robust distortion")
+    if shapes.is_carved(run.scenario):
+        with errors.guard("stabilisation shape distortion"):    # a carved specimen: against its shape
+            shaped = shapes.stabilisation_shape(_stage_frames(d), th, run.scenario)
+            if shaped is not None:
+                art["metrics"].append(write_csv(shaped[0], mdir / "stabilisation_shape.csv"))
+                summary["distortion_bounding_box_percent"] = summary.get("distortion_percent")
+                summary.update(shaped[1])
     if (d / "trajectories.dump").exists():
         with errors.guard("stabilisation trajectories"):
             traj = metrics.trajectories_long(d / "trajectories.dump", th)
@@ -607,8 +619,9 @@ def _post_compression(run: _PostRun, d):
             try:
                 last = (failure.peak_row(metrics.compression_table(th, source=str(d / "thermo.csv"))[0],
                                          "end_wall_pressure_Pa") if to_failure else None)
-                mod = metrics.compression_modulus(th, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
-                                                  p_min_Pa=p_min, source=str(d / "thermo.csv"), last_row=last)
+                mod = metrics.compression_modulus(th, A0=shapes.loading_area(run.scenario), e_window=e_window,
+                                                  r2_min=r2_min, slope_tol=slope_tol, p_min_Pa=p_min,
+                                                  source=str(d / "thermo.csv"), last_row=last)
             except (MissingColumnsError, ValueError) as exc:
                 warnings.warn(f"compression metrics skipped: {exc}")
                 why["E_macro_Pa"] = f"compression metrics skipped: {exc}"
@@ -648,12 +661,12 @@ def _post_compression(run: _PostRun, d):
         steps = mod["table"]["step"].to_numpy()
         window = (int(steps[mod["i0"]]), int(steps[mod["i1"]]))
     with errors.guard("compression Poisson ratio"):
-        layers, info = metrics.layer_table(_stage_frames(d), th)
-        if len(layers) < 2:
-            why["nu_macro"] = f"{d}: {len(layers)} particle dump frame(s), at least 2 needed"
+        lateral, info, method = shapes.lateral_table(_stage_frames(d), th, run.scenario)   # the shape's own
+        if len(lateral) < 2:
+            why["nu_macro"] = f"{d}: {len(lateral)} particle dump frame(s), at least 2 needed"
         else:
-            nu = metrics.poisson_ratio(metrics.lateral_strain_table(layers), mod["table"], window)
-            nu["layers"] = info
+            nu = metrics.poisson_ratio(lateral, mod["table"], window)
+            nu["method"], nu["layers"] = method, info
             nu["bounding_box"] = metrics.poisson_ratio_bounding_box(mod["table"], th)
             art["metrics"].append(write_csv(nu["table"], mdir / "compression_lateral.csv"))
             summary["nu_macro"] = nu["nu"]
@@ -697,7 +710,7 @@ def _post_tension(run: _PostRun, d):
         source = str(d / "thermo.csv")
         th = _stage_thermo(d / "thermo.csv")
         try:
-            table, L0, A0 = strength.tension_table(th, source)
+            table, L0, A0 = strength.tension_table(th, source, A0=shapes.loading_area(run.scenario))
             mod = metrics.compression_modulus(th, L0, A0, e_window=e_window, r2_min=r2_min, slope_tol=slope_tol,
                                               p_min_Pa=_load_threshold(run.scenario), source=source, table=table,
                                               stress="axial_stress_Pa",
@@ -721,13 +734,12 @@ def _post_tension(run: _PostRun, d):
     summary["nu_macro"] = None
     if mod is not None and mod["E_Pa"] is not None:
         with errors.guard("tension Poisson ratio"):
-            layers, info = metrics.layer_table(_stage_frames(d), th)
-            if len(layers) < 2:
-                why["nu_macro"] = f"{d}: {len(layers)} particle dump frame(s), at least 2 needed"
+            lateral, info, method = shapes.lateral_table(_stage_frames(d), th, run.scenario)  # the shape's own
+            if len(lateral) < 2:
+                why["nu_macro"] = f"{d}: {len(lateral)} particle dump frame(s), at least 2 needed"
             else:
                 # the grips do not stretch: the axial strain is the grips' elongation (shortening < 0), not the
                 # outer layers' (the grip layers themselves)
-                lateral = metrics.lateral_strain_table(layers)
                 lateral["axial_strain_layers"] = -np.interp(lateral["step"], mod["table"]["step"],
                                                             mod["table"]["axial_strain"])
                 steps = mod["table"]["step"].to_numpy()
@@ -735,8 +747,11 @@ def _post_tension(run: _PostRun, d):
                 art["metrics"].append(write_csv(nu["table"], art["mdir"] / "tension_lateral.csv"))
                 summary.update({"nu_macro": nu["nu"], "nu_r2": nu["r2"], "nu_frames": nu["n_frames"],
                                 "nu_window_step": nu["window_step"], "nu_layers": info,
-                                "nu_method": nu["method"] + "; direct tension: lateral contraction of the outer x "
-                                                            "and y layers against the grips' elongation"})
+                                "nu_method": method + ("; direct tension: lateral contraction of the outer x "
+                                                       "and y layers against the grips' elongation"
+                                                       if not shapes.is_carved(run.scenario) else
+                                                       "; direct tension: radial contraction of the mantle "
+                                                       "layer against the grips' elongation")})
                 if nu["nu"] is None:
                     why["nu_macro"] = nu["reason"]
     return mod, nu
@@ -747,6 +762,6 @@ def _post_tension(run: _PostRun, d):
 #: "tension" (direct tension) is registered once the stage table has it.
 POST = {"compaction": _post_compaction, "fragmentation": _post_fragmentation,
         "stabilisation": _post_stabilisation, "compression": _post_compression,
-        "tension": _post_tension}
+        "tension": _post_tension, "brazilian": brazilian.post_brazilian}
 if set(POST) != set(ALL_STAGES):
     raise ImportError(f"postprocess.pipeline.POST: its stages {sorted(POST)} differ from demspec.pipeline.STAGES")

@@ -118,7 +118,7 @@ def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
             "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
             "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
             "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band,
-            "stress_sense": "tensile" if brk.get("test_kind") == "direct_tension" else "compressive",
+            "stress_sense": "tensile" if brk.get("test_kind") in ("direct_tension", "brazilian") else "compressive",
             "crack_rule": brk.get("crack_initiation_rule") or "—",
             "broken_fraction": "—" if frac is None else f"{100 * frac:.3g} %",
             "modes": ", ".join(f"{m} {n}" for m, n in (brk.get("modes") or {}).items() if n) or "—"}
@@ -214,7 +214,7 @@ def format_headline(h: dict) -> str:
         lines.append(f"  E NOT TRUSTED       {'; '.join(trust['reasons'])}; about {trust['more_strain']:.3g} more "
                      f"axial strain needed{need}")
     if "strength_Pa" in h:
-        sense = "tensile" if h.get("test_kind") == "direct_tension" else "compressive"
+        sense = "tensile" if h.get("test_kind") in ("direct_tension", "brazilian") else "compressive"
         if h["strength_Pa"] is None:
             lines.append("  strength            — (no stress-strain curve)")
         else:
@@ -282,6 +282,11 @@ FIGURE_CAPTIONS = {
              "orientation that breaks more than its share.",
     "fig15": "Fig. 15 (not in the paper) — the cumulative count of broken bonds against the axial strain, by failure "
              "mode; dotted: the strain at the peak stress.",
+    "shape": "The specimen carved from the compacted packing (the particles whose centre lies inside the shape), at "
+             "the start of the stabilisation, across and along its axis; dashed: the nominal outline, whose area and "
+             "volume the measures use.",
+    "brazilian": "The Brazilian test — the load (mean force of the two walls) against the walls' approach; the peak "
+                 "load P gives the splitting tensile strength σ_t = 2 P / (π D t).",
 }
 
 

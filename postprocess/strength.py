@@ -33,19 +33,23 @@ CRACK_INITIATION_FRACTION = 0.01
 CRACK_INITIATION_RULE = ("the axial stress at the break that brings the broken bonds to max(1, ceil(1 % of the "
                          "bonds broken at or before the peak))")
 STRESS_SENSE = {"uniaxial_compression": "compressive positive (mean end-wall force / A0)",
-                "direct_tension": "tensile positive (mean grip force / A0)"}
+                "direct_tension": "tensile positive (mean grip force / A0)",
+                "brazilian": "splitting stress 2 P / (pi D t), P the mean end-wall force (postprocess.brazilian)"}
 
 
-def tension_table(thermo: pd.DataFrame, source: str = "tension/thermo.csv") -> tuple[pd.DataFrame, float, float]:
+def tension_table(thermo: pd.DataFrame, source: str = "tension/thermo.csv", A0: float | None = None
+                  ) -> tuple[pd.DataFrame, float, float]:
     """Axial strain (elongation positive) and axial stress (tensile positive) per row of a direct tension.
 
     Returns (table with step, time_s, [grip_gap_m], [specimen_length_m], axial_strain, axial_stress_Pa, L0_m,
     A0_m2). L0 = the grips' gap at the first row (the free length that stretches), else the bounding box's length.
+    A0 [m^2]: the cross-section, default the bounding box's at the first row (a cylinder's: postprocess.shapes).
     """
     require_columns(thermo, ("time_s", "wall_zlo_force_N", "wall_zhi_force_N", "xmin_m", "xmax_m", "ymin_m",
                              "ymax_m"), metric="direct tension", source=source)
-    A0 = float((thermo["xmax_m"].iloc[0] - thermo["xmin_m"].iloc[0])
-               * (thermo["ymax_m"].iloc[0] - thermo["ymin_m"].iloc[0]))
+    if A0 is None:
+        A0 = float((thermo["xmax_m"].iloc[0] - thermo["xmin_m"].iloc[0])
+                   * (thermo["ymax_m"].iloc[0] - thermo["ymin_m"].iloc[0]))
     out = pd.DataFrame({"step": thermo["step"] if "step" in thermo else np.arange(len(thermo)),
                         "time_s": thermo["time_s"]})
     if "wall_zlo_position_m" in thermo and "wall_zhi_position_m" in thermo:

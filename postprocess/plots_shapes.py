@@ -1,0 +1,94 @@
+"""Figures of a carved specimen and of the Brazilian test, in the style of postprocess.plots (each ``fig_*`` writes one
+PNG and returns its path, None without the data; its ``draw_*`` twin returns the Figure).
+
+    shape      the specimen drawn: its particles at the start of the loading stage (else at bonding) in two
+               projections, across the shape's axis and along it, as circles of their radius, with the nominal
+               outline of the shape (dashed) over which A0, the volume and the lateral measures are taken
+    brazilian  load against the walls' approach of the Brazilian test, the peak and sigma_t = 2 P / (pi D t)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import shapes
+from .plots import _figure, _finish, _save
+
+
+def draw_shape(positions, radii, spec: dict, centre):
+    """Two projections of the specimen with its nominal outline (None for the prism or without particles)."""
+    if spec["shape"] == "prism" or positions is None or not len(positions):
+        return None
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle, Rectangle
+
+    x, r = np.asarray(positions, float) * 1e3, np.asarray(radii, float) * 1e3
+    c = np.asarray(centre, float) * 1e3
+    axis = "xyz".index("z" if spec["shape"] == "cylinder" else "y")
+    a, b = [k for k in range(3) if k != axis]
+    D = spec["diameter"] * 1e3
+    L = (spec["height"] if spec["shape"] == "cylinder" else spec["thickness"]) * 1e3
+    fig, axes = _figure(9.0, 5.0, ncols=2)
+    views = (((a, b), f"across the axis ({'xyz'[a]}-{'xyz'[b]})", Circle((c[a], c[b]), D / 2, fill=False, ls="--",
+                                                                      color="C3", lw=1.5, label="nominal outline")),
+             ((a, axis), f"along the axis ({'xyz'[a]}-{'xyz'[axis]})",
+              Rectangle((c[a] - D / 2, c[axis] - L / 2), D, L, fill=False, ls="--", color="C3", lw=1.5)))
+    for ax, ((h, v), title, outline) in zip(axes, views):
+        order = np.argsort(x[:, 3 - h - v])          # far particles first
+        ax.add_collection(PatchCollection([Circle((x[i, h], x[i, v]), r[i]) for i in order], facecolor="0.75",
+                                          edgecolor="0.35", linewidths=0.3))
+        ax.add_patch(outline)
+        ax.set_xlim(x[:, h].min() - r.max() * 2, x[:, h].max() + r.max() * 2)
+        ax.set_ylim(x[:, v].min() - r.max() * 2, x[:, v].max() + r.max() * 2)
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"{'xyz'[h]} (mm)")
+        ax.set_ylabel(f"{'xyz'[v]} (mm)")
+        ax.set_title(title)
+    what = (f"cylinder D = {D:.4g} mm, H = {L:.4g} mm (axis z)" if spec["shape"] == "cylinder"
+            else f"disc D = {D:.4g} mm, t = {L:.4g} mm (axis y)")
+    fig.suptitle(f"The specimen: {what}, {len(x)} particles")
+    axes[0].legend(fontsize=8, loc="upper right")
+    return _finish(fig)
+
+
+def fig_shape(positions, radii, spec: dict, centre, path: Path) -> Path | None:
+    fig = draw_shape(positions, radii, spec, centre)
+    return None if fig is None else _save(fig, path)
+
+
+def draw_brazilian(table, info: dict | None):
+    if table is None or not len(table):
+        return None
+    fig, ax = _figure(7.2, 4.8)
+    ax.plot(table["displacement_m"] * 1e3, table["load_N"] / 1e3, "-", color="k", lw=1.2, label="DEM")
+    if info and info.get("peak_load_N") is not None:
+        sigma = 2.0 * info["peak_load_N"] / (np.pi * info["diameter_m"] * info["thickness_m"])
+        ax.plot([info["displacement_at_peak_m"] * 1e3], [info["peak_load_N"] / 1e3], "v", ms=9, color="C3",
+                label=f"peak P = {info['peak_load_N'] / 1e3:.4g} kN: σ_t = 2P/(πDt) = {sigma / 1e6:.4g} MPa")
+    ax.set_xlabel("walls' approach δ (mm)")
+    ax.set_ylabel("load P (kN), mean of the two walls")
+    ax.set_xlim(left=0)
+    ax.set_title("Brazilian test: load against displacement")
+    return _finish(fig, ax)
+
+
+def fig_brazilian(table, info: dict | None, path: Path) -> Path | None:
+    fig = draw_brazilian(table, info)
+    return None if fig is None else _save(fig, path)
+
+
+def figures(run, pdir: Path) -> dict:
+    """{figure key: a function that draws it} for postprocess.pipeline's figure loop: the shape of a carved
+    specimen, the Brazilian test's load curve."""
+    out = {}
+    spec = shapes.specimen(run.scenario)
+    state = run.results.get("specimen_state")
+    if spec["shape"] != "prism" and state is not None:
+        out["shape"] = lambda: fig_shape(state["positions"], state["radii"], spec, state["centre"],
+                                         pdir / "shape_specimen.png")
+    fail = run.results.get("brazilian")
+    if fail is not None and fail.get("table") is not None:
+        out["brazilian"] = lambda: fig_brazilian(fail["table"], run.summary.get("brazilian"),
+                                                 pdir / "brazilian_load.png")
+    return out
