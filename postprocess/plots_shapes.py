@@ -1,8 +1,9 @@
 """Figures of a carved specimen and of the Brazilian test, in the style of postprocess.plots (each ``fig_*`` writes one
 PNG and returns its path, None without the data; its ``draw_*`` twin returns the Figure).
 
-    shape      the specimen drawn: its particles at the start of the loading stage (else at bonding) in two
-               projections, across the shape's axis and along it, as circles of their radius, with the nominal
+    shape      the specimen drawn: its particles at the start of the stabilisation (the bonding state), as circles
+               of their radius, in a slice through the centre across the shape's axis and in the projection along
+               it, with the nominal
                outline of the shape (dashed) over which A0, the volume and the lateral measures are taken
     brazilian  load against the walls' approach of the Brazilian test, the peak and sigma_t = 2 P / (pi D t)
 """
@@ -17,7 +18,8 @@ from .plots import _figure, _finish, _save
 
 
 def draw_shape(positions, radii, spec: dict, centre):
-    """Two projections of the specimen with its nominal outline (None for the prism or without particles)."""
+    """The specimen with its nominal outline: a slice through its centre across the axis and the projection along
+    it (None for the prism or without particles)."""
     if spec["shape"] == "prism" or positions is None or not len(positions):
         return None
     from matplotlib.collections import PatchCollection
@@ -30,12 +32,15 @@ def draw_shape(positions, radii, spec: dict, centre):
     D = spec["diameter"] * 1e3
     L = (spec["height"] if spec["shape"] == "cylinder" else spec["thickness"]) * 1e3
     fig, axes = _figure(9.0, 5.0, ncols=2)
-    views = (((a, b), f"across the axis ({'xyz'[a]}-{'xyz'[b]})", Circle((c[a], c[b]), D / 2, fill=False, ls="--",
+    mid = np.abs(x[:, axis] - c[axis]) <= r.mean() * 2      # the slice of one mean diameter through the centre
+    views = (((a, b), f"mid slice across the axis ({'xyz'[a]}-{'xyz'[b]}, |{'xyz'[axis]} - centre| <= 2 R_mean)", Circle((c[a], c[b]), D / 2, fill=False, ls="--",
                                                                       color="C3", lw=1.5, label="nominal outline")),
              ((a, axis), f"along the axis ({'xyz'[a]}-{'xyz'[axis]})",
               Rectangle((c[a] - D / 2, c[axis] - L / 2), D, L, fill=False, ls="--", color="C3", lw=1.5)))
-    for ax, ((h, v), title, outline) in zip(axes, views):
+    for k, (ax, ((h, v), title, outline)) in enumerate(zip(axes, views)):
         order = np.argsort(x[:, 3 - h - v])          # far particles first
+        if k == 0:
+            order = order[mid[order]]
         ax.add_collection(PatchCollection([Circle((x[i, h], x[i, v]), r[i]) for i in order], facecolor="0.75",
                                           edgecolor="0.35", linewidths=0.3))
         ax.add_patch(outline)

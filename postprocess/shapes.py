@@ -152,6 +152,9 @@ def lateral_table(frames, thermo: pd.DataFrame | None, scenario: dict) -> tuple[
     out["lateral_strain"] = table["radial_m"] / table["radial_m"].iloc[0] - 1.0
     for q in QUADRANTS:
         out[f"lateral_strain_{q}"] = table[f"radial_{q}_m"] / table[f"radial_{q}_m"].iloc[0] - 1.0
+    # the x and y strains of the figures: the radial strain of the mantle's quadrants facing +-x and +-y
+    out["lateral_strain_x"] = (out["lateral_strain_pa"] + out["lateral_strain_na"]) / 2.0
+    out["lateral_strain_y"] = (out["lateral_strain_pb"] + out["lateral_strain_nb"]) / 2.0
     h = table["layer_zmax_m"] - table["layer_zmin_m"]
     out["axial_strain_layers"] = 1.0 - h / h.iloc[0]
     return out, info, NU_METHOD_CYLINDER

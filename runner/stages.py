@@ -415,7 +415,7 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     from demspec.generator.loose import held_particles, loose_report
 
     frame = final_state(compaction_dir)
-    carved = None
+    packing_radii, carved = frame["radius"], None
     if p.get("specimen"):            # [specimen] shape: the particles whose centre lies inside it (generator.shapes)
         from demspec.generator.shapes import carve
 
@@ -427,7 +427,8 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     bonds = build_bonds(positions, radii, p["overlap_factor_alpha"], p["youngs_modulus"], p["poisson_ratio"],
                         rest_length=p["rest_length"])
     loose = loose_report(positions, radii, bonds.pairs, p["bond_model"])
-    classes = _classes(p["size_class_tolerance"], radii)     # of the whole packing: the types stay those of "keep"
+    classes = _classes(p["size_class_tolerance"], packing_radii)   # of the whole packing: the types stay those of
+                                                                   # "keep" (and of the compaction before carving)
     types = classes.assign(radii)
     velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
     remove = p.get("loose_particles", "keep") == "remove" and loose["n_loose"] > 0

@@ -65,3 +65,37 @@ def bar_scenario(folder: Path, name: str = "bar", nx: int = 3, ny: int = 3, nz: 
     path = folder / f"{name}.toml"
     path.write_text(tomli_w.dumps(doc))
     return path
+
+
+
+def write_hex_slab(path: Path, n: int, layers: int, radius: float = R, margin: float = 4 * R) -> dict:
+    """x,y,z,radius CSV of touching spheres: `layers` triangular layers in the x-z plane (rows along x, 2 R apart;
+    rows sqrt(3) R apart along z, every other one shifted by R), stacked along y 2 R apart; n rows of n spheres.
+    Ids fall with z (the CSV is written top-down). No bond of it lies along z (the lattice directions are 0, 60 and
+    120 degrees from x, and y): a disc cut from it has no straight column under the load. Returns the box."""
+    rows = ["x,y,z,radius"]
+    dz = 3 ** 0.5 * radius
+    for k in reversed(range(n)):
+        for j in range(layers):
+            for i in range(n):
+                x = margin + (2 * i + (k % 2)) * radius
+                rows.append(f"{x!r},{margin + 2 * j * radius!r},{margin + k * dz!r},{radius!r}")
+    Path(path).write_text("\n".join(rows) + "\n")
+    return {"x": 2 * margin + (2 * n - 1) * radius, "y": 2 * margin + 2 * (layers - 1) * radius,
+            "z": 2 * margin + (n - 1) * dz}
+
+
+def disc_scenario(folder: Path, name: str = "disc", n: int = 13, layers: int = 3, diameter: float = 20 * R,
+                  thickness: float = 5 * R, velocity: float = 0.01, final_strain: float = 0.005, **kwargs) -> Path:
+    """A Brazilian disc carved from a triangular lattice slab (write_hex_slab: `layers` layers of n x n touching
+    spheres in the x-z plane, the disc's axis y): bar_scenario's bonded lattice with [specimen] shape = "disc" and
+    test.kind = "brazilian"."""
+    import tomllib
+
+    path = bar_scenario(folder, name=name, velocity=velocity, final_strain=final_strain, **kwargs)
+    doc = tomllib.loads(path.read_text())
+    doc["box"] = write_hex_slab(Path(folder) / f"{name}.csv", n, layers)
+    doc["specimen"] = {"shape": "disc", "diameter": diameter, "thickness": thickness}
+    doc["test"] = {"kind": "brazilian"}
+    path.write_text(tomli_w.dumps(doc))
+    return path
