@@ -9,9 +9,9 @@ metrics gives it).
   the first frame: the particles whose outer surface r_i + R_i (r_i the distance of the centre from the body's axis)
   lies within one mean radius of the mantle's surface, found as the median of the outermost r_i + R_i of the
   mantle's cells (angular sectors x axial bins of one mean diameter), as metrics.outer_layers finds a face plane.
-  Per frame the axis passes through the body's centroid; the layer's radial displacement u_r is the 10 %-trimmed
-  mean of its particles' (metrics.layer_displacement), and lateral_strain = u_r / r_layer, r_layer the layer's mean
-  centre radius in the first frame (> 0 = expansion). The axial strain of the layers is that of the two flat end
+  Per frame the axis passes through the body's centroid; lateral_strain is the 10 %-trimmed mean
+  (metrics.layer_displacement) of the layer particles' own radial strains r_i / r_i(0) - 1 (> 0 = expansion); the
+  layer's radial displacement u_r (the trimmed mean of r_i - r_i(0)) gives its distortion. The axial strain of the layers is that of the two flat end
   faces' outer layers (metrics.outer_layers on the zmin and zmax faces), as for the prism.
 * Distortion against the shape: the faces of a round shape are its two flat faces and the four quadrants of its
   mantle (the quadrant of a layer particle is that of its angle about the axis in the first frame: +a, +b, -a, -b
@@ -82,7 +82,8 @@ def round_layer_table(frames, thermo: pd.DataFrame | None, spec: dict, thickness
                       ) -> tuple[pd.DataFrame, dict]:
     """Per dump frame of a round shape: the mantle layer's radial displacement (all, and per quadrant) and the flat
     faces' layer positions. Columns step, [time_s], radial_m (the layer's mean centre radius + u_r),
-    radial_<q>_m, layer_<lo>_m, layer_<hi>_m (the flat faces along the axis), left (mantle particles not averaged).
+    radial_<q>_m, radial_strain (the trimmed mean of r_i / r_i(0) - 1), radial_strain_<q>, layer_<lo>_m, layer_<hi>_m
+    (the flat faces along the axis), left (mantle particles not averaged).
     info: n_mantle, n_<q>, n_<face>, reference_step, thickness_m, r_layer_m, diameter_m, body_length_m."""
     axis, a, b = _axes(spec)
     ax = "xyz"[axis]
@@ -112,12 +113,16 @@ def round_layer_table(frames, thermo: pd.DataFrame | None, spec: dict, thickness
         now, was = metrics._matching(fr.ids, ref["ids"])
         u, left = metrics.layer_displacement(rho[now] - ref["rho"][was], ref["t"])
         row["radial_m"] = float(ref["rho"].mean()) + u
+        strain = rho[now] / ref["rho"][was] - 1.0               # each layer particle's own radial strain
+        row["radial_strain"] = metrics.layer_displacement(strain, math.inf)[0]
         row["left"] = left + len(ref["ids"]) - len(was)
         for k, q in enumerate(QUADRANTS):
             sel = ref["q"][was] == k
             uq = metrics.layer_displacement(rho[now][sel] - ref["rho"][was][sel], ref["t"])[0] if sel.any() \
                 else math.nan
             row[f"radial_{q}_m"] = float(ref["rho"].mean()) + uq
+            row[f"radial_strain_{q}"] = metrics.layer_displacement(strain[sel], math.inf)[0] if sel.any() \
+                else math.nan
         for face, ids, x0 in ((lo_face, ref["lo"], ref["lo_x"]), (hi_face, ref["hi"], ref["hi_x"])):
             n, w = metrics._matching(fr.ids, ids)
             uf = metrics.layer_displacement(x[n, axis] - x0[w], ref["t"])[0]
@@ -132,9 +137,9 @@ def round_layer_table(frames, thermo: pd.DataFrame | None, spec: dict, thickness
 
 #: how nu is measured on a cylinder (summary["nu_method"])
 NU_METHOD_CYLINDER = ("nu = -d(lateral strain)/d(axial strain) by least squares over the dump frames inside the E "
-                      "window; lateral strain = the radial displacement of the cylinder's outer (mantle) layer over "
-                      "its mean centre radius (layer chosen at the first frame, followed by atom id, 10 %-trimmed "
-                      "mean; the axis through the body's centroid), axial strain of the end faces' outer layers")
+                      "window; lateral strain = the 10 %-trimmed mean radial strain of the particles of the cylinder's outer "
+                      "(mantle) layer, r_i/r_i(0) - 1 (layer chosen at the first frame, followed by atom id; "
+                      "the axis through the body's centroid), axial strain of the end faces' outer layers")
 
 
 def lateral_table(frames, thermo: pd.DataFrame | None, scenario: dict) -> tuple[pd.DataFrame, dict, str]:
@@ -149,9 +154,9 @@ def lateral_table(frames, thermo: pd.DataFrame | None, scenario: dict) -> tuple[
     if not len(table):
         return table, info, NU_METHOD_CYLINDER
     out = table[[c for c in ("step", "time_s") if c in table]].copy()
-    out["lateral_strain"] = table["radial_m"] / table["radial_m"].iloc[0] - 1.0
+    out["lateral_strain"] = table["radial_strain"]
     for q in QUADRANTS:
-        out[f"lateral_strain_{q}"] = table[f"radial_{q}_m"] / table[f"radial_{q}_m"].iloc[0] - 1.0
+        out[f"lateral_strain_{q}"] = table[f"radial_strain_{q}"]
     # the x and y strains of the figures: the radial strain of the mantle's quadrants facing +-x and +-y
     out["lateral_strain_x"] = (out["lateral_strain_pa"] + out["lateral_strain_na"]) / 2.0
     out["lateral_strain_y"] = (out["lateral_strain_pb"] + out["lateral_strain_nb"]) / 2.0
