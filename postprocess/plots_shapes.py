@@ -66,13 +66,16 @@ def draw_brazilian(table, info: dict | None):
     if table is None or not len(table):
         return None
     fig, ax = _figure(7.2, 4.8)
-    ax.plot(table["displacement_m"] * 1e3, table["load_N"] / 1e3, "-", color="k", lw=1.2, label="DEM")
+    big = float(table["load_N"].max()) >= 1e3                  # kN for a kN-scale load, else N
+    unit, scale = ("kN", 1e-3) if big else ("N", 1.0)
+    ax.plot(table["displacement_m"] * 1e3, table["load_N"] * scale, "-", color="k", lw=1.2, label="DEM")
     if info and info.get("peak_load_N") is not None:
         sigma = 2.0 * info["peak_load_N"] / (np.pi * info["diameter_m"] * info["thickness_m"])
-        ax.plot([info["displacement_at_peak_m"] * 1e3], [info["peak_load_N"] / 1e3], "v", ms=9, color="C3",
-                label=f"peak P = {info['peak_load_N'] / 1e3:.4g} kN: σ_t = 2P/(πDt) = {sigma / 1e6:.4g} MPa")
-    ax.set_xlabel("walls' approach δ (mm)")
-    ax.set_ylabel("load P (kN), mean of the two walls")
+        ax.plot([info["displacement_at_peak_m"] * 1e3], [info["peak_load_N"] * scale], "v", ms=9, color="C3",
+                label=f"peak P = {info['peak_load_N'] * scale:.4g} {unit}: σ_t = 2P/(πDt) = {sigma / 1e6:.4g} MPa "
+                      f"(D = {info['diameter_m'] * 1e3:.4g} mm, t = {info['thickness_m'] * 1e3:.4g} mm)")
+    ax.set_xlabel("walls' approach δ (mm; from the walls' start, just off the disc)")
+    ax.set_ylabel(f"load P ({unit}), mean of the two walls")
     ax.set_xlim(left=0)
     ax.set_title("Brazilian test: load against displacement")
     return _finish(fig, ax)

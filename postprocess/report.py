@@ -31,7 +31,7 @@ ROWS = [
      "delta^2 of Eq. 18 has the unit of p and the paper states none; with p in MPa ours compares (p in Pa: {f_Pa})"),
     ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
     ("Z_after_bonding", "Z after bonding (alpha = {alpha})", "1", 1, "paper: alpha = 1.4"),
-    ("distortion_percent", "shape distortion, mean over the last 10 % of {stabilisation_time} s", "%", 1,
+    ("distortion_percent", "shape distortion, {distortion_rule}", "%", 1,
      "largest face deviation from the compacted body, % of its length; band over that window {distortion_band} %; "
      "paper: after 0.06 s"),
     ("distortion_all_particles_percent", "shape distortion of every particle's bounding box (loose ones too)", "%",
@@ -118,10 +118,19 @@ def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
             "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
             "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
             "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band,
+            "distortion_rule": distortion_rule(s, frag.get("stabilisation_time", "?")),
             "stress_sense": "tensile" if brk.get("test_kind") in ("direct_tension", "brazilian") else "compressive",
             "crack_rule": brk.get("crack_initiation_rule") or "—",
             "broken_fraction": "—" if frac is None else f"{100 * frac:.3g} %",
             "modes": ", ".join(f"{m} {n}" for m, n in (brk.get("modes") or {}).items() if n) or "—"}
+
+
+def distortion_rule(summary: dict, stabilisation_time) -> str:
+    """How the headline distortion is taken: a carved specimen's against its shape (postprocess.shapes), else the
+    bounding box's mean over the last tenth."""
+    if summary.get("distortion_shape_method"):
+        return "against the specimen's shape (its faces' outer layers) at the end of the stabilisation"
+    return f"mean over the last 10 % of {fmt(stabilisation_time)} s"
 
 
 def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
@@ -159,6 +168,7 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "distortion_band_percent": [(summary.get("distortion_statistic") or {}).get(k)
                                     for k in ("min_percent", "max_percent")],
         "distortion_all_particles_percent": summary.get("distortion_all_particles_percent"),
+        "distortion_shape": bool(summary.get("distortion_shape_method")),
         "n_loose": (summary.get("fragmentation") or {}).get("n_loose"),
         "loose_action": frag.get("loose_particles"),
         "stabilisation_time_s": frag.get("stabilisation_time"),
@@ -195,9 +205,13 @@ def format_headline(h: dict) -> str:
     lines.append(f"  Z bonding           {num(h['Z_before_bonding'])} before -> {num(h['Z_after_bonding'])} after "
                  f"(alpha = {num(h['overlap_factor_alpha'])})")
     band = h.get("distortion_band_percent") or (None, None)
-    lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
-                 f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
-                 f"{num(band[1], '.3g')} %)")
+    if h.get("distortion_shape"):                 # a carved specimen (postprocess.shapes)
+        lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (against the specimen's shape: "
+                     "its faces' outer layers at the end of the stabilisation)")
+    else:
+        lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
+                     f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
+                     f"{num(band[1], '.3g')} %)")
     if h.get("n_loose"):
         lines.append(f"  loose particles     {h['n_loose']} ({'removed' if h.get('loose_action') == 'remove' else 'kept'}"
                      f"; distortion of the held body; all particles "
