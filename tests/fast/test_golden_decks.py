@@ -20,4 +20,4 @@ def test_rendered_decks_equal_the_references(tmp_path):
     regenerate.render_all(tmp_path)
     diff = regenerate.differences(GOLD, tmp_path)
     assert not diff, "rendered decks differ from tests/gold/decks (regenerate.py rewrites them):\n" + "\n".join(diff)
-    assert len(list(tmp_path.glob("*/in.*"))) == 3 * 2 * 2 * 3 + 2 * 2 * 3   # + poly-breakage, poly-tension (LAMMPS)
+    assert len(list(tmp_path.glob("*/in.*"))) == 3 * 2 * 2 * 3 + 3 * 2 * 3   # + poly-breakage, -tension, -brazilian

@@ -1,5 +1,5 @@
 """Golden rendered decks and job scripts: every deck of tiny, mono and poly in both engines at both speed presets (and of
-poly-breakage and poly-tension in LAMMPS), and their Slurm chain.
+poly-breakage, poly-tension and poly-brazilian in LAMMPS), and their Slurm chain.
 
     .venv/bin/python tests/gold/decks/regenerate.py            # rewrite the references (commit them with a reason)
     .venv/bin/python tests/gold/decks/regenerate.py --check    # compare only; exit 1 and name what differs
@@ -24,7 +24,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 SCENARIOS = ("tiny", "mono", "poly")
 ENGINES = ("liggghts", "lammps")
-LAMMPS_SCENARIOS = ("poly-breakage", "poly-tension")   # breakable bonds: LAMMPS only (LIGGGHTS refuses them)
+LAMMPS_SCENARIOS = ("poly-breakage", "poly-tension",   # breakable bonds: LAMMPS only (LIGGGHTS refuses them)
+                    "poly-brazilian")
 PRESETS = ("paper", "fast")              # speed.preset: the decks' own rates, and the fast preset
 PROFILE = ROOT / "decks" / "cluster-example.toml"
 
@@ -58,7 +59,12 @@ def render_case(name: str, engine: str, out: Path, preset: str = "paper") -> Non
                            n_bonds, longest)
         rest = {"dump": "../compaction/final.dump", "step": 123456} if engine == "lammps" else None
         lo, hi = (positions - radii[:, None]).min(axis=0), (positions + radii[:, None]).max(axis=0)
-        if test_kind(s).loading == ("tension",):
+        if test_kind(s).loading == ("brazilian",):      # the end walls on the packing (the disc is carved later)
+            from demspec.generator.brazilian import brazilian_deck
+
+            brazilian_deck(s, classes, radii, out / "in.brazilian", "specimen.data", n_bonds, longest, lo, hi,
+                           "meshes", rest_state=rest)
+        elif test_kind(s).loading == ("tension",):
             tension_deck(s, classes, radii, out / "in.tension", "specimen.data", n_bonds, longest, lo, hi,
                          rest_state=rest)
         else:
