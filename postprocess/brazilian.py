@@ -90,9 +90,9 @@ def post_brazilian(run, d):
     from .pipeline import _stage_thermo, write_csv
 
     summary, why = run.summary, run.why
-    summary["tensile_strength_Pa"] = None
     if d is None:
         return None
+    summary["tensile_strength_Pa"] = None
     if not (d / "thermo.csv").exists():
         why["tensile_strength_Pa"] = f"{d / 'thermo.csv'} missing"
         return None

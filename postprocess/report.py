@@ -41,6 +41,8 @@ ROWS = [
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
+    ("tensile_strength_Pa", "splitting tensile strength sigma_t = 2 P / (pi D t)", "MPa", 1e-6,
+     "Brazilian test: P the peak load, D and t the disc's (docs/shapes.md); paper: no such test"),
     ("strength_Pa", "strength, peak axial stress ({stress_sense})", "MPa", 1e-6,
      "test run to failure; E above over the pre-peak window; paper: bonds do not break"),
     ("strain_at_peak", "axial strain at the peak", "1", 1, ""),
@@ -48,13 +50,23 @@ ROWS = [
     ("n_bonds_broken", "broken bonds", "1", 1, "{broken_fraction} of the specimen's bonds; by mode: {modes}"),
     ("nu_macro", "macroscopic Poisson ratio nu", "1", 1,
      "lateral/axial strain of the outer particle layers over the E window; paper: not reported"),
+    ("specimen_solid_fraction_interior", "carved specimen: solid fraction of the interior", "1", 1,
+     "centres deeper than 2 R_max inside the cut, at bonding (docs/shapes.md)"),
+    ("specimen_solid_fraction_shell", "carved specimen: solid fraction of the cut surface's shell", "1", 1,
+     "centres within one mean diameter of the cut"),
+    ("specimen_Z_interior", "carved specimen: bonds per particle, interior", "1", 1, ""),
+    ("specimen_Z_shell", "carved specimen: bonds per particle, surface shell", "1", 1, ""),
 ]
 #: rows shown only when the summary has the key (a test run to failure)
-OPTIONAL_ROWS = {"strength_Pa", "strain_at_peak", "crack_initiation_stress_Pa", "n_bonds_broken"}
+OPTIONAL_ROWS = {"strength_Pa", "strain_at_peak", "crack_initiation_stress_Pa", "n_bonds_broken",
+                 "tensile_strength_Pa", "specimen_solid_fraction_interior", "specimen_solid_fraction_shell",
+                 "specimen_Z_interior", "specimen_Z_shell"}
 
 
 def ours_flat(summary: dict) -> dict:
     out = dict(summary)
+    for k, v in ((summary.get("specimen") or {}).get("surface") or {}).items():   # a carved specimen
+        out[f"specimen_{k}"] = v
     f15 = summary.get("fit_eq15") or {}
     for k in ("Z_0", "C", "D_i"):
         out[f"eq15_{k}"] = f15.get(k)
@@ -142,7 +154,7 @@ def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
     for key, label, unit, scale, note in ROWS:
         if key == "T_transition_paper_speed" and (summary.get("compaction_wall_speed_factor") or 1.0) == 1.0:
             continue                                           # the paper's wall speed: T_1 itself compares
-        if key in OPTIONAL_ROWS and key not in summary:
+        if key in OPTIONAL_ROWS and key not in ours:
             continue
         rows.append({"label": label.format(**values), "unit": unit, "ours": fmt(ours.get(key), scale),
                      "paper": fmt(paper.get(PAPER_KEY.get(key, key)), scale) if paper else "—",
