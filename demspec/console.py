@@ -162,6 +162,13 @@ def info_lines(s: dict, d: dict) -> list[str]:
     out.append(f"scenario            {s['name']}: {s['description']}")
     out.append(f"particles           {d['n_particles']} ({s['packing']['kind']})")
     out.append(f"initial density     D0 = {d['initial_packing_density']:.4f} (solid volume / box volume)")
+    spec = s.get("specimen") or {}
+    if spec.get("shape", "prism") != "prism":     # a carved specimen (generator.shapes)
+        from demspec.generator import shapes
+
+        lengths = ", ".join(f"{k} {spec[k]:g} m" for k in shapes.SHAPE_KEYS[spec["shape"]])
+        out.append(f"specimen            {spec['shape']} ({lengths}, axis {'xyz'[shapes.SHAPE_AXIS[spec['shape']]]}), "
+                   "carved at fragmentation: the particles whose centre lies inside, centred on the box")
     out.append(f"size classes        {c['count']} (atom types 1..{c['count']}; walls type {c['count'] + 1}); "
           f"k_n of any pair within {100 * c['kn_bound']:.2f} % of its exact Eq. (9) value "
           f"(tolerance {100 * c['tolerance']:.1f} %)")
