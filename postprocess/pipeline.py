@@ -593,11 +593,7 @@ def _post_stabilisation(run: _PostRun, d):
                 warnings.warn(f"{d}: {len(layers)} particle dump frame(s): no robust distortion")
     if shapes.is_carved(run.scenario):
         with errors.guard("stabilisation shape distortion"):    # a carved specimen: against its shape
-            shaped = shapes.stabilisation_shape(_stage_frames(d), th, run.scenario)
-            if shaped is not None:
-                art["metrics"].append(write_csv(shaped[0], mdir / "stabilisation_shape.csv"))
-                summary["distortion_bounding_box_percent"] = summary.get("distortion_percent")
-                summary.update(shaped[1])
+            shapes.post_stabilisation(run, _stage_frames(d), th)
     if (d / "trajectories.dump").exists():
         with errors.guard("stabilisation trajectories"):
             traj = metrics.trajectories_long(d / "trajectories.dump", th)

@@ -215,6 +215,20 @@ def stabilisation_shape(frames, thermo: pd.DataFrame | None, scenario: dict) -> 
     return table.merge(dist, on=[c for c in ("step", "time_s") if c in dist]), part
 
 
+def post_stabilisation(run, frames, thermo: pd.DataFrame | None) -> None:
+    """A carved specimen's stabilisation post (postprocess.pipeline): metrics/stabilisation_shape.csv and the
+    summary's distortion against the shape (:func:`stabilisation_shape`); the bounding box's headline stays as
+    distortion_bounding_box_percent."""
+    from .pipeline import write_csv
+
+    shaped = stabilisation_shape(frames, thermo, run.scenario)
+    if shaped is None:
+        return
+    run.art["metrics"].append(write_csv(shaped[0], run.art["mdir"] / "stabilisation_shape.csv"))
+    run.summary["distortion_bounding_box_percent"] = run.summary.get("distortion_percent")
+    run.summary.update(shaped[1])
+
+
 # ---- the cut surface against the interior ---------------------------------------------------------------------------
 
 def solid_fraction(positions, radii, inside_fn, bounds, spacing: float) -> float:
