@@ -208,3 +208,20 @@ def test_splitting_stress_and_first_breaks():
     assert where["first"]["n"] == 2 and math.isclose(where["first"]["from_loaded_diameter_m"]["max"], 1e-4,
                                                      rel_tol=1e-6)
     assert where["all"]["from_loaded_diameter_m"]["max"] == pytest.approx(0.015)
+
+
+def test_shapes_share_the_compaction_and_the_prism_keeps_its_parameters(tmp_path):
+    """The compaction deck of a cylinder is the prism's (comments aside: the same stage identity, so a sweep over
+    shapes compacts once); the prism's fragmentation parameters have no specimen entry (its identity as before)."""
+    from demspec.generator.generate import generate
+    from demspec.runner import rundir
+    from demspec.runner.stages import fragmentation_parameters
+
+    prism, cylinder = _scenario(), _scenario(*CYL)
+    digests = []
+    for name, s in (("prism", prism), ("cylinder", cylinder)):
+        generate(s, tmp_path / name)
+        digests.append(rundir.deck_digest((tmp_path / name / rundir.COMPACTION_DECK).read_text()))
+    assert digests[0] == digests[1]
+    assert "specimen" not in fragmentation_parameters(prism)
+    assert fragmentation_parameters(cylinder)["specimen"]["shape"] == "cylinder"
