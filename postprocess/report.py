@@ -31,7 +31,7 @@ ROWS = [
      "delta^2 of Eq. 18 has the unit of p and the paper states none; with p in MPa ours compares (p in Pa: {f_Pa})"),
     ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
     ("Z_after_bonding", "Z after bonding (alpha = {alpha})", "1", 1, "paper: alpha = 1.4"),
-    ("distortion_percent", "shape distortion, mean over the last 10 % of {stabilisation_time} s", "%", 1,
+    ("distortion_percent", "shape distortion, {distortion_rule}", "%", 1,
      "largest face deviation from the compacted body, % of its length; band over that window {distortion_band} %; "
      "paper: after 0.06 s"),
     ("distortion_all_particles_percent", "shape distortion of every particle's bounding box (loose ones too)", "%",
@@ -41,6 +41,8 @@ ROWS = [
     ("ke_translational_final_J", "final translational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("ke_rotational_final_J", "final rotational kinetic energy", "J", 1, "Fig. 7 (paper: curves only)"),
     ("E_macro_Pa", "macroscopic Young's modulus E", "GPa", 1e-9, "E_m = 1.78 GPa, E_p = 3.7 GPa"),
+    ("tensile_strength_Pa", "splitting tensile strength sigma_t = 2 P / (pi D t)", "MPa", 1e-6,
+     "Brazilian test: P the peak load, D and t the disc's (docs/shapes.md); paper: no such test"),
     ("strength_Pa", "strength, peak axial stress ({stress_sense})", "MPa", 1e-6,
      "test run to failure; E above over the pre-peak window; paper: bonds do not break"),
     ("strain_at_peak", "axial strain at the peak", "1", 1, ""),
@@ -48,13 +50,23 @@ ROWS = [
     ("n_bonds_broken", "broken bonds", "1", 1, "{broken_fraction} of the specimen's bonds; by mode: {modes}"),
     ("nu_macro", "macroscopic Poisson ratio nu", "1", 1,
      "lateral/axial strain of the outer particle layers over the E window; paper: not reported"),
+    ("specimen_solid_fraction_interior", "carved specimen: solid fraction of the interior", "1", 1,
+     "centres deeper than 2 R_max inside the cut, at bonding (docs/shapes.md)"),
+    ("specimen_solid_fraction_shell", "carved specimen: solid fraction of the cut surface's shell", "1", 1,
+     "centres within one mean diameter of the cut"),
+    ("specimen_Z_interior", "carved specimen: bonds per particle, interior", "1", 1, ""),
+    ("specimen_Z_shell", "carved specimen: bonds per particle, surface shell", "1", 1, ""),
 ]
 #: rows shown only when the summary has the key (a test run to failure)
-OPTIONAL_ROWS = {"strength_Pa", "strain_at_peak", "crack_initiation_stress_Pa", "n_bonds_broken"}
+OPTIONAL_ROWS = {"strength_Pa", "strain_at_peak", "crack_initiation_stress_Pa", "n_bonds_broken",
+                 "tensile_strength_Pa", "specimen_solid_fraction_interior", "specimen_solid_fraction_shell",
+                 "specimen_Z_interior", "specimen_Z_shell"}
 
 
 def ours_flat(summary: dict) -> dict:
     out = dict(summary)
+    for k, v in ((summary.get("specimen") or {}).get("surface") or {}).items():   # a carved specimen
+        out[f"specimen_{k}"] = v
     f15 = summary.get("fit_eq15") or {}
     for k in ("Z_0", "C", "D_i"):
         out[f"eq15_{k}"] = f15.get(k)
@@ -118,10 +130,19 @@ def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
             "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
             "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
             "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band,
-            "stress_sense": "tensile" if brk.get("test_kind") == "direct_tension" else "compressive",
+            "distortion_rule": distortion_rule(s, frag.get("stabilisation_time", "?")),
+            "stress_sense": "tensile" if brk.get("test_kind") in ("direct_tension", "brazilian") else "compressive",
             "crack_rule": brk.get("crack_initiation_rule") or "—",
             "broken_fraction": "—" if frac is None else f"{100 * frac:.3g} %",
             "modes": ", ".join(f"{m} {n}" for m, n in (brk.get("modes") or {}).items() if n) or "—"}
+
+
+def distortion_rule(summary: dict, stabilisation_time) -> str:
+    """How the headline distortion is taken: a carved specimen's against its shape (postprocess.shapes), else the
+    bounding box's mean over the last tenth."""
+    if summary.get("distortion_shape_method"):
+        return "against the specimen's shape (its faces' outer layers) at the end of the stabilisation"
+    return f"mean over the last 10 % of {fmt(stabilisation_time)} s"
 
 
 def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
@@ -133,7 +154,7 @@ def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
     for key, label, unit, scale, note in ROWS:
         if key == "T_transition_paper_speed" and (summary.get("compaction_wall_speed_factor") or 1.0) == 1.0:
             continue                                           # the paper's wall speed: T_1 itself compares
-        if key in OPTIONAL_ROWS and key not in summary:
+        if key in OPTIONAL_ROWS and key not in ours:
             continue
         rows.append({"label": label.format(**values), "unit": unit, "ours": fmt(ours.get(key), scale),
                      "paper": fmt(paper.get(PAPER_KEY.get(key, key)), scale) if paper else "—",
@@ -159,6 +180,7 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "distortion_band_percent": [(summary.get("distortion_statistic") or {}).get(k)
                                     for k in ("min_percent", "max_percent")],
         "distortion_all_particles_percent": summary.get("distortion_all_particles_percent"),
+        "distortion_shape": bool(summary.get("distortion_shape_method")),
         "n_loose": (summary.get("fragmentation") or {}).get("n_loose"),
         "loose_action": frag.get("loose_particles"),
         "stabilisation_time_s": frag.get("stabilisation_time"),
@@ -195,9 +217,13 @@ def format_headline(h: dict) -> str:
     lines.append(f"  Z bonding           {num(h['Z_before_bonding'])} before -> {num(h['Z_after_bonding'])} after "
                  f"(alpha = {num(h['overlap_factor_alpha'])})")
     band = h.get("distortion_band_percent") or (None, None)
-    lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
-                 f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
-                 f"{num(band[1], '.3g')} %)")
+    if h.get("distortion_shape"):                 # a carved specimen (postprocess.shapes)
+        lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (against the specimen's shape: "
+                     "its faces' outer layers at the end of the stabilisation)")
+    else:
+        lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
+                     f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "
+                     f"{num(band[1], '.3g')} %)")
     if h.get("n_loose"):
         lines.append(f"  loose particles     {h['n_loose']} ({'removed' if h.get('loose_action') == 'remove' else 'kept'}"
                      f"; distortion of the held body; all particles "
@@ -214,7 +240,7 @@ def format_headline(h: dict) -> str:
         lines.append(f"  E NOT TRUSTED       {'; '.join(trust['reasons'])}; about {trust['more_strain']:.3g} more "
                      f"axial strain needed{need}")
     if "strength_Pa" in h:
-        sense = "tensile" if h.get("test_kind") == "direct_tension" else "compressive"
+        sense = "tensile" if h.get("test_kind") in ("direct_tension", "brazilian") else "compressive"
         if h["strength_Pa"] is None:
             lines.append("  strength            — (no stress-strain curve)")
         else:
@@ -287,6 +313,11 @@ FIGURE_CAPTIONS = {
              "orientation that breaks more than its share.",
     "fig15": "Fig. 15 (not in the paper) — the cumulative count of broken bonds against the axial strain, by failure "
              "mode; dotted: the strain at the peak stress.",
+    "shape": "The specimen carved from the compacted packing (the particles whose centre lies inside the shape), at "
+             "the start of the stabilisation, across and along its axis; dashed: the nominal outline, whose area and "
+             "volume the measures use.",
+    "brazilian": "The Brazilian test — the load (mean force of the two walls) against the walls' approach; the peak "
+                 "load P gives the splitting tensile strength σ_t = 2 P / (π D t).",
 }
 
 
