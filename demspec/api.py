@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING, Any, Callable
 from demspec.errors import ScenarioError, StudyError, UsageError  # noqa: F401  (ScenarioError: catches them all)
 from demspec.generator.scenario import load_scenario
 from demspec.layout import CALIBRATION_JSON
-from demspec.pipeline import METRIC_STAGE
 
 if TYPE_CHECKING:                      # pandas is imported by the functions that return tables (a fast `demspec`)
     import pandas as pd
@@ -101,35 +100,40 @@ def sweep(scenario: str | Path, vary: dict, out: str | Path | None = None, set: 
 
 def calibrate(scenario: str | Path, vary: dict, target: dict, tol: float = 0.02, out: str | Path | None = None,
               set: dict | list | None = None, max_evaluations: int = 12,
-              log: Callable[[str], None] = print, stage_store: str | Path | None = None, force: bool = False) -> dict:
-    """Solve METRIC(KEY) = VALUE as `demspec calibrate` does: vary = {key: (lo, hi)}, target = {metric: value};
-    or two of each (in order: the first key meets the first target, e.g. {"material.youngs_modulus": (5e9, 30e9),
-    "fragmentation.overlap_factor_alpha": (1.1, 1.6)} with {"E_macro_Pa": 3.7e9, "nu_macro": 0.2}).
-    Returns the calibration record (DIR/calibration.json: key, value, metric, target, achieved, evaluations,
-    converged, ...; lists for two keys); raises demspec.errors.StudyError when an interval does not bracket its
-    target, UsageError when `out` holds another calibration (force=True replaces it)."""
-    from demspec.calibration import calibrate_keys
+              log: Callable[[str], None] = print, stage_store: str | Path | None = None, force: bool = False,
+              seeds: int = 1, budget: int | None = None, jobs: int | None = None, verify: bool = True,
+              method: str = "auto") -> dict:
+    """Calibrate as `demspec calibrate` does: vary = {key: (lo, hi)} (N keys), target = {metric: value} (M <= N;
+    a metric of another test kind as "KIND:METRIC", e.g. {"E_macro_Pa": 3.7e9, "direct_tension:strength_Pa": 2e6}).
+    One key, one target, one seed: brentq (demspec.calibration; max_evaluations runs); otherwise the least-squares
+    response surface (demspec.calibrate_multi: seeds per point, a budget of evaluation points, jobs at a time, a
+    verification on new seeds). Returns the calibration record (DIR/calibration.json: key, value, metric, target,
+    achieved, evaluations, converged, ...; scalars for brentq, lists otherwise, with uncertainty, sensitivities,
+    verification and seeds); raises demspec.errors.StudyError when brentq's interval does not bracket its target
+    or an evaluation fails, UsageError for bad input or when `out` holds another calibration (force=True replaces
+    it)."""
+    from demspec.cli_calibrate import METHODS, calibrate as dispatch
+    from demspec.runner.vary import check_range
 
-    if not isinstance(vary, dict) or len(vary) not in (1, 2):
-        raise UsageError("vary", vary, "one or two keys and their intervals: {\"section.key\": (lo, hi)}")
-    from demspec.runner.vary import check_range, check_target
-
+    if not isinstance(vary, dict) or not vary:
+        raise UsageError("vary", vary, "the keys and their intervals: {\"section.key\": (lo, hi)}")
     keys = []
     for key, interval in vary.items():
         if not isinstance(interval, (list, tuple)) or len(interval) != 2:
             raise UsageError(f"vary[{key!r}]", interval, "an interval (lo, hi) with lo < hi")
         keys.append((key, *check_range(f"vary[{key!r}]", *interval, text=str(interval))))
-    if not isinstance(target, dict) or len(target) != len(keys):
-        raise UsageError("target", target, f"one metric and its value per key ({len(keys)}): "
-                                              "{\"Z_after_bonding\": 10.3}")
-    for metric in target:
-        if metric not in METRIC_STAGE:
-            raise UsageError("target", metric, "must be among " + ", ".join(sorted(METRIC_STAGE)))
-    goals = [(m, check_target(m, float(v), "target", f"{m}={v}")) for m, v in target.items()]
-    return calibrate_keys(Path(scenario), keys, goals, tol=tol,
-                          out=Path(out) if out is not None else None, base_overrides=_overrides(set),
-                          max_evaluations=max_evaluations, log=log,
-                          stage_store=Path(stage_store) if stage_store is not None else None, force=force)
+    if not isinstance(target, dict) or not target:
+        raise UsageError("target", target, "the metrics and their values: {\"E_macro_Pa\": 3.7e9}")
+    try:
+        goals = [f"{m}={float(v)!r}" for m, v in target.items()]
+    except (TypeError, ValueError):
+        raise UsageError("target", target, "each value a number: {\"E_macro_Pa\": 3.7e9}") from None
+    if method not in METHODS:
+        raise UsageError("method", method, "one of " + ", ".join(METHODS))
+    return dispatch(Path(scenario), keys, goals, method=method, tol=tol,
+                    out=Path(out) if out is not None else None, base_overrides=_overrides(set), seeds=seeds,
+                    budget=budget, max_evaluations=max_evaluations, jobs=jobs, verify=verify,
+                    stage_store=Path(stage_store) if stage_store is not None else None, force=force, log=log)
 
 
 def read_sweep(sweep_dir: str | Path) -> pd.DataFrame:

@@ -247,7 +247,12 @@ def calibrate_keys(scenario_path: Path, keys: list[tuple[str, float, float]], ta
 
 
 def calibration_answer(record: dict) -> str:
-    """The last line `demspec calibrate` prints."""
+    """What `demspec calibrate` prints: the answer is the last line (a least-squares record: the sensitivity table
+    and the verification before it, demspec.calibration_report.answer_lines)."""
+    if str(record.get("method", "")).startswith("least-squares"):
+        from demspec.calibration_report import answer_lines
+
+        return "\n".join(answer_lines(record))
     if record.get("value") is None:
         return f"calibrate: no answer for {record['metric']} = {record['target']}"
     as_list = (lambda v: v if isinstance(v, list) else [v])

@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from demspec import __version__
+from demspec import __version__, cli_calibrate
 from demspec.errors import ScenarioError, UsageError
 from demspec.generator.scenario import load_scenario
 from demspec.layout import scenario_path
@@ -164,23 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="variant stages at a time (default: cores)")
     p.add_argument("--force", action="store_true", help="reuse a study directory of a different scenario")
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    p = sub.add_parser("calibrate", help="find the value of a key that gives a target metric (scipy brentq)",
-                       description="Solve METRIC(KEY) = VALUE on [LO, HI]; every evaluation is a variant run "
-                                   "(DIR/<key=value>/, stages shared). Writes DIR/calibration.csv and "
-                                   "DIR/calibration.json; the last line printed is the answer. -o default: "
-                                   "runs/<scenario name>-calibrate/. A directory holds one calibration: another "
-                                   "question (keys, intervals, targets, --tol, --set) into it is refused unless "
-                                   "--force.")
-    _add_scenario_args(p, writes=True, default_dir="runs/<scenario name>-calibrate/", metavar="DIR")
-    _add_stage_store(p, "default: DIR/.stages")
-    p.add_argument("--vary", required=True, action="append", metavar="KEY=LO:HI",
-                   help="the key and the interval to search (twice for two targets: the i-th --vary meets the "
-                        "i-th --target)")
-    p.add_argument("--target", required=True, action="append", metavar="METRIC=VALUE",
-                   help="a scalar of summary.json and its target, e.g. Z_after_bonding=10.3 (once or twice)")
-    p.add_argument("--tol", type=float, default=0.02, metavar="REL",
-                   help="stop when |METRIC - VALUE| <= REL |VALUE| (default 0.02)")
-    p.add_argument("--max-evaluations", type=int, default=12, metavar="N", help="at most N runs (default 12)")
+    cli_calibrate.add_parser(sub, _add_scenario_args, _add_stage_store)
     p = sub.add_parser("post", help="metrics, fits, plots and report of a run directory")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--e-window", nargs=2, type=float, default=None, metavar=("STRAIN_LO", "STRAIN_HI"),
@@ -604,24 +588,6 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def cmd_calibrate(args) -> int:
-    from demspec import calibration
-    from demspec.runner import vary
-
-    if args.output is not None:
-        check_creatable_dir(args.output)
-
-    keys = [vary.parse_range(v) for v in args.vary]
-    targets = [vary.parse_target(t) for t in args.target]
-    if args.max_evaluations < 2:
-        raise UsageError("--max-evaluations", args.max_evaluations, "must be an integer >= 2 (the two ends)")
-    record = calibration.calibrate_keys(args.scenario, keys, targets, tol=args.tol, out=args.output,
-                                        base_overrides=args.overrides, max_evaluations=args.max_evaluations,
-                                        stage_store=args.stage_store, force=args.force)
-    print(calibration.calibration_answer(record))
-    return 0 if record["converged"] else 1
-
-
 def cmd_verify_speed(args) -> int:
     from demspec import verify_speed
 
@@ -634,7 +600,7 @@ def cmd_verify_speed(args) -> int:
     return 0
 
 
-COMMANDS.update({"sweep": cmd_sweep, "calibrate": cmd_calibrate, "verify-speed": cmd_verify_speed})
+COMMANDS.update({"sweep": cmd_sweep, "calibrate": cli_calibrate.cmd_calibrate, "verify-speed": cmd_verify_speed})
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

@@ -51,6 +51,8 @@ SWEEP_RECORD = "sweep.json"
 SWEEP_CSV = "sweep.csv"
 CALIBRATION_JSON = "calibration.json"
 CALIBRATION_CSV = "calibration.csv"
+CALIBRATION_METRICS_PNG = "calibration_metrics.png"     # in DIR/plots/: each metric against each key
+CALIBRATION_RESIDUAL_PNG = "calibration_residual.png"   # in DIR/plots/: the residual over the evaluations
 STORE = ".stages"                     # the shared stage store of a study directory
 
 

@@ -15,12 +15,13 @@ Method (budget-aware: every point is a specimen run of about a minute):
 1. a space-filling design of 2N + 1 points (scipy.stats.qmc.LatinHypercube, fixed seed): the first response
    surface sees the whole box, so its slopes come from steps much larger than the seed noise;
 2. each iteration fits a response surface per metric by weighted least squares around the best point c (weights
-   w_i = 1 / (1 + (|u_i - c| / Delta)^2)): linear in u, quadratic once there are 1.5x as many points as quadratic
-   coefficients;
+   w_i = 1 / (1 + (|u_i - c| / max(Delta, FIT_WINDOW))^2)): linear in u, quadratic once there are twice as many
+   points as quadratic coefficients;
 3. the trust-region step: the surface's least-squares solution inside the box |u - c|_inf <= Delta (intersected
    with [0, 1]^N) by scipy.optimize.least_squares (trf, bounds); with M < N a regularisation 1e-4 |u - c|^2 picks,
    among the solutions, the one nearest c. Delta doubles when the step's actual reduction of Phi is >= 3/4 of the
-   predicted and the step reached the trust-region boundary, and halves when it is < 1/4 (never below DELTA_MIN);
+   predicted and the step reached the trust-region boundary, and halves when it is < 1/4 (never below DELTA_MIN
+   nor below the noise step: the u-change that moves a metric by NOISE_STEPS standard errors, on linear slopes);
 4. the points of one iteration are evaluated together (in parallel): the step, plus batch - 1 points around it at
    a distance h >= the noise step (the u-change that moves a metric by 3 standard errors), which keep the slopes
    measured over steps larger than the seed noise;
@@ -28,8 +29,12 @@ Method (budget-aware: every point is a specimen run of about a minute):
    when the surface's minimum is above the tolerance and the step no longer moves (a compromise: a key at its bound
    means a target is unreachable inside the bounds, none at a bound means the targets conflict).
 
-The answer is an evaluated point (the best by Phi): its metrics are measured, not predicted. At the answer the
-fitted sensitivities J_jk = dy_j/dx_k give the uncertainty of the keys from the seed scatter of the metrics,
+6. the answer: the solution of the surface fitted to every evaluation, evaluated (one point of the budget is kept
+   for it); if it measures worse than the best evaluated point, the best point is the answer.
+
+The answer is an evaluated point: its metrics are measured, not predicted. At the answer the sensitivities
+J_jk = dy_j/dx_k, fitted linearly (in the scaled variables) to every evaluation weighted by 1 / (1 + (d / 0.5)^2),
+so that the slopes come from steps much larger than the seed noise, give the uncertainty of the keys from the seed scatter of the metrics,
     Cov(x) = J^+ Cov(y) J^+T,  Cov(y) = diag(s_j^2),  J^+ the Moore-Penrose pseudo-inverse          (Eq. U)
 (the standard uncertainty u(x_k) = sqrt(Cov_kk); for M < N the minimum-norm propagation), and the elasticities
     e_jk = d ln y_j / d ln x_k = J_jk x_k / y_j                                                     (Eq. S)
@@ -45,6 +50,7 @@ import numpy as np
 DELTA_MIN = 0.05        # smallest trust radius in scaled keys [-]
 LOG_SPAN = 3.0          # a key whose interval spans hi/lo >= this is scaled in ln [-]
 NOISE_STEPS = 3.0       # the exploration step moves a metric by at least this many standard errors [-]
+FIT_WINDOW = 0.25       # the response surface weighs points within about this distance (scaled) of the best [-]
 REPEAT = 1e-3           # a proposal closer than this (scaled, inf-norm) to an evaluated point repeats it [-]
 
 
@@ -151,14 +157,14 @@ def _dbasis(du: np.ndarray, quadratic: bool) -> np.ndarray:
 class Surface:
     """z_j(u) ~ basis(u - c) . beta_j, fitted by weighted least squares around c."""
 
-    def __init__(self, problem: Problem, points: list, centre: np.ndarray, delta: float):
+    def __init__(self, problem: Problem, points: list, centre: np.ndarray, delta: float, quadratic: bool = True):
         self.p, self.c = problem, np.asarray(centre, float)
         ys = np.array([pt.y for pt in points])
         self.logs = problem.logs(ys)
         u = np.array([problem.to_u(pt.x) for pt in points])
         z = np.array([problem.to_z(pt.y, self.logs) for pt in points])
         n_quad = 1 + problem.n + problem.n * (problem.n + 1) // 2
-        self.quadratic = len(points) >= 1.5 * n_quad
+        self.quadratic = quadratic and len(points) >= 2 * n_quad
         d = np.max(np.abs(u - self.c), axis=1)
         w = 1.0 / (1.0 + (d / max(delta, 1e-9)) ** 2)
         A = _basis(u - self.c, self.quadratic) * np.sqrt(w)[:, None]
@@ -251,7 +257,8 @@ def solve(problem: Problem, evaluate: Evaluate, budget: int, batch: int = 1, see
             reason = f"the budget of {budget} evaluation points is spent"
             break
         c = problem.to_u(best.x)
-        surface = Surface(problem, points, c, delta)
+        surface = Surface(problem, points, c, max(delta, FIT_WINDOW))
+        delta = max(delta, float(np.max(_noise_step(Surface(problem, points, c, 0.5, quadratic=False), best))))
         u_new = _step(surface, c, delta)
         predicted = float(np.sum(surface.residual(u_new) ** 2))
         on_edge = bool(np.any((np.abs(u_new - c) >= delta - 1e-6) & (u_new > 1e-6) & (u_new < 1 - 1e-6)))
@@ -293,7 +300,7 @@ def solve(problem: Problem, evaluate: Evaluate, budget: int, batch: int = 1, see
     # step 6: the answer is the solution of the surface fitted to every evaluation, evaluated
     best = min(points, key=lambda p: problem.phi(p.y))
     c = problem.to_u(best.x)
-    u_ans = _step(Surface(problem, points, c, max(delta, 0.25)), c, max(delta, 0.25))
+    u_ans = _step(Surface(problem, points, c, max(delta, FIT_WINDOW)), c, max(delta, FIT_WINDOW))
     near = min(points, key=lambda p: np.max(np.abs(problem.to_u(p.x) - u_ans)))
     if np.max(np.abs(problem.to_u(near.x) - u_ans)) < REPEAT:
         answer = near
@@ -320,7 +327,7 @@ def finish(problem: Problem, points: list, answer: Point, reason: str) -> Outcom
     bound that a compromise pushes on."""
     converged = problem.within(answer.y)
     u = problem.to_u(answer.x)
-    surface = Surface(problem, points, u, 0.5)
+    surface = Surface(problem, points, u, 0.5, quadratic=False)       # slopes over steps >> the seed noise
     J = surface.jacobian(answer.x, answer.y)
     elasticity = J * answer.x[None, :] / answer.y[:, None]
     cov = unc = None
