@@ -159,6 +159,26 @@ def question(p: Plan, tol: float, base_overrides, seeds: list) -> dict:
             "seeds": list(seeds)}
 
 
+def plan_text(scenario_path_: Path, keys: list, targets: list, base_overrides=(), n_seeds: int = 1,
+              budget: int | None = None, verify: bool = True) -> str:
+    """What `demspec calibrate --dry-run` prints: the validated question and the most runs it can take."""
+    from demspec.verify_speed import seeds as next_seeds
+
+    p = plan(Path(scenario_path_), keys, targets, base_overrides)
+    budget = default_budget(len(keys)) if budget is None else budget
+    all_seeds = next_seeds(p.base["seed"], 2 * n_seeds)
+    runs = (budget + (1 if verify else 0)) * n_seeds * len(p.kinds)
+    lines = [f"calibrate {p.base['name']}: {len(keys)} key(s), {len(p.targets)} target(s) (nothing run)"]
+    lines += [f"  --vary {k} in [{lo:g}, {hi:g}]" for k, lo, hi in keys]
+    lines += [f"  --target {t.label} = {t.value:g}  (test {t.kind}, from the {s} summary)"
+              for t, s in zip(p.targets, p.source)]
+    lines += [f"  tests at each point: {', '.join(p.kinds)}; stages: {', '.join(p.stages)} (shared stages once)",
+              f"  seeds: search {', '.join(map(str, all_seeds[:n_seeds]))}"
+              + (f"; verification {', '.join(map(str, all_seeds[n_seeds:]))}" if verify else ""),
+              f"  budget: {budget} evaluation points, at most {runs} specimen runs"]
+    return "\n".join(lines)
+
+
 def as_run(x: float) -> float:
     """A key value as named and run (8 significant digits)."""
     return float(f"{x:.8g}")
@@ -197,25 +217,32 @@ class Evaluator:
         errors = run_variants(list(variants.values()), self.store, stages=self.p.stages, jobs=self.jobs,
                               report=False, log=self.log)
         self.runs += len(variants)
-        failed = {n: e for n, e in errors.items() if e}
-        if failed:
-            name, message = next(iter(failed.items()))
-            raise StudyError(f"calibrate: the evaluation {name} failed: {message}")
         wall = (time.monotonic() - start) / max(1, len(points))
         rows = []
         for i, xs in enumerate(points):
             per_seed = np.full((len(seeds), len(self.p.targets)), np.nan)
+            problems = []
             for a, s in enumerate(seeds):
+                failed = [f"{variants[(i, s, k)].name}: {errors[variants[(i, s, k)].name]}" for k in self.p.kinds
+                          if errors[variants[(i, s, k)].name]]
+                if failed:                      # a point that failed: no metrics, the search goes on without it
+                    problems += failed
+                    continue
                 summaries = {k: json.loads(summary_path(variants[(i, s, k)].run_dir).read_text())
                              for k in self.p.kinds}
                 for j, (t, src) in enumerate(zip(self.p.targets, self.p.source)):
                     value = summaries[src].get(t.metric)
                     if not isinstance(value, (int, float)) or not math.isfinite(value):
-                        where = summary_path(variants[(i, s, src)].run_dir)
-                        raise StudyError(f"calibrate: {t.metric} is missing from {where} (got {value!r})")
+                        problems.append(f"{t.metric} missing from {summary_path(variants[(i, s, src)].run_dir)} "
+                                        f"(got {value!r})")
+                        continue
                     per_seed[a, j] = value
             from demspec.solver import standard_error_rows
 
+            if problems:                        # the point counts in the budget but has no metrics
+                per_seed[:] = np.nan
+                self.log(f"calibrate: the evaluation at {', '.join(f'{k} = {x:g}' for k, x in zip(self.names, xs))} "
+                         f"gives no metrics: {'; '.join(problems)}")
             mean, stderr = standard_error_rows(per_seed)
             row = {"evaluation": len(self.rows) + 1, "phase": phase, **dict(zip(self.names, xs))}
             for j, t in enumerate(self.p.targets):
@@ -223,7 +250,7 @@ class Evaluator:
                 row[f"{t.label}_stderr"] = stderr[j]
                 row[f"{t.label}_seeds"] = ";".join(f"{v:.10g}" for v in per_seed[:, j])
                 row[f"relative_error_{t.label}"] = (mean[j] - t.value) / abs(t.value)
-            row.update({"seeds": ";".join(map(str, seeds)),
+            row.update({"seeds": ";".join(map(str, seeds)), "error": "; ".join(problems),
                         "run_dir": variants[(i, seeds[0], self.p.kinds[0])].name,
                         "wall_time_s": round(wall, 3)})
             row["_mean"], row["_stderr"], row["_values"] = mean, stderr, per_seed
@@ -291,7 +318,11 @@ def calibrate_multi(scenario_path_: Path, keys: list, targets: list, tol: float 
         write_outputs(out, head, ev.rows, None)
         return [(r["_mean"], r["_stderr"]) for r in rows]
 
-    outcome = solver.solve(problem, evaluate, budget=budget, batch=batch, log=log)
+    try:
+        outcome = solver.solve(problem, evaluate, budget=budget, batch=batch, log=log)
+    except solver.NoMetrics as err:
+        first = next((r["error"] for r in ev.rows if r["error"]), "")
+        raise StudyError(f"calibrate: {err}; the first: {first}") from None
     answer_row = ev.rows[outcome.answer]
     value = [answer_row[k] for k in ev.names]
     verification = None

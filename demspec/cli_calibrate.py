@@ -46,6 +46,9 @@ def add_parser(sub, add_scenario_args, add_stage_store) -> argparse.ArgumentPars
                    help="least squares: variant stages at a time (default: cores // engine.ranks)")
     p.add_argument("--no-verify", action="store_true",
                    help="least squares: skip the verification run of the answer on K new seeds")
+    p.add_argument("--dry-run", action="store_true",
+                   help="least squares: validate the question and print the plan (tests, stages, seeds, the most "
+                        "specimen runs), run and write nothing")
     p.add_argument("--method", choices=METHODS, default="auto",
                    help="auto (default): brentq for one key, one target of the scenario's own test and one seed, "
                         "least-squares otherwise; gauss-seidel: the earlier two-key solver (one target per key)")
@@ -95,6 +98,11 @@ def cmd_calibrate(args) -> int:
     if args.output is not None:
         check_creatable_dir(args.output)
     keys = [vary.parse_range(v) for v in args.vary]
+    if args.dry_run:
+        from demspec.calibrate_multi import plan_text
+
+        print(plan_text(args.scenario, keys, args.target, args.overrides, args.seeds, args.budget, not args.no_verify))
+        return 0
     record = calibrate(args.scenario, keys, args.target, method=args.method, tol=args.tol, out=args.output,
                        base_overrides=args.overrides, seeds=args.seeds, budget=args.budget,
                        max_evaluations=args.max_evaluations, jobs=args.jobs, verify=not args.no_verify,

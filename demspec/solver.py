@@ -123,7 +123,9 @@ class Problem:
         return (np.asarray(y, float) - self.t) / (self.tol * np.abs(self.t))
 
     def phi(self, y) -> float:
-        return float(np.sum(self.residual(y) ** 2))
+        """Sum of squared scaled residuals; inf for a point without metrics (a failed evaluation)."""
+        value = float(np.sum(self.residual(y) ** 2))
+        return value if math.isfinite(value) else math.inf
 
     def within(self, y) -> bool:
         return bool(np.all(np.abs(self.residual(y)) <= 1 + 1e-12))
@@ -159,6 +161,7 @@ class Surface:
 
     def __init__(self, problem: Problem, points: list, centre: np.ndarray, delta: float, quadratic: bool = True):
         self.p, self.c = problem, np.asarray(centre, float)
+        points = [pt for pt in points if np.all(np.isfinite(pt.y))]         # failed evaluations have no metrics
         ys = np.array([pt.y for pt in points])
         self.logs = problem.logs(ys)
         u = np.array([problem.to_u(pt.x) for pt in points])
@@ -225,6 +228,10 @@ def design(n_keys: int, n_points: int, seed: int) -> np.ndarray:
 
 # ---- the loop ------------------------------------------------------------------------------------------------------
 
+class NoMetrics(RuntimeError):
+    """Too few evaluations gave their metrics to fit a response surface."""
+
+
 Evaluate = Callable[[list, str], list]       # ([x arrays], phase) -> [(y mean, y standard error)]
 
 
@@ -247,6 +254,9 @@ def solve(problem: Problem, evaluate: Evaluate, budget: int, batch: int = 1, see
 
     search = max(1, budget - 1)             # one point is kept for the answer (step 6)
     run(list(design(problem.n, min(search, 2 * problem.n + 1), seed)), "design", search)
+    if sum(math.isfinite(problem.phi(p.y)) for p in points) < min(len(points), problem.n + 1):
+        raise NoMetrics(f"{sum(math.isfinite(problem.phi(p.y)) for p in points)} of the {len(points)} design "
+                        f"points gave their metrics: a response surface in {problem.n} key(s) needs {problem.n + 1}")
     delta, stalled, reason = 0.5, 0, ""
     while True:
         best = min(points, key=lambda p: problem.phi(p.y))

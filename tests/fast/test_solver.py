@@ -68,3 +68,17 @@ def test_one_key_one_target_and_fewer_targets_than_keys():
     under = solver.Problem(LOWER, UPPER, specimen(X_TRUE)[:1], TOL)          # M = 1 < N = 2
     out = solver.solve(under, lambda xs, _: [(specimen(x)[:1], np.array([np.nan])) for x in xs], budget=12)
     assert out.converged and out.jacobian.shape == (1, 2)
+
+
+def test_failed_evaluations_count_in_the_budget_but_not_in_the_fit():
+    """A point without metrics (an engine failure, a strength that never peaks) is skipped, the search goes on."""
+    calls = []
+
+    def evaluate(xs, _):
+        calls.extend(xs)
+        return [((specimen(x) if x[1] < 0.3 else np.full(2, np.nan)), np.full(2, np.nan)) for x in xs]
+
+    problem = solver.Problem(LOWER, UPPER, specimen(X_TRUE), TOL)
+    out = solver.solve(problem, evaluate, budget=BUDGET, seed=3)
+    assert any(x[1] >= 0.3 for x in calls)                      # the design did hit the failing region
+    assert out.converged and np.allclose(out.points[out.answer].x, X_TRUE, rtol=0.05)
