@@ -63,3 +63,22 @@ def test_an_unreachable_target_is_named_with_the_key_at_its_bound(tmp_path, ligg
     record = json.loads((tmp_path / "cal" / "calibration.json").read_text())
     assert record["converged"] is False and record["at_bound"][0]["bound"] == "upper"
     assert record["value"][0] == pytest.approx(1.3, rel=0.02)
+
+
+@pytest.mark.slow
+def test_two_tests_of_one_point_share_the_specimen_stages(tmp_path, liggghts):
+    """A point whose targets name the compression and the direct tension runs one compaction, one fragmentation
+    and one stabilisation, then both loading stages (the tiny lattice, one seed)."""
+    from demspec.calibrate_multi import Evaluator, plan
+
+    keys = [("material.youngs_modulus", 8e9, 20e9), ("material.friction", 0.2, 0.4)]
+    p = plan(DECKS / "tiny.toml", keys, ["E_macro_Pa=3e9", "direct_tension:E_macro_Pa=3e9"])
+    out = tmp_path / "cal"
+    ev = Evaluator(DECKS / "tiny.toml", p, [], out, out / ".stages", jobs=1, log=lambda m: None)
+    (row,) = ev.run([(13e9, 0.3)], [10007], "design")
+    assert not row["error"] and row["E_macro_Pa"] > 0 and row["direct_tension:E_macro_Pa"] > 0, row
+    for stage, n in (("compaction", 1), ("fragmentation", 1), ("stabilisation", 1), ("compression", 1),
+                     ("tension", 1)):
+        assert len([e for e in (out / ".stages" / stage).iterdir() if e.is_dir()]) == n, stage
+    assert sorted(d.name for d in out.iterdir() if not d.name.startswith(".")) == [
+        "youngs_modulus=13000000000,friction=0.3", "youngs_modulus=13000000000,friction=0.3,test=direct_tension"]
