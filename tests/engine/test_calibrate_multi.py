@@ -48,6 +48,20 @@ def test_two_keys_two_targets_verified_on_a_new_seed(tmp_path, liggghts):
     for name in ("plots/calibration_metrics.png", "plots/calibration_residual.png", "report.html"):
         assert (out / name).is_file(), name
     assert not list(out.glob("*/stabilisation"))                 # only the stages the targets need
+    # the same question again through the command: every evaluation from the run directories and the store
+    sets = [a for s in RANDOM for a in ("--set", s)]
+    same = ["--vary", "fragmentation.overlap_factor_alpha=1.0:1.3", "--vary", "compaction.time=0.0015:0.003",
+            "--target", "Z_after_bonding=6.0", "--target", "D_final=0.56", "--tol", str(TOL),
+            "--method", "least-squares", "--budget", "10", "--jobs", "1", "-o", out]
+    answer = (out / "calibration.json").read_text()
+    proc = demspec("calibrate", DECKS / "tiny.toml", *sets, *same, check=True)
+    assert "need it" not in proc.stdout and "post:" not in proc.stdout, proc.stdout     # nothing ran
+    assert json.loads((out / "calibration.json").read_text())["value"] == json.loads(answer)["value"]
+    assert proc.stdout.strip().splitlines()[-1].endswith("within 3 %)")
+    # another question into the directory: refused, the answer kept
+    other = [a if a != "D_final=0.56" else "D_final=0.55" for a in same]
+    proc = demspec("calibrate", DECKS / "tiny.toml", *sets, *other)
+    assert proc.returncode == 2 and "holds another calibration" in proc.stderr, proc.stderr
 
 
 @pytest.mark.slow

@@ -82,3 +82,15 @@ def test_failed_evaluations_count_in_the_budget_but_not_in_the_fit():
     out = solver.solve(problem, evaluate, budget=BUDGET, seed=3)
     assert any(x[1] >= 0.3 for x in calls)                      # the design did hit the failing region
     assert out.converged and np.allclose(out.points[out.answer].x, X_TRUE, rtol=0.05)
+
+
+def test_a_batch_of_points_per_iteration():
+    """jobs > seeds: the step and batch - 1 points around it are evaluated together (one call)."""
+    batches = []
+
+    def evaluate(xs, phase):
+        batches.append((phase, len(xs)))
+        return noisy(1)(xs, phase)
+
+    out = solver.solve(solver.Problem(LOWER, UPPER, specimen(X_TRUE), TOL), evaluate, budget=BUDGET, batch=2)
+    assert batches[0] == ("design", 5) and ("step", 2) in batches and len(out.points) <= BUDGET
