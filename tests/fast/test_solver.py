@@ -94,3 +94,17 @@ def test_a_batch_of_points_per_iteration():
 
     out = solver.solve(solver.Problem(LOWER, UPPER, specimen(X_TRUE), TOL), evaluate, budget=BUDGET, batch=2)
     assert batches[0] == ("design", 5) and ("step", 2) in batches and len(out.points) <= BUDGET
+
+
+def test_two_targets_that_conflict_give_the_least_squares_compromise_inside_the_box():
+    """Both metrics are the same function of the keys, their targets differ by 40 %: no point meets both; the
+    answer balances them (least squares) and no key is at a bound."""
+    def same(x):
+        v = 1.0 + x[0] / 40e9 + x[1]
+        return np.array([v, v])
+
+    problem = solver.Problem(LOWER, UPPER, [1.2, 1.6], TOL)
+    out = solver.solve(problem, lambda xs, _: [(same(x), np.full(2, np.nan)) for x in xs], budget=BUDGET)
+    assert not out.converged and out.at_bound == [], (out.reason, out.at_bound)
+    y = out.points[out.answer].y
+    assert y[0] == pytest.approx(np.sqrt(1.2 * 1.6), rel=0.03)    # ln(y / 1.2) = -ln(y / 1.6): the least squares
