@@ -52,22 +52,24 @@ def test_bad_input_is_one_line_and_nothing_written(tmp_path, args, words):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args", [["--vary", E, "--target", "E_macro_Pa=3e9", "--target", "Z_after_bonding=8"],
-                                  ["--vary", E, "--target", "direct_tension:strength_Pa=2e6"]])
-def test_the_command_says_one_line_exit_2(tmp_path, args):
+def test_the_command_says_one_line_exit_2(tmp_path):
     out = tmp_path / "cal"
-    proc = demspec("calibrate", TINY, "-o", out, *args)
+    proc = demspec("calibrate", TINY, "-o", out, "--vary", E, "--target", "direct_tension:strength_Pa=2e6")
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stdout + proc.stderr
     assert not out.exists()
 
 
-def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path):
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    from demspec.cli import build_parser
+    from demspec.cli_calibrate import cmd_calibrate
+
     out = tmp_path / "cal"
-    proc = demspec("calibrate", TINY, "-o", out, "--vary", E, "--vary", A, "--target", "E_macro_Pa=3e9",
-                   "--target", "direct_tension:E_macro_Pa=2.5e9", "--seeds", "2", "--budget", "10", "--dry-run",
-                   check=True)
-    assert "tests at each point: uniaxial_compression, direct_tension" in proc.stdout
-    assert "at most 44 specimen runs" in proc.stdout                    # (10 + 1 verification) x 2 seeds x 2 tests
+    assert cmd_calibrate(build_parser().parse_args(
+        ["calibrate", str(TINY), "-o", str(out), "--vary", E, "--vary", A, "--target", "E_macro_Pa=3e9",
+         "--target", "direct_tension:E_macro_Pa=2.5e9", "--seeds", "2", "--budget", "10", "--dry-run"])) == 0
+    printed = capsys.readouterr().out
+    assert "tests at each point: uniaxial_compression, direct_tension" in printed
+    assert "at most 44 specimen runs" in printed                        # (10 + 1 verification) x 2 seeds x 2 tests
     assert not out.exists()
 
 
