@@ -13,7 +13,8 @@ Scaled variables (so that one step size suits every key and one tolerance every 
 
 Method (budget-aware: every point is a specimen run of about a minute):
 1. a space-filling design of 2N + 1 points (scipy.stats.qmc.LatinHypercube, fixed seed): the first response
-   surface sees the whole box, so its slopes come from steps much larger than the seed noise;
+   surface sees the whole box, so its slopes come from steps much larger than the seed noise (a second design of
+   2N + 1 when fewer than N + 1 of the first give their metrics; none at all: NoMetrics);
 2. each iteration fits a response surface per metric by weighted least squares around the best point c (weights
    w_i = 1 / (1 + (|u_i - c| / max(Delta, FIT_WINDOW))^2)): linear in u, quadratic once there are twice as many
    points as quadratic coefficients;
@@ -254,6 +255,9 @@ def solve(problem: Problem, evaluate: Evaluate, budget: int, batch: int = 1, see
 
     search = max(1, budget - 1)             # one point is kept for the answer (step 6)
     run(list(design(problem.n, min(search, 2 * problem.n + 1), seed)), "design", search)
+    good = sum(math.isfinite(problem.phi(p.y)) for p in points)
+    if 0 < good < problem.n + 1 and len(points) < search:      # failed design points: a second design, once
+        run(list(design(problem.n, 2 * problem.n + 1, seed + 1)), "design", search)
     if sum(math.isfinite(problem.phi(p.y)) for p in points) < min(len(points), problem.n + 1):
         raise NoMetrics(f"{sum(math.isfinite(problem.phi(p.y)) for p in points)} of the {len(points)} design "
                         f"points gave their metrics: a response surface in {problem.n} key(s) needs {problem.n + 1}")

@@ -108,3 +108,17 @@ def test_two_targets_that_conflict_give_the_least_squares_compromise_inside_the_
     assert not out.converged and out.at_bound == [], (out.reason, out.at_bound)
     y = out.points[out.answer].y
     assert y[0] == pytest.approx(np.sqrt(1.2 * 1.6), rel=0.03)    # ln(y / 1.2) = -ln(y / 1.6): the least squares
+
+
+def test_a_design_that_mostly_fails_gets_a_second_one():
+    """Metrics only at the low end of the second key (ln-scaled: u < 0.27): most of the first design fails, a second
+    design follows."""
+    phases = []
+
+    def evaluate(xs, phase):
+        phases.extend([phase] * len(xs))
+        return [((specimen(x) if x[1] < 0.09 else np.full(2, np.nan)), np.full(2, np.nan)) for x in xs]
+
+    problem = solver.Problem(LOWER, UPPER, specimen([18e9, 0.07]), TOL)
+    solver.solve(problem, evaluate, budget=BUDGET, seed=5)
+    assert phases[:10].count("design") == 10
