@@ -382,24 +382,9 @@ def cmd_run(args) -> int:
         log(f"post-processing skipped (--no-post): demspec post {run_dir}")
         return 0
     problem = _post_problem(_post_and_print(run_dir, None, args.json))
-    if s["speed"]["preset"] == "fast" and not args.json:
-        _print_speed_verdict(s, run_dir)
     if problem:   # the stages ran; say clearly what post could not give
         print(f"demspec: warning: {problem}", file=sys.stderr)
     return 0
-
-
-def _print_speed_verdict(s: dict, run_dir: Path) -> None:
-    """The fast preset's verify-speed verdict for this scenario, if one exists (demspec.verify_speed)."""
-    from demspec.verify_speed import find_verdict
-
-    v = find_verdict(s, run_dir)
-    if v is None:
-        print(f"  speed preset        fast, not verified for this scenario (demspec verify-speed)")
-        return
-    state = "holds" if v["holds"] else f"does NOT hold ({', '.join(v['failing'])})"
-    other = "" if v["same_scenario"] else " -- for another version of this scenario"
-    print(f"  speed preset        fast: verify-speed says it {state} over seeds {v['seeds']} ({v['path']}){other}")
 
 
 def _post_problem(summary: dict) -> str | None:

@@ -52,6 +52,12 @@ SWEEP_CSV = "sweep.csv"
 CALIBRATION_JSON = "calibration.json"
 CALIBRATION_CSV = "calibration.csv"
 STORE = ".stages"                     # the shared stage store of a study directory
+VERDICT = "verdict.json"              # `demspec verify-speed`: the fast preset's verdict for the scenario
+
+
+def verify_speed_dir(scenario_name: str) -> str:
+    """The default name of a scenario's verify-speed study directory (under runs/, or beside a run directory)."""
+    return f"{scenario_name}-verify-speed"
 
 
 def mesh_name(wall: str) -> str:

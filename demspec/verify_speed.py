@@ -15,22 +15,20 @@ holds for m when |mean d| <= max(s, FLOOR x |mean m_ref|): the preset moves m by
 does (FLOOR, 1 %, for metrics the seed does not move, e.g. Z of a lattice). A metric that one speed gives and the
 other does not (no E) does not hold. The preset holds for the scenario when it holds for every metric.
 
-Writes SWEEP_DIR/verdict.json (default SWEEP_DIR: runs/<name>-verify-speed/); a later `demspec run` of the scenario
-at the fast preset names it in its headline (find_verdict: a verdict beside the run directory or under runs/, for
-the same scenario apart from seed and [speed]).
+Writes SWEEP_DIR/verdict.json (default SWEEP_DIR: runs/<name>-verify-speed/); a later run of the scenario at the
+fast preset names it in its headline and report.html (postprocess.speed_verdict: a verdict beside the run directory
+or under runs/, for the same scenario apart from seed and [speed]).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from datetime import datetime, timezone
 from pathlib import Path
 
-from demspec.generator.scenario import _is_prime, load_scenario, parse_override, scenario_document
+from demspec.generator.scenario import _is_prime, load_scenario, parse_override
+from demspec.layout import VERDICT, verify_speed_dir
 from demspec.pipeline import HEADLINES
-
-VERDICT = "verdict.json"
 FLOOR = 0.01                # relative tolerance of a metric the seeds do not scatter [-]
 
 
@@ -66,12 +64,6 @@ def reference(path: Path, overrides: list[str]) -> tuple[dict, str]:
                                                     f"~{n_fast:.3g})")
 
 
-def identity(s: dict) -> str:
-    """The scenario apart from its seed and [speed]: what a verdict is about."""
-    doc = {k: v for k, v in scenario_document(s).items() if k not in ("seed", "speed")}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
-
-
 def make_study(path: Path, k: int, overrides: list[str], out: Path | None = None):
     """The study: seed x {fast, reference}, zipped (variant names seed=...,speed=fast|ref)."""
     from demspec.errors import UsageError
@@ -91,7 +83,7 @@ def make_study(path: Path, k: int, overrides: list[str], out: Path | None = None
     ss = seeds(base["seed"], k)
     varies = [Vary("seed", tuple(s for s in ss for _ in (0, 1)))]
     varies += [Vary(key, tuple(v for _ in ss for v in (fast[key], ref[key]))) for key in ref]
-    out = Path(out) if out is not None else Path("runs") / f"{base['name']}-verify-speed"
+    out = Path(out) if out is not None else Path("runs") / verify_speed_dir(base["name"])
     study = sweep.make_study(Path(path), varies, list(overrides), zipped=True, out=out)
     labels = {v.name: ("fast" if i % 2 == 0 else "reference", ss[i // 2]) for i, v in enumerate(study.variants)}
     return study, labels, why
@@ -144,6 +136,7 @@ def run(path: Path, k: int = 3, overrides: list[str] = (), out: Path | None = No
     import warnings
 
     from demspec import postprocess
+    from demspec.postprocess.speed_verdict import identity
     from demspec.runner import sweep
 
     study, labels, why = make_study(path, k, list(overrides), out)
@@ -193,20 +186,3 @@ def format_verdict(v: dict) -> str:
         lines.append(f"  failed variants: {v['failed']}")
     lines.append(f"  written to {Path(v['study_dir']) / VERDICT}")
     return "\n".join(lines)
-
-
-def find_verdict(scenario: dict, run_dir: Path) -> dict | None:
-    """The verify-speed verdict for this scenario (apart from seed and [speed]): SWEEP_DIR/verdict.json beside the
-    run directory or under ./runs/, named <name>-verify-speed; None when there is none. A verdict of another version
-    of the scenario is returned with "same_scenario": False."""
-    name = f"{scenario['name']}-verify-speed"
-    for folder in (Path(run_dir).resolve().parent / name, Path("runs") / name):
-        path = folder / VERDICT
-        if path.is_file():
-            try:
-                v = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError):
-                continue
-            return {"path": str(path), "holds": v.get("holds"), "failing": v.get("failing", []),
-                    "seeds": v.get("seeds"), "same_scenario": v.get("scenario_identity") == identity(scenario)}
-    return None

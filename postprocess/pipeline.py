@@ -22,7 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from . import failure, fits, marks, metrics, strength
+from . import failure, fits, marks, metrics, speed_verdict, strength
 from demspec.generator.physics import TOUCH_TOLERANCE
 from demspec.layout import GENERATE_JSON, METRICS, PACKING_CSV, PLOTS, STAGE_JSON, VTK, scenario_path, summary_path
 from demspec.pipeline import ENGINE_STAGES, HEADLINES, STAGES as ALL_STAGES, stages_for  # noqa: F401  (HEADLINES: read here)
@@ -310,6 +310,8 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
     summary["ranks"] = ranks[0] if ranks else None
     presets = [v for v in (stages.get(st, {}).get("speed_preset") for st in ENGINE_STAGES) if v]
     summary["speed_preset"] = presets[0] if presets else None   # speed.preset (docs/speed.md holds its verification)
+    if summary["speed_preset"] == "fast":       # the verify-speed verdict that applies to this run, if any
+        summary["speed_verdict"] = speed_verdict.for_run(run_dir)
 
     run = _PostRun(summary, art, errors, why, scenario, packing, radii,
                    {"tr_frac": tr_frac, "tr_rows": tr_rows, "rel_tol": rel_tol, "e_window": e_window,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import jinja2
 
+from . import speed_verdict
 from .marks import F_UNIT, PAPER_VALUES  # noqa: F401  (PAPER_VALUES: its owner is marks.py)
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -175,6 +176,8 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
                                                 "n_bonds_broken", "bonds_broken_fraction")})
         out["test_kind"] = brk.get("test_kind")
         out["broken_bonds_csv"] = brk.get("catalogue_csv")
+    if summary.get("speed_verdict"):                                      # a run at the fast preset
+        out["speed_verdict"] = dict(summary["speed_verdict"], sentence=speed_verdict.sentence(summary["speed_verdict"]))
     out["wall_time_s"] = {st: info.get("wall_time_s") for st, info in (summary.get("stages") or {}).items()}
     report = run_dir / "report.html"
     out["report_html"] = str(report) if report.is_file() else None
@@ -227,6 +230,8 @@ def format_headline(h: dict) -> str:
                      f"catalogue {h.get('broken_bonds_csv') or '—'}")
     if "nu" in h:
         lines.append(f"  nu                  {num(h['nu'])}")
+    if h.get("speed_verdict"):
+        lines.append(f"  speed preset        {h['speed_verdict']['sentence']}")
     if h["wall_time_s"]:
         lines.append("  wall time           " + ", ".join(f"{st} {num(t, '.3g')} s"
                                                        for st, t in h["wall_time_s"].items()))
@@ -306,7 +311,10 @@ def write_report(run_dir: Path, summary: dict, artefacts: dict) -> tuple[Path, P
                for k, p in (summary.get("plots") or {}).items()]
     t2 = artefacts.get("table2")
     table2 = [] if t2 is None else t2.to_dict("records")
+    verdict = summary.get("speed_verdict")
     ctx = {"s": summary, "rows": comparison_rows(summary, artefacts.get("scenario")),
+           "speed_verdict": speed_verdict.sentence(verdict) if verdict else None,
+           "speed_verdict_holds": bool(verdict and verdict.get("path") and verdict["holds"] and verdict["same_scenario"]),
            "reading": reading_section(artefacts.get("scenario_text")),
            "figures": figures, "table2": table2, "stages": summary.get("stages") or {},
            "paper_material": summary.get("material")}

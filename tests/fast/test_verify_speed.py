@@ -48,3 +48,71 @@ def test_the_verdict_holds_within_the_seed_scatter_and_fails_beyond_it_or_on_a_m
     assert v["failing"] == ["E_macro_Pa"] and "exceeds the seed scatter" in v["metrics"]["E_macro_Pa"]["why"]
     text = vs.format_verdict(dict(v, scenario="x", reference="r", seeds=[1, 2], study_dir="/s"))
     assert "does NOT hold for this scenario (E_macro_Pa)" in text and "DOES NOT HOLD" in text
+
+
+def _fast_synthetic_run(tmp_path):
+    """A synthetic compaction-only run directory whose stage says it ran at the fast preset."""
+    import json
+
+    from tests.support.synthetic import make_synthetic_run
+
+    run = tmp_path / "mono"
+    make_synthetic_run(run, stages=("compaction",))
+    record = run / "compaction" / "stage.json"
+    record.write_text(json.dumps(dict(json.loads(record.read_text()), speed_preset="fast")))
+    return run
+
+
+def _write_verdict(folder: Path, scenario: dict, holds: bool, failing=()) -> Path:
+    import json
+
+    from demspec.postprocess.speed_verdict import identity
+
+    folder.mkdir(parents=True)
+    path = folder / "verdict.json"
+    path.write_text(json.dumps({"holds": holds, "failing": list(failing), "seeds": [10007, 10009],
+                                "scenario_identity": identity(scenario), "metrics": {}}))
+    return path
+
+
+@pytest.mark.parametrize("case", ["holds", "fails", "other version", "none"])
+def test_a_fast_run_names_the_verdict_in_its_headline_and_in_report_html(tmp_path, monkeypatch, case):
+    from demspec.generator.scenario import load_scenario
+    from demspec.postprocess import post
+    from demspec.postprocess.report import format_headline, headline_numbers
+
+    monkeypatch.chdir(tmp_path)                       # ./runs/ of this test only
+    run = _fast_synthetic_run(tmp_path)
+    scenario = load_scenario(run / "scenario.toml")
+    if case == "other version":
+        scenario = load_scenario(run / "scenario.toml", ["packing.radius=0.0018"])
+    path = None
+    if case != "none":      # beside the run directory: RUN_DIR/../<name>-verify-speed/verdict.json
+        path = _write_verdict(tmp_path / "mono-verify-speed", scenario, case != "fails", ["E_macro_Pa"] * (case == "fails"))
+    s = post(run, vtk=False, plots=False)
+    expected = {"holds": "verify-speed says it holds over seeds [10007, 10009]",
+                "fails": "verify-speed says it does NOT hold (E_macro_Pa) over seeds [10007, 10009]",
+                "other version": "verify-speed says it holds over seeds [10007, 10009]",
+                "none": "fast, not verified for this scenario (demspec verify-speed)"}[case]
+    headline = format_headline(headline_numbers(s, None, run))
+    html = (run / "report.html").read_text()
+    md = (run / "report.md").read_text()
+    for text in (headline, html, md):
+        assert expected in text
+        assert (str(path.resolve()) in text) if path else True
+        assert ("for another version of this scenario" in text) == (case == "other version")
+    assert ('class="warn">Speed preset' in html) == (case != "holds")
+    assert s["speed_verdict"]["path"] == (str(path.resolve()) if path else None)
+
+
+def test_a_run_at_the_scenarios_own_rates_names_no_verdict(tmp_path, monkeypatch):
+    import json
+
+    from demspec.postprocess import post
+
+    monkeypatch.chdir(tmp_path)
+    run = _fast_synthetic_run(tmp_path)
+    record = run / "compaction" / "stage.json"
+    record.write_text(json.dumps(dict(json.loads(record.read_text()), speed_preset="paper")))
+    s = post(run, vtk=False, plots=False)
+    assert "speed_verdict" not in s and "verify-speed" not in (run / "report.html").read_text()
