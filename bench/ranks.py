@@ -11,6 +11,18 @@ For each scenario (at the fast preset) and engine: `demspec run --stages compact
 each on 1 and 2 ranks, one engine process at a time. The rate is the engine's own "Loop time" (start-up excluded):
 atoms x steps / loop time. Writes OUT/ranks.json and prints a table with the 2-rank speed-up; the crossover N* of a
 kind is where the speed-up, interpolated linearly in log N between the sizes, reaches 1.
+
+The crossover between 200 and 2000 particles, on one specimen family (the poly law, its box scaled; N ~ scale^3,
+`--plan` prints the sizes from the generator alone, without an engine):
+
+    .venv/bin/python -m bench.ranks --scenario decks/poly.toml --box-scale 0.5 --box-scale 0.585 \
+        --box-scale 0.67 --box-scale 0.766 --box-scale 0.877 --box-scale 1 --plan
+        -> N = 247, 394, 604, 888, 1335, 1999 (log-spaced, ~1.5x apart)
+    nice -n 10 .venv/bin/python -m bench.ranks --scenario decks/poly.toml --box-scale 0.5 --box-scale 0.585 \
+        --box-scale 0.67 --box-scale 0.766 --box-scale 0.877 --box-scale 1 --engine liggghts --engine lammps \
+        --steps 2000 -o bench/out/ranks-sizes
+
+Run the second on an idle machine only: an MPI rank that shares its core waits for the other at every exchange.
 """
 from __future__ import annotations
 
@@ -50,7 +62,34 @@ def timed(engine: dict, deck: Path, steps: int, ranks: int) -> tuple[float, int]
     return loop_rate(deck.parent / "stdout.txt")
 
 
-def prepare(scenario_path: Path, engine_name: str, out: Path) -> tuple[dict, Path, Path]:
+def box_overrides(scenario_path: Path, scale: float) -> list[str]:
+    """--set values that scale the scenario's box by `scale` on every axis (its N follows when the packing fills
+    the box to a target density, packing.n_particles = 0); [] for scale 1."""
+    from demspec.generator.scenario import load_scenario
+
+    if scale == 1:
+        return []
+    s = load_scenario(scenario_path)
+    if s["packing"].get("n_particles"):
+        raise SystemExit(f"--box-scale: {scenario_path} fixes packing.n_particles = {s['packing']['n_particles']}; "
+                         "scale a scenario whose N follows from its box (e.g. decks/poly.toml)")
+    return [f"box.{a}={scale * s['box'][a]!r}" for a in "xyz"]
+
+
+def planned_size(scenario_path: Path, overrides: list[str]) -> int:
+    """N of the packing the scenario generates (the generator only, no engine; seconds)."""
+    import tempfile
+
+    from demspec.generator.generate import generate
+    from demspec.generator.scenario import load_scenario
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(load_scenario(scenario_path, ["speed.preset=fast", *overrides]), Path(tmp) / "run")
+        return sum(1 for _ in open(Path(tmp) / "run" / "packing.csv")) - 1
+
+
+def prepare(scenario_path: Path, engine_name: str, out: Path, extra: list[str] = (), tag: str = ""
+            ) -> tuple[dict, Path, Path]:
     """Compaction and fragmentation on 1 rank; the dense compaction deck and the stabilisation deck to time."""
     from demspec.generator import physics
     from demspec.generator.datafile import write_granular_data
@@ -59,9 +98,9 @@ def prepare(scenario_path: Path, engine_name: str, out: Path) -> tuple[dict, Pat
     from demspec.runner import rundir
     from demspec.runner.stages import PREPARE, RunContext, final_state
 
-    overrides = ["speed.preset=fast", f"engine.name='{engine_name}'", "engine.ranks=1"]
+    overrides = ["speed.preset=fast", f"engine.name='{engine_name}'", "engine.ranks=1", *extra]
     s = load_scenario(scenario_path, overrides)
-    run_dir = out / f"{s['name']}-{engine_name}"
+    run_dir = out / f"{s['name']}{tag}-{engine_name}"
     cmd = [str(Path(sys.executable).parent / "demspec"), "run", str(scenario_path), "-o", str(run_dir),
            "--stages", "compaction,fragmentation", "--no-progress", "--force"]
     for o in overrides:
@@ -103,20 +142,29 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", type=Path, action="append", required=True)
     p.add_argument("--engine", action="append", default=None)
     p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--box-scale", type=float, action="append", default=None,
+                   help="also run each scenario with its box scaled by this factor on every axis (repeatable; N "
+                        "follows the box volume, for scenarios filled to a target density)")
+    p.add_argument("--plan", action="store_true", help="print the sizes (generator only) and stop: no engine")
     p.add_argument("-o", "--out", type=Path, default=Path("bench/out/ranks"))
     args = p.parse_args(argv)
     engines = args.engine or ["liggghts"]
+    sizes = [(path, f, box_overrides(path, f)) for path in args.scenario for f in (args.box_scale or [1.0])]
+    if args.plan:
+        for path, f, extra in sizes:
+            print(f"{path} box x {f:g}: N = {planned_size(path, extra)}  (--set {' --set '.join(extra) or '-'})")
+        return 0
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
     for engine_name in engines:
-        for path in args.scenario:
-            s, granular, bonded = prepare(path, engine_name, args.out)
+        for path, f, extra in sizes:
+            s, granular, bonded = prepare(path, engine_name, args.out, extra, "" if f == 1 else f"-box{f:g}")
             for kind, deck in (("granular", granular), ("bonded", bonded)):
                 rates = {}
                 for ranks in (1, 2):
                     rate, atoms = timed(s["engine"], deck, args.steps, ranks)
                     rates[ranks] = rate
-                row = {"engine": engine_name, "scenario": s["name"], "kind": kind, "n_particles": atoms,
+                row = {"engine": engine_name, "scenario": s["name"], "box_scale": f, "kind": kind, "n_particles": atoms,
                        "steps": args.steps, "rate_1": rates[1], "rate_2": rates[2], "speedup": rates[2] / rates[1],
                        "loadavg_after": os.getloadavg()[0]}
                 results.append(row)
