@@ -248,6 +248,62 @@ def print_table(res: dict, names: list[str]) -> None:
               f"{VARIANTS[n][0]}")
 
 
+#: LIGGGHTS 3.8 functions (perf symbols) -> the piece of the deck they belong to; first match wins
+PIECES = (
+    ("mesh walls: contact history (6 meshes x every atom, every step)", ("FixContactHistoryMesh", "memset")),
+    ("mesh walls: triangle contacts, forces, stress, motion",
+     ("TriMesh", "FixWallGran", "Walls::Granular", "MeshModule", "FixMeshSurface", "FixMoveMesh", "MultiNodeMesh",
+      "FixNeighlistMesh", "MultiVectorContainer", "AssociativePointerArray", "Mesh")),
+    ("pair loop (particle-particle, the contact model inlined)", ("PairStyles::Granular", "PairGran",
+                                                                   "FixContactHistory")),
+    ("contact model called out of line (pair and walls: normal, tangential history)", ("ContactModels",)),
+    ("neighbour lists", ("Neighbor::", "NeighList", "NPair", "NBin")),
+    ("integration (nve/sphere)", ("FixNVESphere",)),
+    ("thermo, computes, dump", ("Thermo", "Compute", "Dump", "Variable", "Output")),
+)
+
+
+def perf_pieces(deck: str, work: Path, label: str) -> dict[str, float] | None:
+    """% of the engine's CPU samples per piece (PIECES) from `perf record` of one run; None without perf."""
+    if shutil.which("perf") is None:
+        return None
+    (work / f"in.{label}").write_text(deck)
+    data = work / f"perf.{label}.data"
+    rec = subprocess.run(["perf", "record", "-F", "999", "-o", str(data), "liggghts", "-in", f"in.{label}", "-log",
+                          f"log.{label}"], cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if rec.returncode:
+        print(f"# perf record failed: {rec.stderr.strip().splitlines()[-1:]}")
+        return None
+    rep = subprocess.run(["perf", "report", "-i", str(data), "--no-children", "--sort", "symbol", "--stdio"],
+                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True).stdout
+    out: dict[str, float] = {name: 0.0 for name, _ in PIECES}
+    out["other (libc, kernel, MPI, start-up)"] = 0.0
+    top = []
+    for line in rep.splitlines():
+        m = re.match(r"^\s+([0-9.]+)%\s+\[[.k]\]\s+(.+?)\s*$", line)
+        if not m:
+            continue
+        pct, sym = float(m.group(1)), re.sub(r"(\s+-)+\s*$", "", m.group(2))
+        top.append((pct, sym))
+        for name, keys in PIECES:
+            if any(k in sym for k in keys):
+                out[name] += pct
+                break
+        else:
+            out["other (libc, kernel, MPI, start-up)"] += pct
+    out["_top"] = top[:12]
+    return out
+
+
+def print_pieces(window: str, pieces: dict) -> None:
+    print(f"\n{WINDOWS[window]}, rendered deck, perf samples by piece (% of the engine's CPU samples):")
+    for name, pct in pieces.items():
+        if not name.startswith("_"):
+            print(f"  {pct:5.1f} %  {name}")
+    print("  top functions: " + "; ".join(f"{p:.1f} % {s.split('(')[0].split('<')[0].split('::')[-1]}"
+                                         for p, s in pieces["_top"][:8]))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dense", type=Path, help="a finished compaction of decks/poly.toml (its compaction/final.restart)")
@@ -257,6 +313,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("gas", "dense"))
     ap.add_argument("--variant", action="append", choices=list(VARIANTS), help="only these variants (repeatable)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="scenario override for both windows")
+    ap.add_argument("--perf", action="store_true", help="also sample the rendered deck with perf, by piece")
     ap.add_argument("-o", "--out", type=Path, default=ROOT / "bench" / "out" / "paper-rate")
     a = ap.parse_args(argv)
     if shutil.which("liggghts") is None:
@@ -268,10 +325,13 @@ def main(argv=None) -> int:
     if a.only in (None, "gas"):
         deck, work = gas_deck(a.out, a.steps, a.overrides)
         print_table(profile("gas", deck, work, names, a.repeats), names)
+        if a.perf and (p := perf_pieces(deck, work, "perf-rendered")):
+            print_pieces("gas", p)
     if a.dense is not None and a.only in (None, "dense"):
         deck, work = dense_deck(a.dense, a.out, a.dense_steps, a.overrides)
-        print_table(profile("dense", deck, work, names,
-                            a.repeats), names)
+        print_table(profile("dense", deck, work, names, a.repeats), names)
+        if a.perf and (p := perf_pieces(deck, work, "perf-rendered")):
+            print_pieces("dense", p)
     print(f"# load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
