@@ -121,11 +121,10 @@ VARIANTS = {
                                                lambda m: f"neighbor        {0.5 * float(m.group(1)):.10g} bin")),
     "skin x0.75": ("neighbour skin x 0.75", _sub(r"^neighbor\s+(\S+)\s+bin",
                                                  lambda m: f"neighbor        {0.75 * float(m.group(1)):.10g} bin")),
-    "small pages": ("neigh_modify one 200 page 2000 (the per-step zeroing of the mesh contact pages)",
-                    _sub(r"^neigh_modify\s+delay 0$", "neigh_modify    delay 0 one 200 page 2000")),
+    "default pages": ("neigh_modify delay 0 (the engine's default one 2000 page 100000: the deck before "
+                      "physics.neighbour_list_one)", _sub(r"^neigh_modify\s+delay 0 one \d+ page \d+.*$",
+                                                          "neigh_modify    delay 0")),
     "one triangle": ("each wall one triangle holding its rectangle (no coplanar diagonal)", _one_triangle),
-    "small pages + one triangle": ("both", _chain(_sub(r"^neigh_modify\s+delay 0$", "neigh_modify    delay 0 one 200 page 2000"),
-                                                   _one_triangle)),
     "no wall history": ("wall/gran without tangential history (mu_w = 0 makes it force-free)",
                         _sub(r"^(fix walls all wall/gran model hooke/stiffness) tangential history",
                              r"\1 tangential no_history")),
@@ -250,7 +249,8 @@ def print_table(res: dict, names: list[str]) -> None:
 
 #: LIGGGHTS 3.8 functions (perf symbols) -> the piece of the deck they belong to; first match wins
 PIECES = (
-    ("mesh walls: contact history (6 meshes x every atom, every step)", ("FixContactHistoryMesh", "memset")),
+    ("mesh walls: contact history (6 meshes x every atom, every step; libc memset: its page zeroing)",
+     ("FixContactHistoryMesh", "memset")),
     ("mesh walls: triangle contacts, forces, stress, motion",
      ("TriMesh", "FixWallGran", "Walls::Granular", "MeshModule", "FixMeshSurface", "FixMoveMesh", "MultiNodeMesh",
       "FixNeighlistMesh", "MultiVectorContainer", "AssociativePointerArray", "Mesh")),
@@ -295,8 +295,8 @@ def perf_pieces(deck: str, work: Path, label: str) -> dict[str, float] | None:
     return out
 
 
-def print_pieces(window: str, pieces: dict) -> None:
-    print(f"\n{WINDOWS[window]}, rendered deck, perf samples by piece (% of the engine's CPU samples):")
+def print_pieces(window: str, pieces: dict, variant: str = "rendered") -> None:
+    print(f"\n{WINDOWS[window]}, {variant} deck, perf samples by piece (% of the engine's CPU samples):")
     for name, pct in pieces.items():
         if not name.startswith("_"):
             print(f"  {pct:5.1f} %  {name}")
@@ -313,7 +313,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("gas", "dense"))
     ap.add_argument("--variant", action="append", choices=list(VARIANTS), help="only these variants (repeatable)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="scenario override for both windows")
-    ap.add_argument("--perf", action="store_true", help="also sample the rendered deck with perf, by piece")
+    ap.add_argument("--perf", action="append", nargs="?", const="rendered", choices=list(VARIANTS),
+                    help="also sample this variant (default: the rendered deck) with perf, by piece (repeatable)")
     ap.add_argument("-o", "--out", type=Path, default=ROOT / "bench" / "out" / "paper-rate")
     a = ap.parse_args(argv)
     if shutil.which("liggghts") is None:
@@ -325,13 +326,15 @@ def main(argv=None) -> int:
     if a.only in (None, "gas"):
         deck, work = gas_deck(a.out, a.steps, a.overrides)
         print_table(profile("gas", deck, work, names, a.repeats), names)
-        if a.perf and (p := perf_pieces(deck, work, "perf-rendered")):
-            print_pieces("gas", p)
+        for v in a.perf or ():
+            if p := perf_pieces(VARIANTS[v][1](deck), work, f"perf-{v.replace(' ', '_').replace('/', '_')}"):
+                print_pieces("gas", p, v)
     if a.dense is not None and a.only in (None, "dense"):
         deck, work = dense_deck(a.dense, a.out, a.dense_steps, a.overrides)
         print_table(profile("dense", deck, work, names, a.repeats), names)
-        if a.perf and (p := perf_pieces(deck, work, "perf-rendered")):
-            print_pieces("dense", p)
+        for v in a.perf or ():
+            if p := perf_pieces(VARIANTS[v][1](deck), work, f"perf-{v.replace(' ', '_').replace('/', '_')}"):
+                print_pieces("dense", p, v)
     print(f"# load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
