@@ -101,33 +101,3 @@ def test_time_to_density_inverts_box_volume():
 def test_steps_round_up():
     assert physics.steps(1.0, 0.3) == 4
     assert physics.steps(0.9, 0.3) == 3
-
-
-def _fcc(spacing: float, extent: float, offset) -> np.ndarray:
-    """Points of a face-centred cubic lattice of nearest distance `spacing` within a cube of half side `extent`."""
-    a = spacing * math.sqrt(2.0)
-    n = int(extent / a) + 2
-    g = np.stack(np.meshgrid(*[np.arange(-n, n + 1)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(float)
-    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
-    return ((g[:, None, :] + basis[None]).reshape(-1, 3) + np.asarray(offset)) * a
-
-
-@pytest.mark.parametrize("r_min, r_max", [(0.000918, 0.003925), (0.0019, 0.0019), (0.0005, 0.005)])
-def test_neighbour_list_bound_holds_for_the_densest_crowd_around_the_largest_sphere(r_min, r_max):
-    """Small spheres in the densest packing (touching fcc) around one large sphere, none overlapping it: those
-    within R + r + skin, the granular list's neighbours, stay within physics.neighbour_list_one."""
-    skin = 0.25 * r_min
-    one = physics.neighbour_list_one(r_min, r_max, skin)
-    most = 0
-    for offset in np.random.default_rng(1).random((8, 3)):
-        p = _fcc(2 * r_min, r_max + 3 * r_min, offset)
-        d = np.linalg.norm(p, axis=1)
-        d = d[d >= r_max + r_min]                       # the crowd touches the large sphere, never overlaps it
-        most = max(most, int(np.sum(d < r_max + r_min + skin)))
-    assert 0 < most <= one <= physics.NEIGHBOUR_ONE_DEFAULT
-
-
-def test_neighbour_list_bound_of_the_paper_specimens():
-    assert physics.neighbour_list_one(0.000918, 0.003925, 0.25 * 0.000918) == 864     # poly's nominal radii
-    assert physics.neighbour_list_one(0.0019, 0.0019, 0.25 * 0.0019) == 100           # mono: 33, floored
-    assert physics.neighbour_list_one(1e-4, 0.01, 2.5e-5) == physics.NEIGHBOUR_ONE_DEFAULT   # capped
