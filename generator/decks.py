@@ -98,7 +98,6 @@ def common_context(scenario: dict, classes: physics.SizeClasses, n_particles: in
         "tangential": tangential_law(material),
         "gravity": {"magnitude": g_mag, "direction": (g / g_mag).tolist()} if g_mag > 0 else None,
         "skin": 0.25 * r_min,
-        "neigh_one": physics.neighbour_list_one(r_min, r_max, 0.25 * r_min),
         "processors": processor_grid(scenario["box"]),
         "contact_skin": physics.contact_skin(r_max),   # the engine's contact count: physics.TOUCH_TOLERANCE
         "comm_cutoff": 2.0 * r_max + 0.25 * r_min,

@@ -138,23 +138,6 @@ def contact_skin(radius_max: float) -> float:
     return TOUCH_TOLERANCE * 2.0 * float(radius_max)
 
 
-#: the engines' default `neigh_modify one` (most neighbours of one atom; `page` 100000 = 50 x one)
-NEIGHBOUR_ONE_DEFAULT = 2000
-
-
-def neighbour_list_one(radius_min: float, radius_max: float, skin: float) -> int:
-    """The most neighbours one particle can have in a granular neighbour list (pairs |x_ij| < R_i + R_j + skin) [-].
-
-    A neighbour j of radius R_j lies wholly inside the ball of radius R_i + 2 R_j + skin about i and fills R_j^3 of
-    it (x 4 pi / 3); with R_i <= R_max and R_j >= r_min, at most N = ((R_max + 2 r_min + skin) / r_min)^3 of them
-    fit at solid fraction 1, 1.35x the densest packing of spheres (the margin for overlaps). Floored at 100 and
-    capped at the engines' default (NEIGHBOUR_ONE_DEFAULT). poly (r 0.918-3.925 mm, skin r_min / 4): 275; tiny: 100.
-    LIGGGHTS zeroes a page of every mesh wall's contact history every step: `page` = 10 x this bound instead of the
-    default 100000 saves that zeroing and changes no number (docs/results, the paper-rate profile)."""
-    bound = math.ceil(((float(radius_max) + 2.0 * float(radius_min) + float(skin)) / float(radius_min)) ** 3)
-    return int(min(max(bound, 100), NEIGHBOUR_ONE_DEFAULT))
-
-
 # ---- size classes: the engines take stiffness per atom-type pair ---------------------------------------------------
 
 @dataclass
