@@ -121,9 +121,9 @@ VARIANTS = {
                                                lambda m: f"neighbor        {0.5 * float(m.group(1)):.10g} bin")),
     "skin x0.75": ("neighbour skin x 0.75", _sub(r"^neighbor\s+(\S+)\s+bin",
                                                  lambda m: f"neighbor        {0.75 * float(m.group(1)):.10g} bin")),
-    "default pages": ("neigh_modify delay 0 (the engine's default one 2000 page 100000: the deck before "
-                      "physics.neighbour_list_one)", _sub(r"^neigh_modify\s+delay 0 one \d+ page \d+.*$",
-                                                          "neigh_modify    delay 0")),
+    "small pages": ("neigh_modify delay 0 one 1000 page 10000 (default one 2000 page 100000; 1000 >= the most "
+                    "neighbours a poly particle can have, ~860): each mesh wall's contact history zeroes a page a "
+                    "step", _sub(r"^neigh_modify\s+delay 0$", "neigh_modify    delay 0 one 1000 page 10000")),
     "one triangle": ("each wall one triangle holding its rectangle (no coplanar diagonal)", _one_triangle),
     "no wall history": ("wall/gran without tangential history (mu_w = 0 makes it force-free)",
                         _sub(r"^(fix walls all wall/gran model hooke/stiffness) tangential history",
