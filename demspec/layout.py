@@ -54,6 +54,12 @@ CALIBRATION_CSV = "calibration.csv"
 CALIBRATION_METRICS_PNG = "calibration_metrics.png"     # in DIR/plots/: each metric against each key
 CALIBRATION_RESIDUAL_PNG = "calibration_residual.png"   # in DIR/plots/: the residual over the evaluations
 STORE = ".stages"                     # the shared stage store of a study directory
+VERDICT = "verdict.json"              # `demspec verify-speed`: the fast preset's verdict for the scenario
+
+
+def verify_speed_dir(scenario_name: str) -> str:
+    """The default name of a scenario's verify-speed study directory (under runs/, or beside a run directory)."""
+    return f"{scenario_name}-verify-speed"
 
 
 def mesh_name(wall: str) -> str:
