@@ -17,6 +17,12 @@ the largest component, are loose.
 
 The held set is found by pruning: remove the loose particles, recount their neighbours' bonds to held particles
 only, and repeat until nothing changes (a particle bonded only to loose ones is loose too).
+
+Minimal supports: a particle held by exactly 3 bonds is a minimal support. Two of them bonded to each other can
+hold each other in the count above while the pair, 6 degrees of freedom on 5 bars, swings (measured on the issue's
+check scenario: such particles moved 2-5 mm in a stabilisation). So a particle with exactly 3 bonds to held
+particles is held only when its bonds to held particles that are not minimal supports still number 3 and span
+3D; the pruning repeats with this rule too.
 """
 from __future__ import annotations
 
@@ -71,6 +77,14 @@ def held_particles(positions, pairs, bond_model: str = "central") -> np.ndarray:
         count = np.bincount(pairs[live].ravel(), minlength=n)
         span = _fabric_min_eigenvalue(n, pairs[live], units[live])
         loose = held & ((count < MIN_CENTRAL_BONDS) | (span < floor))
+        minimal = held & ~loose & (count == MIN_CENTRAL_BONDS)
+        if minimal.any():
+            # a minimal support may not lean on another one: recount its bonds to held, non-minimal particles
+            firm = held & ~minimal
+            own = live & ((minimal[pairs[:, 0]] & firm[pairs[:, 1]]) | (minimal[pairs[:, 1]] & firm[pairs[:, 0]]))
+            count_firm = np.bincount(pairs[own].ravel(), minlength=n)
+            span_firm = _fabric_min_eigenvalue(n, pairs[own], units[own])
+            loose |= minimal & ((count_firm < MIN_CENTRAL_BONDS) | (span_firm < floor))
         if not loose.any():
             return held
         held &= ~loose
@@ -86,7 +100,7 @@ def loose_report(positions, radii, pairs, bond_model: str = "central", box=None)
     report = {"n_loose": int(len(loose)), "n_held": int(held.sum()), "criterion":
               ("largest bonded component" if bond_model == "rotational" else
                f"largest bonded component, >= {MIN_CENTRAL_BONDS} bonds to held particles spanning 3D "
-               f"(fabric eigenvalue >= sin^2 {SPAN_ANGLE_DEG:g} deg)"),
+               f"(fabric eigenvalue >= sin^2 {SPAN_ANGLE_DEG:g} deg), a 3-bond particle on non-minimal neighbours"),
               "ids": [int(i) + 1 for i in loose[:1000]]}
     if held.any() and len(loose):
         lo = (x[held] - r[held, None]).min(axis=0)

@@ -115,3 +115,24 @@ def test_remove_drops_the_loose_particle_and_renumbers_the_bonds(tmp_path):
     assert "27 atoms" in (out / "bonded.data").read_text()
     rest = (out / "rest.dump").read_text().splitlines()
     assert rest[1] == "1000" and rest[3] == "27"
+
+
+def test_two_minimal_supports_do_not_hold_each_other():
+    # two particles outside the x face, each bonded to two body particles and to the other: 3 bonds each, spanning
+    # 3D, so each passes the per-particle count; the pair (6 degrees of freedom, 5 bars) is a mechanism
+    body = cubic(3)
+    pairs, _ = find_bond_pairs(body, np.full(len(body), 0.5), 1.01)
+    p1, p2 = np.array([3.0, 0.5, 0.5]), np.array([3.0, 1.5, 0.5])
+    x = np.vstack([body, p1, p2])
+    n = len(body)
+
+    def at(point):
+        return int(np.flatnonzero((body == point).all(axis=1))[0])
+
+    extra = [[at([2, 0, 0]), n], [at([2, 1, 1]), n], [at([2, 1, 0]), n + 1], [at([2, 2, 1]), n + 1], [n, n + 1]]
+    pairs2 = np.vstack([pairs, extra])
+    held = held_particles(x, pairs2)
+    assert held[:n].all() and not held[n] and not held[n + 1]
+    # a third firm bond for p1 makes it a firm support of p2 as well: both are held again
+    pairs3 = np.vstack([pairs2, [[at([2, 0, 1]), n]]])
+    assert held_particles(x, pairs3).all()
