@@ -33,10 +33,11 @@ install-python:
 	$(VENV)/bin/pip install --upgrade pip
 	$(VENV)/bin/pip install -e '.[test,lammps]'
 
-# the whole suite (tests/fast, tests/engine, tests/slurm); test-fast: the tests marked neither engine, slurm nor slow,
-# one worker per core when pytest-xdist is installed (PYTEST_WORKERS= runs them in one process)
+# the whole suite (tests/fast, tests/engine, tests/slurm), one worker per core when pytest-xdist is installed, each
+# test file on one worker (--dist loadfile: a file's module fixtures run once); test-fast: the tests marked neither
+# engine, slurm nor slow (PYTEST_WORKERS= runs either in one process)
 test:
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q $(PYTEST_WORKERS) --dist loadfile
 
 PYTEST_WORKERS = $(shell $(PY) -c "import xdist" 2>/dev/null && echo "-n auto")
 test-fast:

@@ -21,8 +21,11 @@ def speed_lines(speed: dict) -> list[str]:
         f"[{', '.join(f'{v:.4g}' for v in f['compaction_wall_velocity'])}] m/s, inertial number "
         f"{f['compaction_inertial_number']['scenario']:.3g} -> {f['compaction_inertial_number']['fast']:.3g}",
         f"  compression walls {g['compression.wall_velocity']:g} -> {f['compression_wall_velocity']:.4g} m/s, "
-        f"inertial number {f['compression_inertial_number']['scenario']:.3g} -> "
-        f"{f['compression_inertial_number']['fast']:.3g}",
+        + (f"a test to failure: {cap['round_trips']:g} elastic round trips per bond failure strain "
+           f"{cap['bond_failure_strain']:.3g} (c = {cap['wave_speed_m_per_s']:.4g} m/s)"
+           if (cap := f.get("compression_failure_cap")) and cap["wall_velocity"] <= f["compression_wall_velocity"]
+           else f"inertial number {f['compression_inertial_number']['scenario']:.3g} -> "
+                f"{f['compression_inertial_number']['fast']:.3g}"),
         f"  time step         {c['dt_fraction']:g} x the critical step (dt above); thermo every "
         f"{f['thermo_interval']} steps (was {g['output.thermo_interval']})",
     ]

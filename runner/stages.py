@@ -8,8 +8,12 @@
     confined       (engine)  side walls servo-held at sigma_3, end walls load (test.kind = "confined_compression")
     brazilian      (engine)  a disc split across its diameter               (test.kind = "brazilian")
 
-A scenario runs the stages of its test kind (demspec.pipeline.stages_for): compression or tension after the three
+A scenario runs the stages of its test kind (demspec.pipeline.stages_for): one loading stage after the three
 specimen stages.
+
+Size: ~700 lines, over the project's ~500: one PREPARE function per stage of the table and the bookkeeping they
+share (identity, store, execute); the loading stages' preparers (compression, tension, confined, brazilian) are the
+part to move to a module of their own next.
 
 A stage is what it really consumes. Each stage first PREPARES: it renders its deck (and the files the deck reads
 that the stage makes itself, e.g. compression's specimen.data and end-wall meshes) into RUN_DIR/<stage>.partial/,
