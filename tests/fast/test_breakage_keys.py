@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import DECKS, demspec
+from conftest import DECKS
 from demspec.generator.bonds import bond_strength_limits
 from demspec.generator.datafile import ROTATIONAL_COEFFICIENTS, rotational_bond_coefficients
 from demspec.generator.scenario import load_scenario
+from tests.support.refusal import assert_generate_refused
 
 ROT = ["engine.name='lammps'", "fragmentation.bond_model='rotational'"]
 STRENGTH = ROT + ["fragmentation.breakage='strength'", "fragmentation.bond_tensile_strength=2e6",
@@ -52,16 +53,8 @@ BAD = [
 
 @pytest.mark.parametrize("overrides,message", BAD, ids=[b[1][:50] for b in BAD])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, overrides, message):
-    run_dir = tmp_path / "run"
-    args = ["generate", DECKS / "tiny.toml", "-o", run_dir]
-    for o in overrides:
-        args += ["--set", o]
-    proc = demspec(*args)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert message in lines[0]
-    assert list(tmp_path.iterdir()) == []
+    assert_generate_refused(tmp_path, overrides, message)
+
 
 
 def test_defaults_keep_todays_scenarios():

@@ -7,6 +7,7 @@ import pytest
 
 from conftest import DECKS, demspec
 from demspec.generator.scenario import SCHEMA, ScenarioError, dumps_scenario, load_scenario, validate
+from tests.support.refusal import assert_generate_refused
 
 
 @pytest.mark.parametrize("name", ["mono", "poly", "tiny"])
@@ -63,17 +64,8 @@ BAD = [
 
 @pytest.mark.parametrize("overrides,message", BAD, ids=[b[1][:40] for b in BAD])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, overrides, message):
-    run_dir = tmp_path / "run"
-    args = ["generate", DECKS / "tiny.toml", "-o", run_dir]
-    for o in overrides:
-        args += ["--set", o]
-    proc = demspec(*args)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert message in lines[0]
-    assert not run_dir.exists()
-    assert list(tmp_path.iterdir()) == []
+    assert_generate_refused(tmp_path, overrides, message)
+
 
 
 def test_unknown_key_in_file(tmp_path):

@@ -11,12 +11,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import DECKS, demspec
+from conftest import DECKS
 from demspec.errors import ScenarioError
 from demspec.generator import shapes as gshapes
 from demspec.generator.scenario import load_scenario
 from demspec.pipeline import stages_for
 from demspec.postprocess import brazilian, metrics, shapes
+from tests.support.refusal import assert_generate_refused
 
 CYL = ["specimen.shape='cylinder'", "specimen.diameter=0.016", "specimen.height=0.03"]
 DISC = ["specimen.shape='disc'", "specimen.diameter=0.016", "specimen.thickness=0.01"]
@@ -52,16 +53,8 @@ BAD = [
 
 @pytest.mark.parametrize("overrides,message", BAD, ids=[b[1][:48] for b in BAD])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, overrides, message):
-    run_dir = tmp_path / "run"
-    args = ["generate", DECKS / "tiny.toml", "-o", run_dir]
-    for o in overrides:
-        args += ["--set", o]
-    proc = demspec(*args)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert message in lines[0]
-    assert list(tmp_path.iterdir()) == []
+    assert_generate_refused(tmp_path, overrides, message)
+
 
 
 def _scenario(*overrides):

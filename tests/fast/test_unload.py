@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import DECKS, demspec
+from conftest import DECKS
 from demspec.generator.bonds import BondSet, overlap_at_bonding, stored_force_over_strength
 from demspec.generator.generate import generate
 from demspec.generator.scenario import load_scenario
+from tests.support.refusal import assert_generate_refused
 
 UNLOAD = ["compaction.unload='pressure'", "compaction.unload_pressure=1e5"]
 
@@ -26,15 +27,8 @@ BAD = [
 
 @pytest.mark.parametrize("overrides,message", BAD, ids=[b[1][:45] for b in BAD])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, overrides, message):
-    args = ["generate", DECKS / "tiny.toml", "-o", tmp_path / "run"]
-    for o in overrides:
-        args += ["--set", o]
-    proc = demspec(*args)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert message in lines[0]
-    assert list(tmp_path.iterdir()) == []
+    assert_generate_refused(tmp_path, overrides, message)
+
 
 
 def test_default_is_none():
