@@ -4,6 +4,8 @@ by scenario validation (generator/scenario.py), so the resolved scenario carries
 """
 from __future__ import annotations
 
+import math
+
 from demspec.generator import physics
 from demspec.generator.estimates import compaction_duration_upper_bound, mean_radius, smallest_radius, \
     stage_time_step
@@ -100,7 +102,7 @@ def failure_speed(s: dict) -> dict:
     N = speed.failure_round_trips round trips per eps_b gives v = eps_b c / (4 N)."""
     m, f = s["material"], s["fragmentation"]
     c = (m["youngs_modulus"] / m["density"]) ** 0.5
-    eps_b = 1.5 * 3.141592653589793 * f["bond_radius_ratio"] ** 2 * (1.0 - m["poisson_ratio"] ** 2) \
+    eps_b = 1.5 * math.pi * f["bond_radius_ratio"] ** 2 * (1.0 - m["poisson_ratio"] ** 2) \
         * f["bond_tensile_strength"] / m["youngs_modulus"]
     n = s["speed"]["failure_round_trips"]
     return {"wave_speed_m_per_s": c, "bond_failure_strain": eps_b, "round_trips": n,

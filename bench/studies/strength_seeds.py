@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from demspec.pipeline import SPECIMEN_STAGES
+
 QUANTITIES = ("strength_Pa", "strain_at_peak", "n_bonds_broken", "bonds_broken_fraction",
               "crack_initiation_stress_Pa", "E_macro_Pa", "nu_macro", "D_bonding")
-SPECIMEN_STAGES = ("fragmentation", "stabilisation")
 
 
 def run_seeds(scenario: Path, out: Path, seeds: list[int], sets: list[str], store: Path | None,
@@ -62,8 +63,8 @@ def row(run_dir: Path) -> dict | None:
     s = json.loads(path.read_text())
     stages = s.get("stages") or {}
     times = {k: (v or {}).get("wall_time_s") for k, v in stages.items()}
-    loading = [k for k in times if k not in ("compaction",) + SPECIMEN_STAGES]
-    after = [times.get(k) for k in SPECIMEN_STAGES + tuple(loading)]
+    loading = [k for k in times if k not in SPECIMEN_STAGES]
+    after = [times.get(k) for k in SPECIMEN_STAGES[1:] + tuple(loading)]   # from the compacted packing on
     out = {"run": run_dir.name, "seed": (s.get("generate") or {}).get("seed"),
            **{q: s.get(q) for q in QUANTITIES if q != "D_bonding"},
            "D_bonding": s.get("D_unloaded", s.get("D_final")), "E_trust": (s.get("E_trust") or {}).get("trusted"),
