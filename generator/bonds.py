@@ -141,13 +141,14 @@ def coordination_number(n_particles, pairs) -> float:
     return 2.0 * m / n
 
 
-def bond_report(bonds: BondSet, positions, radii, n_contacts_before) -> dict:
+def bond_report(bonds: BondSet, positions, radii, n_contacts_before, contact_scale: float = 1.0) -> dict:
     """Summary of a fragmentation for fragmentation.json.
 
     z_before from the engine's contact count before fragmentation (each pair once), z_after = 2 M / N
     from the bonds; bonds per particle (mean, min, max); longest bond and rest length; isolated particles
     (no bond); the initial bond strain (r - r0) / r0 range (zero for ``current``); how many bonds
-    were overlapping contacts (|x_ij| < R_i + R_j) when bonded.
+    were overlapping contacts (|x_ij| < R_i + R_j) when bonded. contact_scale: the contacts' k_n over the bonds'
+    (E / E_b, fragmentation.bond_youngs_modulus), for the contact force of overlap_at_bonding.
     """
     x, r = _check_state(positions, radii)
     n = x.shape[0]
@@ -173,7 +174,7 @@ def bond_report(bonds: BondSet, positions, radii, n_contacts_before) -> dict:
         "longest_rest_length_m": float(bonds.rest_length.max()) if m else 0.0,
         "max_distance_over_sum_radii": float(ratio.max()) if m else 0.0,
         "n_bonds_overlapping_at_bonding": int(np.count_nonzero(ratio < 1.0)) if m else 0,
-        "overlap_at_bonding": overlap_at_bonding(bonds, r) if m else None,
+        "overlap_at_bonding": overlap_at_bonding(bonds, r, contact_scale) if m else None,
         "initial_bond_strain": {
             "min": float(strain.min()) if m else 0.0,
             "max": float(strain.max()) if m else 0.0,
@@ -186,7 +187,7 @@ def bond_report(bonds: BondSet, positions, radii, n_contacts_before) -> dict:
     return report
 
 
-def overlap_at_bonding(bonds: BondSet, radii) -> dict:
+def overlap_at_bonding(bonds: BondSet, radii, contact_scale: float = 1.0) -> dict:
     """The compaction's overlaps that the bonds take over: delta_0 = max(0, R_i + R_j - |x_ij|) [m] of each bonded
     pair, as a fraction of R_i + R_j, and the Hooke contact force it carried, F_0 = k_n delta_0 [N] (Eq. 9's k_n,
     the bond's normal stiffness). Stress-free bonds (rest length "current", contacts excluded) forget F_0; a pair
@@ -194,7 +195,7 @@ def overlap_at_bonding(bonds: BondSet, radii) -> dict:
     r = np.asarray(radii, float)
     sum_r = r[bonds.pairs[:, 0]] + r[bonds.pairs[:, 1]]
     delta = np.maximum(sum_r - bonds.distance, 0.0)
-    force = bonds.stiffness * delta
+    force = contact_scale * bonds.stiffness * delta       # the contact's k_n = (E / E_b) x the bond's (Eq. 9)
     over = delta > 0
     if not over.any():
         return {"n": 0, "median_fraction": 0.0, "max_fraction": 0.0, "median_force_N": 0.0, "max_force_N": 0.0}
@@ -204,8 +205,8 @@ def overlap_at_bonding(bonds: BondSet, radii) -> dict:
 
 
 def stored_force_over_strength(bonds: BondSet, radii, tensile_strength: float, shear_strength: float,
-                               radius_ratio: float) -> dict:
-    """F_0 / f_rc over the overlapping bonds (F_0 of overlap_at_bonding, f_rc = sigma_t A of
+                               radius_ratio: float, contact_scale: float = 1.0) -> dict:
+    """F_0 / f_rc over the overlapping bonds (F_0 of overlap_at_bonding with its contact_scale, f_rc = sigma_t A of
     bond_strength_limits): above 1, a break gives the pair more contact force than the bond could ever hold."""
     r = np.asarray(radii, float)
     ri, rj = r[bonds.pairs[:, 0]], r[bonds.pairs[:, 1]]
@@ -214,7 +215,7 @@ def stored_force_over_strength(bonds: BondSet, radii, tensile_strength: float, s
     if not over.any():
         return {"median": 0.0, "max": 0.0, "n_above_1": 0}
     f_rc = bond_strength_limits(ri[over], rj[over], tensile_strength, shear_strength, radius_ratio)["f_rc"]
-    q = bonds.stiffness[over] * delta[over] / f_rc
+    q = contact_scale * bonds.stiffness[over] * delta[over] / f_rc
     return {"median": float(np.median(q)), "max": float(q.max()), "n_above_1": int(np.count_nonzero(q > 1.0))}
 
 

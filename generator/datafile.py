@@ -90,6 +90,7 @@ def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarr
     bending and twisting stiffness of a point contact:
       k_r  = k_n = 2/3 E/(1 - nu^2) R_ij                       Eq. (9)   [N/m]   (F_r = k_r (r - r0))
       k_s  = k_t sqrt(h_ref), h_ref = ratio R_ij               Eq. (8) linearised, Eq. (10) [N/m]
+             or k_s = k_n / kappa when `material` holds bond_stiffness_ratio kappa (PFC's kratio)
              (LAMMPS: F_s = k_s r gamma, the shear displacement r gamma of the bond; a rotation theta of one
              particle shears it by r theta / 2, the contact point's displacement for R_i = R_j)
       k_b  = k_n a^2 / 4,  k_t = k_s a^2 / 2,  a = sqrt(R_ij h_ref)   [N m/rad]: a disc of radius a with the
@@ -101,6 +102,7 @@ def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarr
       f_rc = f_sc = tau_tc = tau_bc = UNBREAKABLE (the paper's bonds do not break), or, when `material` holds
       STRENGTH_KEYS (fragmentation.breakage = "strength"), the limits of bonds.bond_strength_limits:
       f_rc = sigma_t A, f_sc = tau_s A, tau_tc = tau_s J / r_b, tau_bc = sigma_t I / r_b, r_b = lambda min(R_i, R_j).
+      E is the bonds' E_b (runner.stages.bond_material: fragmentation.bond_youngs_modulus, else material's).
       The bond radius r_b sets only the strength: the stiffness stays that of the contact patch a (the specimen's
       E and nu do not depend on the strength keys; docs/lammps.md).
     """
@@ -110,7 +112,8 @@ def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarr
     E, nu, ratio = material["youngs_modulus"], material["poisson_ratio"], material["tangential_overlap_ratio"]
     r_ij = physics.reduced_radius(ri, rj)
     k_n = physics.normal_stiffness(E, nu, r_ij)                          # Eq. (9)
-    k_s = physics.tangential_spring(E, nu, r_ij, ratio)                  # Eq. (8) at h_ref, Eq. (10)
+    k_s = (k_n / material["bond_stiffness_ratio"] if material.get("bond_stiffness_ratio")
+           else physics.tangential_spring(E, nu, r_ij, ratio))           # Eq. (8) at h_ref, Eq. (10)
     a_sq = r_ij * (ratio * r_ij)                                         # a^2 = R_ij h_ref, Eq. (8)
     m_i, m_j = (physics.particle_mass(material["density"], r) for r in (ri, rj))
     m_ij = m_i * m_j / (m_i + m_j)

@@ -188,6 +188,11 @@ def bonded_context(scenario: dict, classes: physics.SizeClasses, radii, stage: s
     """What the bonded stages add to the common context: hybrid atom style, harmonic bonds, contact handling."""
     ctx = common_context(scenario, classes, len(radii), radii, stage)
     breakage = scenario["fragmentation"]["breakage"] == "strength"
+    factor = physics.bonded_time_step_factor(scenario)   # bonds stiffer than the contacts: a smaller step
+    if factor < 1.0:
+        ctx["dt"] *= factor
+        ctx["dt_source"] += (f", x {factor:.4g} = sqrt(E / E_b) for bonds stiffer than the contacts "
+                             f"(fragmentation.bond_youngs_modulus)")
     ctx.update({
         "atom_style": "hybrid granular molecular",
         "bond_style": "harmonic",

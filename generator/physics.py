@@ -116,6 +116,20 @@ def scenario_critical_time_step(s: dict, smallest_radius_m: float) -> float:
     return critical_time_step(m["density"], m["youngs_modulus"], m["poisson_ratio"], smallest_radius_m, springs)
 
 
+def bond_youngs_modulus(s: dict) -> float:
+    """E_b [Pa] of the bond springs (Eq. 9-10 with E_b): fragmentation.bond_youngs_modulus, or material.youngs_modulus
+    when it is 0 (the paper: the bonds are its contact law made bilateral)."""
+    return float(s["fragmentation"]["bond_youngs_modulus"] or s["material"]["youngs_modulus"])
+
+
+def bonded_time_step_factor(s: dict) -> float:
+    """dt_bonded / dt [1] of the stages after bonding: sqrt(E / E_b) when the bonds are stiffer than the contacts
+    (the critical step sqrt(m / k_n) scales as E^-1/2, Eq. 9), else 1; so the stiffest spring keeps the scenario's
+    fraction of its critical step (fragmentation.bond_stiffness_ratio >= 1 keeps k_s <= k_n)."""
+    e_b, e = bond_youngs_modulus(s), float(s["material"]["youngs_modulus"])
+    return math.sqrt(e / e_b) if e_b > e else 1.0
+
+
 # ---- touching: one definition for file import, geometric counts, deck comments and the engine's count ------------
 
 TOUCH_TOLERANCE = 1e-9

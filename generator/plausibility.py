@@ -87,6 +87,12 @@ def check_units(s: dict) -> None:
     if E > YOUNGS_MAX_PA:
         _refuse("material.youngs_modulus", E, f"{E:g} Pa is above {YOUNGS_MAX_PA:g} Pa (stiffer than diamond): E is "
                 "in Pa (likely a factor 1e3 too many)")
+    E_b = s["fragmentation"]["bond_youngs_modulus"]
+    if E_b and not YOUNGS_MIN_PA <= E_b <= YOUNGS_MAX_PA:
+        _refuse("fragmentation.bond_youngs_modulus", E_b,
+                f"{E_b:g} Pa is outside [{YOUNGS_MIN_PA:g}, {YOUNGS_MAX_PA:g}] Pa: the bond modulus is in Pa "
+                + (f"(likely GPa meant: {E_b:g} GPa = {E_b * 1e9:g} Pa)" if E_b < YOUNGS_MIN_PA
+                   else "(likely a factor 1e3 too many)"))
     rho = m["density"]
     if rho < DENSITY_MIN:
         _refuse("material.density", rho, f"{rho:g} kg/m^3 is below {DENSITY_MIN:g} kg/m^3: density is in kg/m^3 "

@@ -197,6 +197,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "bond_shear_strength": Key("float", 0.0, **NONNEG),     # tau_s [Pa]
         "bond_radius_ratio": Key("float", 1.0, lambda v: 0 < v <= 1,
                                  "must be in (0, 1] (bond radius = ratio x min(R_i, R_j))"),
+        # the bonds' own elasticity, apart from the contacts' (PFC's parallel-bond emod and kratio): E_b [Pa] of
+        # Eq. (9)-(10) in the bond springs, 0 = material.youngs_modulus; k_n / k_s [1] of rotational bonds, 0 = from
+        # Eq. (8)-(10) with material.poisson_ratio (physics.bond_youngs_modulus, datafile.rotational_bond_coefficients).
+        # Neither changes the compaction, so a calibration of them shares it
+        "bond_youngs_modulus": Key("float", 0.0, **NONNEG),
+        "bond_stiffness_ratio": Key("float", 0.0, lambda v: v == 0 or v >= 1,
+                                    "must be 0 (from Eq. 8-10) or >= 1 (k_n / k_s: a shear spring no stiffer than "
+                                    "the normal one, so that the time step of Eq. 14 still holds)"),
     },
     "test": {
         # the loading test after the specimen stages (demspec.pipeline.TEST_KINDS)
@@ -511,6 +519,10 @@ def _check_breakage(s: dict) -> None:
             if f[key] <= 0:
                 raise ScenarioError(f"fragmentation.{key}", f[key],
                                     "must be > 0 when fragmentation.breakage = 'strength' (Pa)")
+    if f["bond_stiffness_ratio"] > 0 and f["bond_model"] != "rotational":
+        raise ScenarioError("fragmentation.bond_stiffness_ratio", f["bond_stiffness_ratio"],
+                            "needs fragmentation.bond_model = 'rotational' (central bonds have no shear spring; "
+                            "0 keeps them)")
     if c["stop"] == "post_peak":
         if engine == "liggghts":
             raise ScenarioError("compression.stop", "post_peak",
@@ -569,7 +581,7 @@ def _check_stage_sizes(s: dict, set_keys: tuple[str, ...] = ()) -> None:
         keys["compaction"] = "compaction.target_density"
     n = estimates.estimated_particle_count(s)
     for stage, duration in estimates.estimated_stage_durations(s).items():
-        n_steps = duration / dt
+        n_steps = duration / (dt if stage == "compaction" else dt * physics.bonded_time_step_factor(s))
         key = keys[stage]
         value = s[key.split(".")[0]][key.split(".")[1]]
         if n_steps > limits.MAX_STAGE_STEPS:

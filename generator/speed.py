@@ -99,11 +99,13 @@ def failure_speed(s: dict) -> dict:
     measured stress steps of the paper's poly specimen repeat every 4 v / c of strain with it). The strain at which a
     bond between two mean particles (R) breaks in tension is eps_b = f_rc / (k_n 2R) with f_rc = sigma_t pi (lambda R)^2
     and k_n = 2/3 E/(1 - nu^2) R/2 (Eq. 9): eps_b = 1.5 pi lambda^2 (1 - nu^2) sigma_t / E [-]. Asking for at least
-    N = speed.failure_round_trips round trips per eps_b gives v = eps_b c / (4 N)."""
+    N = speed.failure_round_trips round trips per eps_b gives v = eps_b c / (4 N). E is the bonds' (E_b,
+    physics.bond_youngs_modulus)."""
     m, f = s["material"], s["fragmentation"]
-    c = (m["youngs_modulus"] / m["density"]) ** 0.5
+    e_b = physics.bond_youngs_modulus(s)        # the bonds' E (material.youngs_modulus unless set apart)
+    c = (e_b / m["density"]) ** 0.5
     eps_b = 1.5 * math.pi * f["bond_radius_ratio"] ** 2 * (1.0 - m["poisson_ratio"] ** 2) \
-        * f["bond_tensile_strength"] / m["youngs_modulus"]
+        * f["bond_tensile_strength"] / e_b
     n = s["speed"]["failure_round_trips"]
     return {"wave_speed_m_per_s": c, "bond_failure_strain": eps_b, "round_trips": n,
             "wall_velocity": eps_b * c / (4.0 * n)}

@@ -167,7 +167,9 @@ def fragmentation_parameters(scenario: dict) -> dict:
             "size_class_tolerance": scenario["timestep"]["size_class_tolerance"],
             "box": {k: scenario["box"][k] for k in ("x", "y", "z")}, "engine": scenario["engine"]["name"],
             "bond_model": f["bond_model"], "bond_material": bond_material(scenario),
-            "loose_particles": f["loose_particles"], **_specimen_parameters(scenario)}
+            "loose_particles": f["loose_particles"], **_specimen_parameters(scenario),
+            # the bonds' own E (written only when set apart, so the paper's fragmentation keeps its identity)
+            **({"bond_youngs_modulus": f["bond_youngs_modulus"]} if f["bond_youngs_modulus"] else {})}
 
 
 def _specimen_parameters(scenario: dict) -> dict:
@@ -186,6 +188,11 @@ def bond_material(scenario: dict) -> dict | None:
     keys = ("youngs_modulus", "poisson_ratio", "density", "tangential_overlap_ratio", "damping_normal",
             "damping_tangential")
     material = {k: scenario["material"][k] for k in keys}
+    from demspec.generator.physics import bond_youngs_modulus
+
+    material["youngs_modulus"] = bond_youngs_modulus(scenario)     # E_b: the bonds' E (fragmentation keys)
+    if scenario["fragmentation"]["bond_stiffness_ratio"] > 0:
+        material["bond_stiffness_ratio"] = scenario["fragmentation"]["bond_stiffness_ratio"]
     if scenario["fragmentation"]["breakage"] == "strength":
         # the breaking limits (generator.bonds.bond_strength_limits) join the coefficient rows
         from demspec.generator.datafile import STRENGTH_KEYS
@@ -203,6 +210,7 @@ def fragmentation_code() -> str:
                               physics.shear_modulus, physics.SizeClasses, physics.size_class_count,
                               physics.size_classes, physics.classes_for_radii, fragmentation_parameters, bond_material,
                               physics.tangential_spring, physics.tangential_stiffness, physics.particle_mass,
+                              physics.bond_youngs_modulus,
                               run_fragmentation, _without_loose, _write_rest_dump, final_state, shapes.carve,
                               shapes.inside)
 
@@ -469,8 +477,12 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
         except ValueError as exc:
             raise StageError(f"fragmentation: {exc}") from None
     positions, radii = frame.positions(), frame["radius"]
-    bonds = build_bonds(positions, radii, p["overlap_factor_alpha"], p["youngs_modulus"], p["poisson_ratio"],
+    # k_n of Eq. (9) with the bonds' E (fragmentation.bond_youngs_modulus); the contact a broken bond hands back has
+    # material.youngs_modulus: its stiffness (k_n scales with E at one nu) gives the stored force of the reports
+    e_b = p.get("bond_youngs_modulus") or p["youngs_modulus"]
+    bonds = build_bonds(positions, radii, p["overlap_factor_alpha"], e_b, p["poisson_ratio"],
                         rest_length=p["rest_length"])
+    contact_scale = p["youngs_modulus"] / e_b
     loose = loose_report(positions, radii, bonds.pairs, p["bond_model"])
     classes = _classes(p["size_class_tolerance"], packing_radii)   # of the whole packing: the types stay those of
                                                                    # "keep" (and of the compaction before carving)
@@ -488,7 +500,7 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
     n_contacts_before = int(round(thermo["n_contacts"].iloc[-1]))
     if carved is not None:           # the carved body's own contacts, not the whole packing's
         n_contacts_before = carved["n_contacts_kept"]
-    report = bond_report(bonds, positions, radii, n_contacts_before)
+    report = bond_report(bonds, positions, radii, n_contacts_before, contact_scale=contact_scale)
     report.update({"overlap_factor_alpha": p["overlap_factor_alpha"], "rest_length": p["rest_length"]})
     strength = p.get("bond_material") or {}
     if "bond_tensile_strength" in strength:
@@ -496,7 +508,7 @@ def run_fragmentation(p: dict, compaction_dir: Path, out: Path) -> dict:
 
         report["stored_force_over_f_rc"] = stored_force_over_strength(
             bonds, radii, strength["bond_tensile_strength"], strength["bond_shear_strength"],
-            strength["bond_radius_ratio"])
+            strength["bond_radius_ratio"], contact_scale=contact_scale)
     report["n_loose"] = loose["n_loose"]
     report["loose"] = loose
     if carved is not None:
