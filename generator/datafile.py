@@ -26,18 +26,26 @@ def _header(title: str, counts: list[str], box_lo, box_hi) -> list[str]:
     return lines
 
 
-def _velocity_lines(velocities) -> list[str]:
+def _ids(ids, n: int) -> list[int]:
+    """The atom id of each row: 1..n, or the given ids (rows left out keep the others' ids: atom_modify map array)."""
+    return list(range(1, n + 1)) if ids is None else [int(i) for i in ids]
+
+
+def _velocity_lines(velocities, ids=None) -> list[str]:
     """Velocities section: `id vx vy vz omegax omegay omegaz`."""
     if velocities is None:
         return []
-    return ["", "Velocities", ""] + [f"{i + 1} " + " ".join(_g(c) for c in v[:6])
-                                     for i, v in enumerate(np.asarray(velocities, float))]
+    velocities = np.asarray(velocities, float)
+    return ["", "Velocities", ""] + [f"{a} " + " ".join(_g(c) for c in v[:6])
+                                     for a, v in zip(_ids(ids, len(velocities)), velocities)]
 
 
-def _bond_lines(pairs, bond_types) -> list[str]:
+def _bond_lines(pairs, bond_types, ids=None) -> list[str]:
     if not len(pairs):
         return []
-    return ["", "Bonds", ""] + [f"{b + 1} {int(t)} {i + 1} {j + 1}" for b, ((i, j), t) in enumerate(zip(pairs, bond_types))]
+    atom = _ids(ids, int(np.max(pairs)) + 1)
+    return ["", "Bonds", ""] + [f"{b + 1} {int(t)} {atom[i]} {atom[j]}"
+                                for b, ((i, j), t) in enumerate(zip(pairs, bond_types))]
 
 
 def write_granular_data(path: Path, positions, radii, types, density: float, box_lo, box_hi, n_types: int,
@@ -54,7 +62,7 @@ def write_granular_data(path: Path, positions, radii, types, density: float, box
 
 def write_bonded_data(path: Path, positions, radii, types, density: float, box_lo, box_hi, n_types: int,
                       pairs, harmonic_k, rest_length, velocities=None, molecule: int = 1,
-                      title: str = "demspec bonded specimen") -> None:
+                      title: str = "demspec bonded specimen", ids=None) -> None:
     """`atom_style hybrid granular molecular` data file with one bond type per bond (bond_style harmonic).
 
     Atoms lines: `id type x y z diameter density molecule` (the hybrid style's order, checked in LIGGGHTS 3.8.0).
@@ -67,12 +75,12 @@ def write_bonded_data(path: Path, positions, radii, types, density: float, box_l
     lines = _header(title, [f"{len(radii)} atoms", f"{m} bonds", f"{n_types} atom types", f"{max(m, 1)} bond types"],
                     box_lo, box_hi)
     lines += ["", "Atoms", ""]
-    lines += [f"{i + 1} {int(t)} {_g(x[0])} {_g(x[1])} {_g(x[2])} {_g(2 * r)} {_g(density)} {molecule}"
-              for i, (x, r, t) in enumerate(zip(positions, radii, types))]
-    lines += _velocity_lines(velocities)
+    lines += [f"{a} {int(t)} {_g(x[0])} {_g(x[1])} {_g(x[2])} {_g(2 * r)} {_g(density)} {molecule}"
+              for a, x, r, t in zip(_ids(ids, len(radii)), positions, radii, types)]
+    lines += _velocity_lines(velocities, ids)
     lines += ["", "Bond Coeffs", ""]
     lines += [f"{b + 1} {_g(k)} {_g(r0)}" for b, (k, r0) in enumerate(zip(harmonic_k, rest_length))] or ["1 0 1"]
-    lines += _bond_lines(pairs, np.arange(1, m + 1))
+    lines += _bond_lines(pairs, np.arange(1, m + 1), ids)
     Path(path).write_text("\n".join(lines) + "\n")
 
 
@@ -132,7 +140,7 @@ def rotational_bond_coefficients(radius_i, radius_j, material: dict) -> np.ndarr
 def write_bpm_data(path: Path, positions, radii, types, density: float, box_lo, box_hi, n_types: int,
                    pairs, stiffness, velocities=None, molecule: int = 1, critical_strain: float = 1.0,
                    title: str = "demspec bonded specimen (LAMMPS BPM)", bond_model: str = "central",
-                   material: dict | None = None) -> None:
+                   material: dict | None = None, ids=None) -> None:
     """LAMMPS `atom_style bpm/sphere` data file with `bond_style bpm/spring` bonds (the LAMMPS backend).
 
     Atoms lines: `id molecule type diameter density x y z` (LAMMPS's bpm/sphere order: the molecule id comes
@@ -166,12 +174,12 @@ def write_bpm_data(path: Path, positions, radii, types, density: float, box_lo, 
     lines = _header(title, [f"{len(radii)} atoms", f"{m} bonds", f"{n_types} atom types", f"{len(values)} bond types"],
                     box_lo, box_hi)
     lines += ["", "Atoms # bpm/sphere", ""]
-    lines += [f"{i + 1} {molecule} {int(t)} {_g(2 * r)} {_g(density)} {_g(x[0])} {_g(x[1])} {_g(x[2])}"
-              for i, (x, r, t) in enumerate(zip(positions, radii, types))]
-    lines += _velocity_lines(velocities)
+    lines += [f"{a} {molecule} {int(t)} {_g(2 * r)} {_g(density)} {_g(x[0])} {_g(x[1])} {_g(x[2])}"
+              for a, x, r, t in zip(_ids(ids, len(radii)), positions, radii, types)]
+    lines += _velocity_lines(velocities, ids)
     coefficient_lines = [f"{t + 1} " + " ".join(_g(c) for c in row) for t, row in enumerate(values)]
     lines += ["", f"Bond Coeffs # {style}", ""] + coefficient_lines
-    lines += _bond_lines(pairs, bond_type + 1)
+    lines += _bond_lines(pairs, bond_type + 1, ids)
     Path(path).write_text("\n".join(lines) + "\n")
     names = " ".join(ROTATIONAL_COEFFICIENTS) if style == "bpm/rotational" else "k critical_strain gamma"
     coeffs = [f"# bond_style {style} coefficients of {Path(path).name}: type {names}"]
@@ -181,13 +189,15 @@ def write_bpm_data(path: Path, positions, radii, types, density: float, box_lo, 
 
 def write_specimen_data(engine: str, path: Path, positions, radii, types, density: float, box_lo, box_hi,
                         n_types: int, pairs, stiffness, rest_length, velocities=None, title: str = "",
-                        bond_model: str = "central", material: dict | None = None) -> None:
+                        bond_model: str = "central", material: dict | None = None, ids=None) -> None:
     """The bonded specimen's data file for `engine`: LIGGGHTS harmonic bonds (K = k_n/2, r0 per bond) or LAMMPS
     BPM springs (k = k_n; BPM takes r0 from the state of its first force computation, which the decks arrange),
-    or with bond_model = "rotational" (LAMMPS only) bpm/rotational bonds from `material`."""
+    or with bond_model = "rotational" (LAMMPS only) bpm/rotational bonds from `material`. ids: the atom id of each
+    row (default 1..n; `pairs` index the rows)."""
     if engine == "lammps":
         write_bpm_data(path, positions, radii, types, density, box_lo, box_hi, n_types, pairs, stiffness,
-                       velocities=velocities, title=title, bond_model=bond_model, material=material)
+                       velocities=velocities, title=title, bond_model=bond_model, material=material, ids=ids)
     else:
         write_bonded_data(path, positions, radii, types, density, box_lo, box_hi, n_types, pairs,
-                          np.asarray(stiffness, float) / 2.0, rest_length, velocities=velocities, title=title)
+                          np.asarray(stiffness, float) / 2.0, rest_length, velocities=velocities, title=title,
+                          ids=ids)

@@ -114,3 +114,19 @@ def loose_report(positions, radii, pairs, bond_model: str = "central", box=None)
                 where[f] = where.get(f, 0) + 1
         report["where"] = dict(sorted(where.items()))
     return report
+
+
+def protruding(positions, radii, candidates, body_lo, body_hi, axes: str) -> np.ndarray:
+    """Of the `candidates` (0-based indices, the loose particles), those whose surface reaches beyond the held
+    body's extent [body_lo, body_hi] (m) along one of `axes` ("z", "xyz"): where a loading stage's walls start, a
+    wall would cut through them. LIGGGHTS 3.8's mesh walls act on every particle whatever the fix's group (measured:
+    a loose particle 1.5 mm inside the start plane was shot off at 470 m/s in 20 steps, 31 J in a body that held
+    4e-4 J), so the loading stages leave them out (runner.stages). Returns the sorted indices."""
+    x, r = np.asarray(positions, float), np.asarray(radii, float)
+    idx = np.asarray(sorted(int(i) for i in candidates), dtype=np.int64)
+    if not idx.size:
+        return idx
+    cols = ["xyz".index(a) for a in axes]
+    lo, hi = np.asarray(body_lo, float)[cols], np.asarray(body_hi, float)[cols]
+    out = ((x[idx][:, cols] - r[idx, None]) < lo) | ((x[idx][:, cols] + r[idx, None]) > hi)
+    return idx[out.any(axis=1)]

@@ -279,40 +279,55 @@ def prepare_stabilisation(ctx: RunContext, workdir: Path) -> Prepared:
     return Prepared("stabilisation", workdir, _engine_parts(ctx, "stabilisation", workdir), _meta(deck_ctx))
 
 
-def _loading_inputs(ctx: RunContext, stage: str, workdir: Path) -> dict:
+def _loading_inputs(ctx: RunContext, stage: str, workdir: Path, walls_push: bool = True) -> dict:
     """What a loading stage reads, written into workdir: specimen.data (the stabilised state with the bonds), and
-    the arguments of its deck function (classes, radii, body extent, rest state)."""
+    the arguments of its deck function (classes, radii, body extent, rest state).
+
+    The end walls (or grips) start from the HELD body's ends: a loose particle sticking out (generator.loose) would
+    take the walls' first strain and leave the body unloaded. With walls that push (walls_push: compression,
+    confined, brazilian; not the grips of the tension) a loose particle reaching beyond the held body where a wall
+    starts is left out of the stage with its bonds (generator.loose.protruding; stage.json "left_out_ids"): the
+    wall would start inside it. The others keep their ids (atom_modify map array)."""
     from demspec.generator.datafile import write_specimen_data
     from demspec.generator.generate import box_bounds
+    from demspec.generator.loose import protruding
 
     _upstream_parts(ctx, stage)
     frame = final_state(ctx.stage_dir("stabilisation"))
-    positions, radii = frame.positions(), frame["radius"]
+    positions, radii = frame.positions(), np.asarray(frame["radius"], float)
     bonds = pd.read_csv(require(ctx.stage_dir("fragmentation") / "bonds.csv", "bonds"))
     m = ctx.scenario["material"]
     classes = _classes(ctx.scenario["timestep"]["size_class_tolerance"], radii)
     velocities = np.column_stack([frame[c] for c in ("vx", "vy", "vz", "omegax", "omegay", "omegaz")])
     lo, hi = box_bounds(ctx.scenario)
     pairs = bonds[["i_id", "j_id"]].to_numpy() - 1
-    write_specimen_data(ctx.scenario["engine"]["name"], workdir / "specimen.data", positions, radii,
-                        classes.assign(radii), m["density"], lo, hi, classes.count + 1, pairs,
-                        bonds["stiffness_N_per_m"].to_numpy(), bonds["rest_length_m"].to_numpy(),
-                        velocities=velocities, title="demspec stabilised specimen",
-                        bond_model=ctx.scenario["fragmentation"]["bond_model"], material=bond_material(ctx.scenario))
+    ids = np.asarray(frame.ids, dtype=np.int64)
+    loose = loose_ids(ctx)
+    body = ~np.isin(ids, np.asarray(loose, dtype=np.int64))
+    r_body = radii[body]
+    body_lo, body_hi = (positions[body] - r_body[:, None]).min(axis=0), (positions[body] + r_body[:, None]).max(axis=0)
+    axes = "".join(sorted({w[0] for w in rundir.STAGE_WALLS[stage]})) if walls_push else ""
+    out = protruding(positions, radii, np.flatnonzero(~body), body_lo, body_hi, axes) if axes else np.empty(0, int)
+    keep = np.ones(len(radii), bool)
+    keep[out] = False
+    row = np.cumsum(keep) - 1                                   # old row -> new row
+    kept_bonds = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+    write_specimen_data(ctx.scenario["engine"]["name"], workdir / "specimen.data", positions[keep], radii[keep],
+                        classes.assign(radii)[keep], m["density"], lo, hi, classes.count + 1,
+                        row[pairs[kept_bonds]], bonds["stiffness_N_per_m"].to_numpy()[kept_bonds],
+                        bonds["rest_length_m"].to_numpy()[kept_bonds], velocities=velocities[keep],
+                        title="demspec stabilised specimen", bond_model=ctx.scenario["fragmentation"]["bond_model"],
+                        material=bond_material(ctx.scenario), ids=ids[keep] if out.size else None)
     rest_state = None
     if ctx.scenario["engine"]["name"] == "lammps":
         # BPM takes r0 from the first force computation: the deck loads the bonding positions for it
         rest_state = {"dump": "../fragmentation/rest.dump" if removed_ids(ctx) else "../compaction/final.dump",
                       "step": int(final_state(ctx.stage_dir("compaction")).timestep)}
-    # the end walls (or grips) start from the HELD body's ends: a loose particle sticking out (generator.loose)
-    # would take the walls' first strain and leave the body unloaded
-    loose = loose_ids(ctx)
-    body = ~np.isin(np.asarray(frame.ids), np.asarray(loose, dtype=np.int64))
-    r_body = np.asarray(radii, float)[body]
+    left_out = [int(i) for i in ids[out]]
     n_bonds, longest = _bonded_inputs(ctx)
-    return {"classes": classes, "radii": radii, "n_bonds": n_bonds, "longest": longest, "rest_state": rest_state,
-            "body_lo": (positions[body] - r_body[:, None]).min(axis=0),
-            "body_hi": (positions[body] + r_body[:, None]).max(axis=0), "loose_ids": loose}
+    return {"classes": classes, "radii": radii[keep], "n_bonds": n_bonds - int(np.count_nonzero(~kept_bonds)),
+            "longest": longest, "rest_state": rest_state, "body_lo": body_lo, "body_hi": body_hi,
+            "loose_ids": [i for i in loose if i not in set(left_out)], "left_out_ids": left_out}
 
 
 def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
@@ -323,14 +338,14 @@ def prepare_compression(ctx: RunContext, workdir: Path) -> Prepared:
     deck_ctx = compression_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.compression", "specimen.data",
                                 a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
                                 rest_state=a["rest_state"], loose_ids=a["loose_ids"])
-    return Prepared("compression", workdir, _engine_parts(ctx, "compression", workdir), _meta(deck_ctx))
+    return Prepared("compression", workdir, _engine_parts(ctx, "compression", workdir), _meta(deck_ctx, a["left_out_ids"]))
 
 
 def prepare_tension(ctx: RunContext, workdir: Path) -> Prepared:
     """specimen.data (the stabilised state with the bonds) and in.tension (grips: the end layers)."""
     from demspec.generator.decks import tension_deck
 
-    a = _loading_inputs(ctx, "tension", workdir)
+    a = _loading_inputs(ctx, "tension", workdir, walls_push=False)
     try:
         deck_ctx = tension_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.tension", "specimen.data",
                                 a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], rest_state=a["rest_state"])
@@ -360,7 +375,7 @@ def prepare_confined(ctx: RunContext, workdir: Path) -> Prepared:
                                                                 volume))
     except ValueError as exc:
         raise StageError(f"confined: {exc}") from None
-    return Prepared("confined", workdir, _engine_parts(ctx, "confined", workdir), _meta(deck_ctx))
+    return Prepared("confined", workdir, _engine_parts(ctx, "confined", workdir), _meta(deck_ctx, a["left_out_ids"]))
 
 
 def prepare_brazilian(ctx: RunContext, workdir: Path) -> Prepared:
@@ -372,11 +387,14 @@ def prepare_brazilian(ctx: RunContext, workdir: Path) -> Prepared:
     deck_ctx = brazilian_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.brazilian", "specimen.data",
                               a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
                               rest_state=a["rest_state"], loose_ids=a["loose_ids"])
-    return Prepared("brazilian", workdir, _engine_parts(ctx, "brazilian", workdir), _meta(deck_ctx))
+    return Prepared("brazilian", workdir, _engine_parts(ctx, "brazilian", workdir), _meta(deck_ctx, a["left_out_ids"]))
 
 
-def _meta(deck_ctx: dict) -> dict:
-    return {k: deck_ctx[k] for k in ("steps", "n_particles", "dt", "thermo_columns")}
+def _meta(deck_ctx: dict, left_out: list | None = None) -> dict:
+    meta = {k: deck_ctx[k] for k in ("steps", "n_particles", "dt", "thermo_columns")}
+    if left_out:
+        meta["left_out_ids"] = list(left_out)
+    return meta
 
 
 def _by_stage(registry: dict, what: str) -> dict:
@@ -420,6 +438,10 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
     engine = dict(engine, ranks=ranks)
     ctx.log(f"{stage}: {steps} steps of {dt:.4g} s, {n_particles} particles, {engine['name']} on "
             f"{ranks} rank(s) ({rule}) in {partial}")
+    left_out = prep.meta.get("left_out_ids") or []
+    if left_out:
+        ctx.log(f"{stage}: {len(left_out)} loose particle(s) reaching beyond the held body where the walls start "
+                f"left out with their bonds (ids {', '.join(map(str, left_out))}; generator.loose.protruding)")
     facts = failure_facts(ctx.scenario, stage, dt)
     stored = _stored_overlaps(ctx, stage)
     if stored:
@@ -445,6 +467,8 @@ def run_engine_stage(ctx: RunContext, prep: Prepared) -> dict:
         "particle_steps_per_s": n_particles * steps_done / max(result.wall_time_s, 1e-9),
         "thermo_columns": columns,
     }
+    if left_out:
+        info["left_out_ids"] = list(left_out)
     info["particle_steps_per_s_per_rank"] = info["particle_steps_per_s"] / ranks
     ctx.log(f"{stage}: done in {result.wall_time_s:.1f} s ({info['particle_steps_per_s']:.3g} particle-steps/s, "
             f"{info['particle_steps_per_s_per_rank']:.3g} per rank)")

@@ -136,3 +136,31 @@ def test_two_minimal_supports_do_not_hold_each_other():
     # a third firm bond for p1 makes it a firm support of p2 as well: both are held again
     pairs3 = np.vstack([pairs2, [[at([2, 0, 1]), n]]])
     assert held_particles(x, pairs3).all()
+
+
+def test_protruding_names_the_loose_particles_a_start_plane_would_cut():
+    """A loose particle reaching 0.2 below the held body's zlo is cut by a z wall, not by x or y walls; one inside
+    the extent is not; held particles are never candidates."""
+    from demspec.generator.loose import protruding
+
+    x = np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 3.5], [0.5, 0.5, -0.2], [1.0, 1.0, 2.0]])
+    r = np.full(4, 0.5)
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4.0, 4.0, 4.0])     # the held body's extent
+    assert protruding(x, r, [2, 3], lo, hi, "z").tolist() == [2]
+    assert protruding(x, r, [2, 3], lo, hi, "xy").tolist() == []
+    assert protruding(x, r, [], lo, hi, "xyz").tolist() == []
+
+
+def test_a_data_file_keeps_the_ids_of_the_rows_it_holds(tmp_path):
+    """ids given: the Atoms, Velocities and Bonds sections name the kept particles by their own ids."""
+    from demspec.generator.datafile import write_specimen_data
+
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    write_specimen_data("liggghts", tmp_path / "d.data", x, np.full(3, 0.5), [1, 1, 1], 2500.0, [-1] * 3, [3] * 3, 2,
+                        np.array([[0, 1], [1, 2]]), [1e6, 1e6], [1.0, 1.0], velocities=np.zeros((3, 6)),
+                        ids=[1, 3, 7])
+    text = (tmp_path / "d.data").read_text().split("\n\n")
+    sections = {text[i].strip(): text[i + 1] for i in range(len(text) - 1)}
+    assert [line.split()[0] for line in sections["Atoms"].splitlines()] == ["1", "3", "7"]
+    assert [line.split()[0] for line in sections["Velocities"].splitlines()] == ["1", "3", "7"]
+    assert [line.split()[2:] for line in sections["Bonds"].splitlines()] == [["1", "3"], ["3", "7"]]
