@@ -5,29 +5,57 @@ which start just off the disc and move towards each other at compression.wall_ve
 
 The deck needs breakable bonds (fragmentation.breakage = "strength", LAMMPS bpm/rotational; the scenario's checks
 refuse the rest): its result is the peak load P [N] at which the disc splits. compression.stop = "post_peak" stops
-the run once the load has fallen below compression.post_peak_ratio x its peak; compression.final_strain caps the
-walls' approach at final_strain x the disc's length along z.
+the run once the load has fallen below compression.post_peak_ratio x its peak, armed only once more bonds have
+broken than SPLIT_ARM_FRACTION of the bonds that cross the loaded diameter at bonding (split_arm): a split through
+the diameter breaks all of those, a contact crushed under a wall a few, and the first load drop of a granular disc
+is such a contact event. compression.final_strain caps the walls' approach at final_strain x the disc's length
+along z.
 
 The splitting tensile strength (postprocess.brazilian): sigma_t = 2 P / (pi D t) [Pa], P [N], D and t [m] the
 nominal diameter and thickness (Hondros's elastic solution for a diametral line load, ISRM 1978).
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+import numpy as np
 
 from demspec.generator import physics, shapes
 from demspec.generator.decks import compression_deck
 
 
+#: the post-peak stop of the Brazilian test is armed once more bonds have broken than this fraction of the bonds
+#: that cross the loaded diameter at bonding: a split along the whole diameter breaks them all (1), a crushed wall
+#: contact of the poly disc a few (2 of ~250 stopped the D = 50 mm disc on its first load drop, docs/results)
+SPLIT_ARM_FRACTION = 0.5
+
+
+def crossing_bonds(positions, pairs, centre_x: float) -> int:
+    """The bonds that cross the loaded diameter: the plane x = centre_x [m] through the disc's axis (y) and the load
+    axis (z); pairs are 0-based rows of positions [m]. A bond crosses when its two centres lie on either side."""
+    x = np.asarray(positions, dtype=float)[:, 0] - float(centre_x)
+    p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    return int(np.count_nonzero(x[p[:, 0]] * x[p[:, 1]] < 0.0))
+
+
+def split_arm(n_crossing: int) -> int:
+    """The broken-bond count [-] the post-peak stop waits for: floor(SPLIT_ARM_FRACTION x n_crossing); the stop
+    is armed once more bonds than this have broken (0: after the first break, the rule of the other tests)."""
+    return int(math.floor(SPLIT_ARM_FRACTION * max(int(n_crossing), 0)))
+
+
 def brazilian_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                    n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                   rest_state: dict | None = None, loose_ids=()) -> dict:
+                   rest_state: dict | None = None, loose_ids=(), n_crossing: int = 0) -> dict:
     """Render in.brazilian (the end walls of compression_deck on the disc); the context adds `disc` (D, t, the
-    equation of sigma_t)."""
+    equation of sigma_t) and `split` (n_crossing, the bonds that cross the loaded diameter at bonding:
+    crossing_bonds; the post-peak stop's arming count split_arm)."""
     spec = shapes.specimen(scenario)
     disc = {"diameter": spec["diameter"], "thickness": spec["thickness"],
             "centre": shapes.box_centre(scenario["box"]).tolist(),
             "equation": "sigma_t = 2 P / (pi D t) [Pa], P = the peak of the mean end-wall force [N]"}
+    split = {"crossing_bonds": int(n_crossing), "arm_broken": split_arm(n_crossing), "fraction": SPLIT_ARM_FRACTION}
     return compression_deck(scenario, classes, radii, deck_path, data_file, n_bonds, longest_bond, body_lo, body_hi,
                             mesh_dir, rest_state=rest_state, loose_ids=loose_ids, stage="brazilian",
-                            extra={"disc": disc})
+                            extra={"disc": disc, "split": split})

@@ -358,12 +358,19 @@ def prepare_confined(ctx: RunContext, workdir: Path) -> Prepared:
 def prepare_brazilian(ctx: RunContext, workdir: Path) -> Prepared:
     """specimen.data (the stabilised disc with its bonds), the two end-wall meshes and in.brazilian (the walls
     load the disc across its diameter along z: generator.brazilian)."""
-    from demspec.generator.brazilian import brazilian_deck
+    from demspec.generator import shapes
+    from demspec.generator.brazilian import brazilian_deck, crossing_bonds
 
     a = _loading_inputs(ctx, "brazilian", workdir)
+    # the bonds that cross the loaded diameter (the plane x = the disc's centre) arm the post-peak stop
+    frame = final_state(ctx.stage_dir("stabilisation"))
+    row = {int(i): n for n, i in enumerate(np.asarray(frame.ids, dtype=np.int64))}
+    bonds = pd.read_csv(ctx.stage_dir("fragmentation") / "bonds.csv")
+    pairs = [(row[int(i)], row[int(j)]) for i, j in zip(bonds["i_id"], bonds["j_id"]) if int(i) in row and int(j) in row]
+    n_crossing = crossing_bonds(frame.positions(), pairs, shapes.box_centre(ctx.scenario["box"])[0])
     deck_ctx = brazilian_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.brazilian", "specimen.data",
                               a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
-                              rest_state=a["rest_state"], loose_ids=a["loose_ids"])
+                              rest_state=a["rest_state"], loose_ids=a["loose_ids"], n_crossing=n_crossing)
     return Prepared("brazilian", workdir, _engine_parts(ctx, "brazilian", workdir), _meta(deck_ctx))
 
 

@@ -63,7 +63,7 @@ def render_case(name: str, engine: str, out: Path, preset: str = "paper") -> Non
             from demspec.generator.brazilian import brazilian_deck
 
             brazilian_deck(s, classes, radii, out / "in.brazilian", "specimen.data", n_bonds, longest, lo, hi,
-                           "meshes", rest_state=rest)
+                           "meshes", rest_state=rest, n_crossing=n_bonds // 10)
         elif test_kind(s).loading == ("tension",):
             tension_deck(s, classes, radii, out / "in.tension", "specimen.data", n_bonds, longest, lo, hi,
                          rest_state=rest)
