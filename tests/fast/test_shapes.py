@@ -218,3 +218,14 @@ def test_shapes_share_the_compaction_and_the_prism_keeps_its_parameters(tmp_path
     assert digests[0] == digests[1]
     assert "specimen" not in fragmentation_parameters(prism)
     assert fragmentation_parameters(cylinder)["specimen"]["shape"] == "cylinder"
+
+
+def test_brazilian_stop_waits_for_bonds_across_the_loaded_diameter():
+    """The bonds across the plane x = x_c are counted (two centres on either side; a bond in the plane or beside it
+    is not), and the stop is armed after more than half of them broke (0 crossing: after the first break)."""
+    from demspec.generator.brazilian import SPLIT_ARM_FRACTION, crossing_bonds, split_arm
+
+    x = np.array([[-1.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [-0.5, 0, 1], [0.0, 0, 2]]) * 1e-3 + [0.05, 0, 0]
+    pairs = [(0, 1), (1, 2), (3, 2), (0, 3), (4, 1)]
+    assert crossing_bonds(x, pairs, 0.05) == 2
+    assert SPLIT_ARM_FRACTION == 0.5 and split_arm(2) == 1 and split_arm(301) == 150 and split_arm(0) == 0
