@@ -9,7 +9,11 @@ the run once the load has fallen below compression.post_peak_ratio x its peak, a
 broken than SPLIT_ARM_FRACTION of the bonds that cross the loaded diameter at bonding (split_arm): a split through
 the diameter breaks all of those, a contact crushed under a wall a few, and the first load drop of a granular disc
 is such a contact event. compression.final_strain caps the walls' approach at final_strain x the disc's length
-along z.
+along z. The walls' friction is compression.platen_friction (the particles against the platens; the compaction's
+walls keep material.friction_wall): frictionless walls let the disc roll, since the two particles that touch
+them first are not on one diameter and their loads make a couple about the axis y (the D = 100 mm poly disc
+turned at up to 17 rad/s and the load fell back to 0 before a bond broke, docs/results); with friction mu the
+walls hold it while the contacts' offset across the load is below ~mu D.
 
 The splitting tensile strength (postprocess.brazilian): sigma_t = 2 P / (pi D t) [Pa], P [N], D and t [m] the
 nominal diameter and thickness (Hondros's elastic solution for a diametral line load, ISRM 1978).
@@ -58,4 +62,5 @@ def brazilian_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_pat
     split = {"crossing_bonds": int(n_crossing), "arm_broken": split_arm(n_crossing), "fraction": SPLIT_ARM_FRACTION}
     return compression_deck(scenario, classes, radii, deck_path, data_file, n_bonds, longest_bond, body_lo, body_hi,
                             mesh_dir, rest_state=rest_state, loose_ids=loose_ids, stage="brazilian",
-                            extra={"disc": disc, "split": split})
+                            extra={"disc": disc, "split": split,
+                                   "platen_friction": float(scenario["compression"]["platen_friction"])})

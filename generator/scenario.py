@@ -213,6 +213,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         # (LAMMPS fix halt, after a bond has broken), final_strain the cap
         "stop": Key("str", "strain", choices=("strain", "post_peak")),
         "post_peak_ratio": Key("float", 0.7, lambda v: 0 < v < 1, "must be in (0, 1)"),
+        # friction of the Brazilian test's loading walls, the platens (the other walls: material.friction_wall)
+        "platen_friction": Key("float", 0.0, **NONNEG),
     },
     "speed": {
         # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (speed.fast_speed)
