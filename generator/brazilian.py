@@ -15,6 +15,11 @@ them first are not on one diameter and their loads make a couple about the axis 
 turned at up to 17 rad/s and the load fell back to 0 before a bond broke, docs/results); with friction mu the
 walls hold it while the contacts' offset across the load is below ~mu D.
 
+compression.jaw_angle 2 alpha > 0 replaces the walls by two curved jaws (ISRM 1978's loading jaws, a contact arc of
+2 alpha): the disc's rim particles under the arc at each end of the loaded diameter (jaw_ids) are moved rigidly
+towards the centre (fix move, as direct tension's grips), the load is the z force the disc exerts on them, and the
+tensile stress at the centre is arc_factor(2 alpha) x 2 P / (pi D t) (Hondros 1959).
+
 The splitting tensile strength (postprocess.brazilian): sigma_t = 2 P / (pi D t) [Pa], P [N], D and t [m] the
 nominal diameter and thickness (Hondros's elastic solution for a diametral line load, ISRM 1978).
 """
@@ -49,18 +54,53 @@ def split_arm(n_crossing: int) -> int:
     return int(math.floor(SPLIT_ARM_FRACTION * max(int(n_crossing), 0)))
 
 
+def arc_factor(jaw_angle_deg: float) -> float:
+    """k = (sin 2 alpha - alpha) / alpha [-] of a disc loaded by a uniform radial pressure over the arc 2 alpha at each
+    end of a diameter (Hondros 1959): the tensile stress at the centre is k x 2 P / (pi D t), P ~ p alpha D t the
+    load [N]; k -> 1 as alpha -> 0 (the line load). 2 alpha = 20 deg: 0.960; 30 deg: 0.910."""
+    a = math.radians(jaw_angle_deg) / 2.0
+    return 1.0 if a <= 0.0 else (math.sin(2.0 * a) - a) / a
+
+
+def jaw_ids(ids, positions, radii, centre, diameter: float, jaw_angle_deg: float, exclude=()) -> dict:
+    """The particles each curved jaw grips: the disc's outer layer, centres within R_max (the largest radius) of the
+    rim r = D / 2, under the arc of 2 alpha about each end of the loaded diameter (the angle of the centre from the
+    +z or -z axis in the x-z plane <= alpha). {"zlo": [...], "zhi": [...]} of ids (loose ids excluded); positions [m]."""
+    x = np.asarray(positions, dtype=float) - np.asarray(centre, dtype=float)
+    r = np.hypot(x[:, 0], x[:, 2])
+    depth = float(np.max(radii))
+    rim = r >= diameter / 2.0 - depth
+    off = np.arctan2(np.abs(x[:, 0]), np.abs(x[:, 2]))           # angle from the z axis [rad]
+    under = off <= math.radians(jaw_angle_deg) / 2.0
+    ids = np.asarray(ids, dtype=np.int64)
+    ok = ~np.isin(ids, np.asarray(list(exclude), dtype=np.int64))
+    return {"zlo": [int(i) for i in ids[rim & under & (x[:, 2] < 0) & ok]],
+            "zhi": [int(i) for i in ids[rim & under & (x[:, 2] > 0) & ok]], "depth": depth}
+
+
 def brazilian_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,
                    n_bonds: int, longest_bond: float, body_lo, body_hi, mesh_dir: str,
-                   rest_state: dict | None = None, loose_ids=(), n_crossing: int = 0) -> dict:
+                   rest_state: dict | None = None, loose_ids=(), n_crossing: int = 0,
+                   jaws: dict | None = None) -> dict:
     """Render in.brazilian (the end walls of compression_deck on the disc); the context adds `disc` (D, t, the
     equation of sigma_t) and `split` (n_crossing, the bonds that cross the loaded diameter at bonding:
-    crossing_bonds; the post-peak stop's arming count split_arm)."""
+    crossing_bonds; the post-peak stop's arming count split_arm) and `jaws` (compression.jaw_angle > 0: the ids of
+    jaw_ids, gripped and moved rigidly instead of the planar walls; None: the walls)."""
     spec = shapes.specimen(scenario)
     disc = {"diameter": spec["diameter"], "thickness": spec["thickness"],
             "centre": shapes.box_centre(scenario["box"]).tolist(),
             "equation": "sigma_t = 2 P / (pi D t) [Pa], P = the peak of the mean end-wall force [N]"}
+    angle = float(scenario["compression"].get("jaw_angle", 0.0))
+    if angle > 0.0:
+        if not jaws or not jaws.get("zlo") or not jaws.get("zhi"):
+            raise ValueError(f"compression.jaw_angle = {angle:g} deg: a jaw grips no particle (the disc's rim under "
+                             "the arc holds none)")
+        jaws = {**jaws, "angle_deg": angle, "k": arc_factor(angle)}
+    else:
+        jaws = None
     split = {"crossing_bonds": int(n_crossing), "arm_broken": split_arm(n_crossing), "fraction": SPLIT_ARM_FRACTION}
     return compression_deck(scenario, classes, radii, deck_path, data_file, n_bonds, longest_bond, body_lo, body_hi,
                             mesh_dir, rest_state=rest_state, loose_ids=loose_ids, stage="brazilian",
                             extra={"disc": disc, "split": split,
-                                   "platen_friction": float(scenario["compression"]["platen_friction"])})
+                                   "platen_friction": float(scenario["compression"]["platen_friction"]),
+                                   "jaws": jaws})

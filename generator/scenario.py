@@ -215,6 +215,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "post_peak_ratio": Key("float", 0.7, lambda v: 0 < v < 1, "must be in (0, 1)"),
         # friction of the Brazilian test's loading walls, the platens (the other walls: material.friction_wall)
         "platen_friction": Key("float", 0.0, **NONNEG),
+        # 2 alpha [deg] of the Brazilian test's curved jaws (0: planar walls; generator/brazilian.py)
+        "jaw_angle": Key("float", 0.0, lambda v: 0 <= v <= 60, "must be in [0, 60] (deg)"),
     },
     "speed": {
         # "paper": the scenario's own wall speeds and dt; "fast": set by the criteria below (speed.fast_speed)

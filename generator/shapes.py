@@ -166,6 +166,9 @@ def _check_test_kind(s: dict, spec: dict, kind: str) -> None:
         raise ScenarioError("test.kind", kind, "is not supported on a disc (its axis is y and the load is along z, "
                                                "across its diameter): use test.kind = 'brazilian', or "
                                                "specimen.shape = 'prism' or 'cylinder'")
+    if kind != "brazilian" and float(s["compression"].get("jaw_angle", 0.0)) != 0.0:
+        raise ScenarioError("compression.jaw_angle", s["compression"]["jaw_angle"],
+                            "is the Brazilian test's: with test.kind = '" + kind + "' it must be 0 (or left out)")
     if kind == "brazilian":
         if shape != "disc":
             raise ScenarioError("test.kind", kind, f"needs specimen.shape = 'disc' (not '{shape}'): the Brazilian "

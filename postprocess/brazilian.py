@@ -10,7 +10,10 @@ Definitions:
 * Splitting stress: sigma = 2 P / (pi D t) [Pa], D and t the nominal diameter and thickness [m] of the disc
   (specimen.diameter, specimen.thickness): Hondros's solution of a disc under two opposite line loads, the tensile
   stress across the loaded diameter at the centre (ISRM 1978, ASTM D3967).
-* tensile_strength_Pa = sigma_t = 2 P_max / (pi D t), P_max the peak load of the curve; strength_Pa is the same
+* With curved jaws (compression.jaw_angle 2 alpha > 0, generator.brazilian) the load is spread over the arc 2 alpha
+  and the centre's tensile stress is k 2 P / (pi D t), k = (sin 2 alpha - alpha) / alpha (Hondros 1959; k = 1 for
+  the walls' line load): the splitting stress and sigma_t carry k.
+* tensile_strength_Pa = sigma_t = k 2 P_max / (pi D t), P_max the peak load of the curve; strength_Pa is the same
   number (the test's strength, as for the other test kinds, postprocess.strength), strain_at_peak its delta / D.
 * Where the first bonds broke: the bonds broken at the first break step, and the first 1 % of those broken by the
   peak (at least one; the crack initiation count of postprocess.strength): the distance of each midpoint from the
@@ -25,20 +28,25 @@ import warnings
 import numpy as np
 import pandas as pd
 
+from demspec.generator.brazilian import arc_factor
 from demspec.runner.rundir import require_columns
 
 from . import failure, shapes
 
 EQUATION = "sigma_t = 2 P / (pi D t) [Pa]; P the peak load [N], D the diameter and t the thickness of the disc [m]"
+EQUATION_JAWS = ("sigma_t = k 2 P / (pi D t) [Pa], k = (sin 2 alpha - alpha) / alpha (Hondros 1959: a uniform radial "
+                 "pressure over the arc 2 alpha of each jaw); P the peak load [N], D, t the disc's diameter and "
+                 "thickness [m]")
 
 
-def splitting_stress(load_N, diameter_m: float, thickness_m: float):
-    """sigma = 2 P / (pi D t) [Pa] of a disc of diameter D [m] and thickness t [m] under the diametral load P [N]."""
-    return 2.0 * np.asarray(load_N, dtype=float) / (math.pi * diameter_m * thickness_m)
+def splitting_stress(load_N, diameter_m: float, thickness_m: float, k: float = 1.0):
+    """sigma = k 2 P / (pi D t) [Pa] of a disc of diameter D [m] and thickness t [m] under the diametral load P [N];
+    k the arc factor of curved jaws (generator.brazilian.arc_factor; 1 for a line load)."""
+    return k * 2.0 * np.asarray(load_N, dtype=float) / (math.pi * diameter_m * thickness_m)
 
 
 def brazilian_table(thermo: pd.DataFrame, diameter_m: float, thickness_m: float,
-                    source: str = "brazilian/thermo.csv") -> pd.DataFrame:
+                    source: str = "brazilian/thermo.csv", k: float = 1.0) -> pd.DataFrame:
     """step, time_s, wall_gap_m, displacement_m, axial_strain (delta / D), load_N, splitting_stress_Pa per row."""
     require_columns(thermo, ("time_s", "wall_zlo_force_N", "wall_zhi_force_N", "wall_zlo_position_m",
                              "wall_zhi_position_m"), metric="Brazilian test", source=source)
@@ -48,7 +56,7 @@ def brazilian_table(thermo: pd.DataFrame, diameter_m: float, thickness_m: float,
                         "time_s": thermo["time_s"], "wall_gap_m": gap, "displacement_m": gap[0] - gap})
     out["axial_strain"] = out["displacement_m"] / diameter_m
     out["load_N"] = load
-    out["splitting_stress_Pa"] = splitting_stress(load, diameter_m, thickness_m)
+    out["splitting_stress_Pa"] = splitting_stress(load, diameter_m, thickness_m, k)
     return out
 
 
@@ -104,13 +112,16 @@ def post_brazilian(run, d):
     with run.errors.guard("Brazilian metrics"):
         source = str(d / "thermo.csv")
         th = _stage_thermo(d / "thermo.csv")
-        table = brazilian_table(th, spec["diameter"], spec["thickness"], source)
+        angle = float(run.scenario["compression"].get("jaw_angle", 0.0) or 0.0)
+        k = arc_factor(angle)
+        table = brazilian_table(th, spec["diameter"], spec["thickness"], source, k)
         run.art["metrics"].append(write_csv(table, run.art["mdir"] / "brazilian.csv"))
         i = int(np.nanargmax(table["load_N"].to_numpy()))
-        info = {"diameter_m": spec["diameter"], "thickness_m": spec["thickness"], "equation": EQUATION,
+        info = {"diameter_m": spec["diameter"], "thickness_m": spec["thickness"],
+                "equation": EQUATION_JAWS if angle > 0 else EQUATION, "jaw_angle_deg": angle, "arc_factor": k,
                 "peak_load_N": float(table["load_N"].iloc[i]),
                 "displacement_at_peak_m": float(table["displacement_m"].iloc[i]),
-                "load_definition": "mean |F| of the end walls zlo and zhi",
+                "load_definition": "mean |F| of the " + ("jaws" if angle > 0 else "end walls") + " zlo and zhi",
                 "strength_Pa_is": "tensile_strength_Pa (the splitting stress at the peak load)"}
         summary["tensile_strength_Pa"] = float(table["splitting_stress_Pa"].iloc[i])
         if failure.enabled(run.scenario):

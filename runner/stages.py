@@ -359,7 +359,7 @@ def prepare_brazilian(ctx: RunContext, workdir: Path) -> Prepared:
     """specimen.data (the stabilised disc with its bonds), the two end-wall meshes and in.brazilian (the walls
     load the disc across its diameter along z: generator.brazilian)."""
     from demspec.generator import shapes
-    from demspec.generator.brazilian import brazilian_deck, crossing_bonds
+    from demspec.generator.brazilian import brazilian_deck, crossing_bonds, jaw_ids
 
     a = _loading_inputs(ctx, "brazilian", workdir)
     # the bonds that cross the loaded diameter (the plane x = the disc's centre) arm the post-peak stop
@@ -367,10 +367,17 @@ def prepare_brazilian(ctx: RunContext, workdir: Path) -> Prepared:
     row = {int(i): n for n, i in enumerate(np.asarray(frame.ids, dtype=np.int64))}
     bonds = pd.read_csv(ctx.stage_dir("fragmentation") / "bonds.csv")
     pairs = [(row[int(i)], row[int(j)]) for i, j in zip(bonds["i_id"], bonds["j_id"]) if int(i) in row and int(j) in row]
-    n_crossing = crossing_bonds(frame.positions(), pairs, shapes.box_centre(ctx.scenario["box"])[0])
-    deck_ctx = brazilian_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.brazilian", "specimen.data",
-                              a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
-                              rest_state=a["rest_state"], loose_ids=a["loose_ids"], n_crossing=n_crossing)
+    centre = shapes.box_centre(ctx.scenario["box"])
+    n_crossing = crossing_bonds(frame.positions(), pairs, centre[0])
+    jaws = jaw_ids(frame.ids, frame.positions(), frame["radius"], centre, shapes.specimen(ctx.scenario)["diameter"],
+                   float(ctx.scenario["compression"]["jaw_angle"]), exclude=a["loose_ids"])
+    try:
+        deck_ctx = brazilian_deck(ctx.scenario, a["classes"], a["radii"], workdir / "in.brazilian", "specimen.data",
+                                  a["n_bonds"], a["longest"], a["body_lo"], a["body_hi"], "meshes",
+                                  rest_state=a["rest_state"], loose_ids=a["loose_ids"], n_crossing=n_crossing,
+                                  jaws=jaws)
+    except ValueError as exc:
+        raise StageError(f"brazilian: {exc}") from None
     return Prepared("brazilian", workdir, _engine_parts(ctx, "brazilian", workdir), _meta(deck_ctx))
 
 

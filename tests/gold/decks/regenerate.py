@@ -62,8 +62,13 @@ def render_case(name: str, engine: str, out: Path, preset: str = "paper") -> Non
         if test_kind(s).loading == ("brazilian",):      # the end walls on the packing (the disc is carved later)
             from demspec.generator.brazilian import brazilian_deck
 
+            from demspec.generator import shapes
+            from demspec.generator.brazilian import jaw_ids
+
+            jaws = jaw_ids(np.arange(1, len(radii) + 1), positions, radii, shapes.box_centre(s["box"]),
+                           shapes.specimen(s)["diameter"], s["compression"]["jaw_angle"])
             brazilian_deck(s, classes, radii, out / "in.brazilian", "specimen.data", n_bonds, longest, lo, hi,
-                           "meshes", rest_state=rest, n_crossing=n_bonds // 10)
+                           "meshes", rest_state=rest, n_crossing=n_bonds // 10, jaws=jaws)
         elif test_kind(s).loading == ("tension",):
             tension_deck(s, classes, radii, out / "in.tension", "specimen.data", n_bonds, longest, lo, hi,
                          rest_state=rest)
