@@ -22,7 +22,7 @@ from .plots import _figure, _finish, _save
 MODE_COLOURS = {"tension": "C3", "shear": "C0", "bending": "C2", "twisting": "C4", UNKNOWN: "0.5"}
 TEST_LABEL = {"uniaxial_compression": ("axial stress σ (MPa, compressive positive)", "uniaxial compression"),
               "direct_tension": ("axial stress σ (MPa, tensile positive)", "direct tension"),
-              "brazilian": ("splitting stress 2P/(πDt) (MPa)", "Brazilian test (strain = δ/D)")}
+              "brazilian": ("splitting stress k·2P/(πDt) (MPa; k = 1 for walls)", "Brazilian test (strain = δ/D)")}
 
 
 def _strain_axis(ax) -> None:

@@ -70,12 +70,18 @@ def draw_brazilian(table, info: dict | None):
     unit, scale = ("kN", 1e-3) if big else ("N", 1.0)
     ax.plot(table["displacement_m"] * 1e3, table["load_N"] * scale, "-", color="k", lw=1.2, label="DEM")
     if info and info.get("peak_load_N") is not None:
-        sigma = 2.0 * info["peak_load_N"] / (np.pi * info["diameter_m"] * info["thickness_m"])
+    jaws = bool(info and info.get("jaw_angle_deg"))
+    if info and info.get("peak_load_N") is not None:
+        k = float(info.get("arc_factor") or 1.0)
+        sigma = k * 2.0 * info["peak_load_N"] / (np.pi * info["diameter_m"] * info["thickness_m"])
+        formula = f"{k:.3g}·2P/(πDt)" if jaws else "2P/(πDt)"
         ax.plot([info["displacement_at_peak_m"] * 1e3], [info["peak_load_N"] * scale], "v", ms=9, color="C3",
-                label=f"peak P = {info['peak_load_N'] * scale:.4g} {unit}: σ_t = 2P/(πDt) = {sigma / 1e6:.4g} MPa "
-                      f"(D = {info['diameter_m'] * 1e3:.4g} mm, t = {info['thickness_m'] * 1e3:.4g} mm)")
-    ax.set_xlabel("walls' approach δ (mm; from the walls' start, just off the disc)")
-    ax.set_ylabel(f"load P ({unit}), mean of the two walls")
+                label=f"peak P = {info['peak_load_N'] * scale:.4g} {unit}: σ_t = {formula} = {sigma / 1e6:.4g} MPa "
+                      f"(D = {info['diameter_m'] * 1e3:.4g} mm, t = {info['thickness_m'] * 1e3:.4g} mm"
+                      + (f", jaws 2α = {info['jaw_angle_deg']:.3g}°)" if jaws else ")"))
+    what = "jaws" if jaws else "walls"
+    ax.set_xlabel(f"{what}' approach δ (mm; from the {what}' start)")
+    ax.set_ylabel(f"load P ({unit}), mean of the two {what}")
     ax.set_xlim(left=0)
     ax.set_title("Brazilian test: load against displacement")
     return _finish(fig, ax)

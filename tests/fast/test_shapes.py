@@ -229,3 +229,23 @@ def test_brazilian_stop_waits_for_bonds_across_the_loaded_diameter():
     pairs = [(0, 1), (1, 2), (3, 2), (0, 3), (4, 1)]
     assert crossing_bonds(x, pairs, 0.05) == 2
     assert SPLIT_ARM_FRACTION == 0.5 and split_arm(2) == 1 and split_arm(301) == 150 and split_arm(0) == 0
+
+
+def test_curved_jaws_grip_the_rim_under_their_arc_and_scale_sigma_t():
+    """Hondros's centre stress under a uniform radial pressure over 2 alpha: k = (sin 2a - a)/a, 1 for a line load,
+    0.960 at 20 deg and 0.910 at 30 deg; a jaw holds the rim particles (centres within R_max of D/2) within alpha of
+    its end of the loaded diameter, the loose ones excluded; a jaw angle with another test kind is refused."""
+    from demspec.generator.brazilian import arc_factor, jaw_ids
+
+    assert arc_factor(0.0) == 1.0
+    assert arc_factor(20.0) == pytest.approx(0.9596, abs=1e-4) and arc_factor(30.0) == pytest.approx(0.9099, abs=1e-4)
+    c = np.array([0.05, 0.01, 0.05])
+    x = c + np.array([[0, 0, -0.048], [0.012, 0, -0.047], [0, 0, 0.0485], [0, 0, 0.040], [0.048, 0, 0.0],
+                      [0.003, 0, 0.0475]])
+    jaws = jaw_ids([1, 2, 3, 4, 5, 6], x, np.full(6, 0.003), c, 0.1, 20.0, exclude=[6])
+    # 2: 14 deg off the axis (> 10); 4: 10 mm inside the rim; 5: on the x axis; 6: loose
+    assert jaws["zlo"] == [1] and jaws["zhi"] == [3] and jaws["depth"] == 0.003
+    assert math.isclose(float(brazilian.splitting_stress(1000.0, 0.05, 0.025, arc_factor(30.0))),
+                        0.9099 * 2000 / (math.pi * 0.05 * 0.025), rel_tol=1e-4)
+    with pytest.raises(ScenarioError, match="compression.jaw_angle"):
+        _scenario(*CYL, "compression.jaw_angle=20")
