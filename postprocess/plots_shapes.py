@@ -69,7 +69,6 @@ def draw_brazilian(table, info: dict | None):
     big = float(table["load_N"].max()) >= 1e3                  # kN for a kN-scale load, else N
     unit, scale = ("kN", 1e-3) if big else ("N", 1.0)
     ax.plot(table["displacement_m"] * 1e3, table["load_N"] * scale, "-", color="k", lw=1.2, label="DEM")
-    if info and info.get("peak_load_N") is not None:
     jaws = bool(info and info.get("jaw_angle_deg"))
     if info and info.get("peak_load_N") is not None:
         k = float(info.get("arc_factor") or 1.0)
