@@ -98,6 +98,9 @@ def brazilian_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_pat
         jaws = {**jaws, "angle_deg": angle, "k": arc_factor(angle)}
     else:
         jaws = None
+    if jaws:
+        disc["equation"] = (f"sigma_t = k 2 P / (pi D t) [Pa], k = (sin 2 alpha - alpha) / alpha = {jaws['k']:.6g} "
+                            "(Hondros 1959), P = the peak of the mean jaw force [N]")
     split = {"crossing_bonds": int(n_crossing), "arm_broken": split_arm(n_crossing), "fraction": SPLIT_ARM_FRACTION}
     return compression_deck(scenario, classes, radii, deck_path, data_file, n_bonds, longest_bond, body_lo, body_hi,
                             mesh_dir, rest_state=rest_state, loose_ids=loose_ids, stage="brazilian",

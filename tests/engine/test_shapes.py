@@ -129,3 +129,38 @@ def test_brazilian_lattice_disc_splits_across_the_loaded_diameter(tmp_path, lamm
     stage = json.loads((run / "brazilian" / "stage.json").read_text())
     assert stage["steps"] < stage["steps_planned"]                       # stopped past the peak
     assert {"fig12", "fig13", "fig14", "fig15", "brazilian"} <= set(s["plots"])
+
+
+def test_brazilian_lattice_disc_with_curved_jaws_splits_across_the_loaded_diameter(tmp_path, lammps):
+    """Curved jaws (compression.jaw_angle = 45 deg: the rim particles under the arc, 6 per jaw on this lattice)
+    move rigidly and load the disc; sigma_t carries Hondros's arc factor k = (sin 2a - a)/a = 0.8006, and the disc
+    opens in tension along the loaded diameter."""
+    import tomllib
+
+    import tomli_w
+
+    scenario = disc_scenario(tmp_path, thermo_interval=10)
+    doc = tomllib.loads(scenario.read_text())
+    doc["compression"]["jaw_angle"] = 45.0
+    scenario.write_text(tomli_w.dumps(doc))
+    run = tmp_path / "run"
+    demspec("run", scenario, "-o", run, "--no-progress", check=True, timeout=300)
+    s = summary(run)
+    deck = (run / "brazilian" / "in.brazilian").read_text()
+    assert "fix             move_zlo jaw_zlo move linear" in deck and "wall/gran/region" not in deck
+    th = pd.read_csv(run / "brazilian" / "thermo.csv")
+    peak = ((th["wall_zlo_force_N"].abs() + th["wall_zhi_force_N"].abs()) / 2).max()
+    D, t, a = 20 * R, 5 * R, math.radians(22.5)
+    k = (math.sin(2 * a) - a) / a
+    assert s["brazilian"]["arc_factor"] == pytest.approx(k, rel=1e-12) and k == pytest.approx(0.8006, abs=1e-4)
+    assert math.isclose(s["tensile_strength_Pa"], k * 2 * peak / (math.pi * D * t), rel_tol=1e-9)
+    # a disc 10 particles across opens at the jaws' edges (0.26 R off the line, 0.74 R from the centre), and every
+    # break lies along the loaded diameter: the split (the walls' test above opens it at the centre)
+    where = s["brazilian"]["first_breaks"]
+    assert where["first"]["from_loaded_diameter_over_radius"]["max"] < 0.3
+    assert where["all"]["from_loaded_diameter_over_radius"]["max"] < 0.4 and where["all"]["n"] > 20
+    cat = pd.read_csv(run / "brazilian" / "broken_bonds.csv")
+    opening = cat[cat["step"] == cat["step"].min()]
+    assert (opening["mode"] == "tension").all()
+    stage = json.loads((run / "brazilian" / "stage.json").read_text())
+    assert stage["steps"] < stage["steps_planned"]                       # stopped past the peak
