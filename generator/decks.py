@@ -302,7 +302,7 @@ def _breakage_steps(steps: int, interval: int) -> int:
 
 def _loading_columns(stage: str, breakage: dict | None) -> list[str]:
     columns = BASE_COLUMNS + ["bond_energy_J"] + wall_columns(STAGE_WALLS[stage]) + BBOX_COLUMNS
-    return columns + (["n_bonds", "n_bonds_broken"] if breakage else [])
+    return columns + (["n_bonds", "n_bonds_broken", "n_atoms"] if breakage else [])
 
 
 def compression_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path: Path, data_file: str,

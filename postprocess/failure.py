@@ -77,6 +77,19 @@ def _n_bonds_total(reference: dict | None, thermo: pd.DataFrame, summary: dict) 
     return int(n) if n is not None else None
 
 
+def atoms_lost(thermo: pd.DataFrame, curve: pd.DataFrame, peak_row: int | None) -> dict | None:
+    """The particles a test to failure lost out of the box (thermo column n_atoms; LAMMPS `thermo_modify lost
+    ignore`): in all, and by the peak (rows at or before the curve's peak step). None without the column."""
+    if "n_atoms" not in thermo or not len(thermo):
+        return None
+    n = thermo["n_atoms"].to_numpy(float)
+    before = n[0] - n[-1]
+    if peak_row is not None and len(curve):
+        at_peak = thermo["step"].to_numpy(float) <= float(curve["step"].iloc[peak_row])
+        before = n[0] - (n[at_peak][-1] if at_peak.any() else n[0])
+    return {"atoms_lost": int(n[0] - n[-1]), "atoms_lost_before_peak": int(before)}
+
+
 def post_failure(run, run_dir: Path, d: Path, stage: str, table: pd.DataFrame, stress: str,
                  thermo: pd.DataFrame, mod: dict | None) -> dict:
     """Fill the summary's strength keys and summary["breakage"]; write metrics/<stage>_stress_strain.csv and the
@@ -108,7 +121,7 @@ def post_failure(run, run_dir: Path, d: Path, stage: str, table: pd.DataFrame, s
     art["metrics"].append(write_csv(curve, run_dir / METRICS / f"{stage}_stress_strain.csv"))
     n_total = _n_bonds_total(reference, thermo, summary)
     res = strength.strength_summary(curve, cat, n_total)
-    res.pop("peak_row", None)
+    lost = atoms_lost(thermo, curve, res.pop("peak_row", None))
     for k in STRENGTH_KEYS:
         summary[k] = res[k]
     info = {k: v for k, v in res.items() if k not in STRENGTH_KEYS}
@@ -116,6 +129,11 @@ def post_failure(run, run_dir: Path, d: Path, stage: str, table: pd.DataFrame, s
                  "crack_initiation_rule": strength.CRACK_INITIATION_RULE,
                  "E_window": "the E window rule over the rows up to the peak" if mod and mod.get("E_Pa") else None,
                  "strengths": st, "reference_state": ref_source})
+    if lost is not None:
+        info.update(lost)
+        if lost["atoms_lost_before_peak"]:
+            warnings.warn(f"{stage}: {lost['atoms_lost_before_peak']} particle(s) left the box before the peak: the "
+                          "peak may be that of a body that lost part of itself (the thermo column n_atoms)")
     if cat is not None:
         path = _catalogue_path(run_dir, d)
         write_csv(cat, path)

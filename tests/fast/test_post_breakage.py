@@ -273,3 +273,12 @@ def test_post_tension_gives_e_in_tension_and_strength(tmp_path):
     assert s["nu_macro"] == pytest.approx(nu_true, rel=1e-6) and "grips' elongation" in s["nu_method"]
     assert (tmp_path / "metrics" / "tension.csv").is_file()
     assert (tmp_path / "metrics" / "tension_stress_strain.csv").is_file()
+
+
+def test_atoms_lost_counts_them_in_all_and_by_the_peak():
+    """n_atoms 100 -> 99 before the peak (step 20), -> 97 after it: 3 lost, 1 by the peak; no column, no count."""
+    thermo = pd.DataFrame({"step": [0, 10, 20, 30, 40], "n_atoms": [100, 100, 99, 98, 97]})
+    curve = pd.DataFrame({"step": [0, 10, 20, 30, 40], "axial_stress_Pa": [0, 1, 3, 2, 1]})
+    assert failure.atoms_lost(thermo, curve, 2) == {"atoms_lost": 3, "atoms_lost_before_peak": 1}
+    assert failure.atoms_lost(thermo, curve, 0) == {"atoms_lost": 3, "atoms_lost_before_peak": 0}
+    assert failure.atoms_lost(thermo.drop(columns="n_atoms"), curve, 2) is None
