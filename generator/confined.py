@@ -110,6 +110,7 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
                for w in SIDE_WALLS) if servoed else 0.0)
     duration = physics.compression_duration(scenario, length, gap)
     steps = physics.steps(duration, dt)
+    coupled = servoed and scenario["engine"]["name"] == "lammps"      # the servo-coupled loading rate (S9)
     # the cap: CONSOLIDATION_TAU_CAP tau_s of the widest pair with material.youngs_modulus (as before the run)
     cap = (servo.consolidation_cap_steps(servo.servo_gains(m["youngs_modulus"], m["density"], 0.6, float(size.max()),
                                                            dt)["tau_s"], dt) if servoed else 0)
@@ -119,6 +120,13 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
     deviator_force = "(abs(v_wall_zlo_force_N)+abs(v_wall_zhi_force_N))/2" + (
         f"-{sigma3!r}*v_wall_zlo_area_m2" if servoed else "")
     breakage = breakage_context(scenario, radii, ctx["thermo_interval"], deviator_force)
+    if breakage and servoed:          # the post-peak stop is armed at the start of the loading (LAMMPS template)
+        breakage.update({"stop_in_loading": True, "broken_before": "v_n_bonds_broken_consolidation"})
+    tau_max = max(g["tau_s"] for g in gains.values())
+    ramp = servo.consolidation_ramp_steps(tau_max, dt) if servoed else 0
+    if coupled:                       # the loading's cap: LOADING_TIME_CAP x its full-speed steps
+        steps = int(round(servo.LOADING_TIME_CAP * steps))
+    steps = _breakage_steps(steps, breakage["interval"]) if breakage else steps
     ctx.update({
         "walls": walls,
         "sigma3": sigma3,
@@ -135,18 +143,29 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
             "ke_fraction": servo.CONSOLIDATION_KE_FRACTION,
             "check_interval": check,
             "cap_steps": -(-cap // check) * check if servoed else 0,
+            "ramp_steps": ramp,
+            "ramp_start": min(1.0, check / ramp) if servoed else 0.0,      # sigma_t / sigma_3 at step 0 (S8)
+            "ramp_factor": servo.CONSOLIDATION_RAMP_FACTOR,
+        },
+        "loading": {
+            "coupled": coupled,
+            "error_free": servo.LOADING_ERROR_FREE,
+            "error_stop": servo.LOADING_ERROR_STOP,
+            "time_cap": servo.LOADING_TIME_CAP if coupled else 1.0,
+            "travel_m": float(c["final_strain"]) * length / 2.0,
+            "check_interval": check,
         },
         "end_target_N": END_TARGET_FACTOR * max(e_est + [float(m["youngs_modulus"])]) * area_z,
         "E_est": e_est,
         "E_est_source": ("the bonds' network modulus (generator/servo.py, Eq. S0)" if network_moduli is not None
                          else "material.youngs_modulus"),
-        "steps": _breakage_steps(steps, breakage["interval"]) if breakage else steps,
+        "steps": steps,
         "rest_state": rest_state,
         "dump_interval": physics.compression_dump_interval(scenario, length, dt),
         "restart_file": "../stabilisation/final.restart" if ctx["bond_model"] == "rotational" else "",
         "breakage": breakage,
         "loose_ids": [int(i) for i in loose_ids],
-        "thermo_columns": _loading_columns("confined", breakage) + ["phase"],
+        "thermo_columns": _loading_columns("confined", breakage) + ["phase"] + (["axial_rate_factor"] if coupled else []),
     })
     render_to(deck_path, scenario["engine"]["name"], "confined.in.j2", ctx)
     return ctx

@@ -140,10 +140,10 @@ def estimated_stage_durations(s: dict) -> dict[str, float]:
     if s["test"]["kind"] == "direct_tension":               # the loading stage: tension (demspec.pipeline)
         loading = {"tension": physics.tension_duration(s, max(length, 0.0))}
     elif s["test"]["kind"] == "confined_compression":      # the consolidation's cap and the loading
-        from demspec.generator.servo import consolidation_cap_time
+        from demspec.generator.servo import consolidation_cap_time, loading_time_factor
         loading = {"confined": consolidation_cap_time(s, (s["box"]["x"], s["box"]["y"], max(length, 0.0)))
-                   + physics.compression_duration(s, max(length, 0.0),
-                                                  physics.compression_wall_gap(smallest_radius(s)))}
+                   + loading_time_factor(s) * physics.compression_duration(
+                       s, max(length, 0.0), physics.compression_wall_gap(smallest_radius(s)))}
     else:                                                   # compression, or the Brazilian test's end walls
         stage = "brazilian" if s["test"]["kind"] == "brazilian" else "compression"
         loading = {stage: physics.compression_duration(s, max(length, 0.0),

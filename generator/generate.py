@@ -60,9 +60,9 @@ def derived_physics(scenario: dict, radii, positions) -> dict:
         free = length_after - 2.0 * physics.grip_thickness(float(radii.max()))
         stages["tension"] = physics.tension_duration(scenario, max(free, 0.0))
     elif scenario["test"]["kind"] == "confined_compression":   # the consolidation's cap and the loading
-        from demspec.generator.servo import consolidation_cap_time
+        from demspec.generator.servo import consolidation_cap_time, loading_time_factor
         stages["confined"] = (consolidation_cap_time(scenario, (box["x"], box["y"], length_after))
-                              + physics.compression_duration(scenario, length_after, 0.0))
+                              + loading_time_factor(scenario) * physics.compression_duration(scenario, length_after, 0.0))
     else:                                                # compression, or the Brazilian test's end walls
         stages["brazilian" if scenario["test"]["kind"] == "brazilian" else "compression"] = \
             physics.compression_duration(scenario, length_after, physics.compression_wall_gap(float(radii.min())))

@@ -95,6 +95,66 @@ def servo_gains(youngs_modulus: float, density: float, solid_fraction: float, wi
 #: the largest error after a step in the face's velocity as a fraction of the proportional lag (S7)
 SERVO_LAG_PEAK = 0.6
 
+# ---- the consolidation: a proportional servo on a ramped target (no overshoot) ------------------------------------
+#
+#     sigma_t(n) = sigma_3 min(1, (n + n_c) / n_r),   n_r = CONSOLIDATION_RAMP_FACTOR tau_max / dt          (S8)
+#
+# n the step, n_c the consolidation's check interval (the target starts at one check's worth, never 0: LIGGGHTS
+# refuses a zero target force), tau_max the largest tau_s (S4) of the six walls (the end walls': the body's length),
+# the same ramp for all six walls (an isotropic consolidation). In the consolidation the servo is proportional only
+# (T_i = infinity): a first-order loop on a body of stiffness E_body / a follows the ramp with the lag
+# sigma_3 tau / T_r (tau = tau_s E_est / E_body, T_r = n_r dt) and, once the ramp ends, approaches sigma_3 as
+# exp(-t / tau) from below: no overshoot (a PI servo's integral must pay back the ramp's lag area by an overshoot of
+# comparable size: 13-26 % for E_body / E_est = 0.3-0.5 even on a ramp of 10 tau_s). The walls move at most at
+# a sigma_3 / (E_body T_r): a strain rate of sigma_3 / (E_body T_r), T_r = 40 P-wave transits of the body's length.
+# The integral part (S6) starts with the loading, from a consolidated body at rest (e ~ 0, an empty integral).
+
+#: T_r / tau_max (S8)
+CONSOLIDATION_RAMP_FACTOR = 10.0
+
+
+def consolidation_ramp_steps(tau_max: float, dt: float) -> int:
+    """n_r of (S8) [steps]: CONSOLIDATION_RAMP_FACTOR tau_max [s] / dt [s]."""
+    return max(1, int(math.ceil(CONSOLIDATION_RAMP_FACTOR * tau_max / dt)))
+
+
+# ---- the loading: the axial walls slowed while the servo lags (LAMMPS) ---------------------------------------------
+#
+#     v_a = v_0 s(e),   s(e) = min(1, max(0, (e_stop - e) / (e_stop - e_free))),   e = max_w |e_w|             (S9)
+#
+# v_0 = compression.wall_velocity, e_w = (sigma_w - sigma_3) / sigma_3 the servo error of side wall w (every step).
+# A face that moves at v_f needs the error v_f / K_v to drive the servo's proportional part; the integral part
+# removes it for a face moving at a steady speed (S7), but a body that yields dilates ever faster (its lateral
+# strain rate grew from nu to 1.7 times the axial rate at the peaks of the paper's poly, and the errors reached 5-20 %
+# of sigma_3). The face's speed follows the axial strain rate (the damage that dilates the body grows with the axial
+# strain), so (S9) slows the axial walls in proportion to the servo's error: at full speed while e <= e_free, halted
+# at e >= e_stop, and the body's lateral strain rate drops with them until the servo has caught up. This is the
+# servo-coupled loading rate that PFC's and YADE's triaxial tests have in effect (their walls move per cycle by the
+# stress error over the wall's stiffness and the axial strain rate is chosen small enough for the servo to follow);
+# here the rate follows from the measured error, not from a rate chosen per scenario. The axial travel is integrated
+# from v_a every step; the loading ends at compression.final_strain of travel (or the post-peak stop) and lasts at
+# most LOADING_TIME_CAP times its full-speed duration.
+
+#: e_free of (S9): below it the axial walls move at full speed (a quarter of the 2 % goal)
+LOADING_ERROR_FREE = 0.005
+#: e_stop of (S9): at it the axial walls halt (three quarters of the 2 % goal)
+LOADING_ERROR_STOP = 0.015
+#: the loading's steps at most this many times its full-speed duration (final_strain at compression.wall_velocity)
+LOADING_TIME_CAP = 4.0
+
+
+def loading_time_factor(s: dict) -> float:
+    """The loading's longest duration as a multiple of its full-speed one for scenario `s`: LOADING_TIME_CAP with
+    the servo-coupled rate (S9: LAMMPS, sigma_3 > 0), 1 otherwise (the stage lengths before the run use it)."""
+    coupled = (s["test"]["kind"] == "confined_compression" and s["test"]["confining_stress"] > 0
+               and s["engine"]["name"] == "lammps")
+    return LOADING_TIME_CAP if coupled else 1.0
+
+
+def loading_rate_factor(error: float) -> float:
+    """s(e) of (S9) [-]: the axial walls' speed as a fraction of compression.wall_velocity at the servo error e."""
+    return min(1.0, max(0.0, (LOADING_ERROR_STOP - error) / (LOADING_ERROR_STOP - LOADING_ERROR_FREE)))
+
 
 def loading_lag(nu: float, strain_rate: float, youngs_modulus: float, tau_s: float, sigma3: float) -> float:
     """(S7): the expected largest relative servo error at the start of the loading [-] (nu [-], strain rate [1/s],

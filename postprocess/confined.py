@@ -121,7 +121,20 @@ def consolidation_summary(thermo: pd.DataFrame, sigma3: float) -> dict | None:
         overshoot[w] = float(rel.max())
     return {"steps": int(last["step"] - cons["step"].iloc[0]), "time_s": float(last["time_s"] - cons["time_s"].iloc[0]),
             "final_errors": errors, "overshoot": overshoot,
-            "ke_final_J": float(last["ke_translational_J"] + last["ke_rotational_J"])}
+            "ke_final_J": float(last["ke_translational_J"] + last["ke_rotational_J"]),
+            # bonds broken before the loading (breakage): counted apart, the post-peak stop ignores them
+            "bonds_broken": int(last["n_bonds_broken"]) if "n_bonds_broken" in cons else None}
+
+
+def loading_rate(thermo: pd.DataFrame) -> dict | None:
+    """The servo-coupled loading rate (generator/servo.py, Eq. S9; LAMMPS): the axial walls' speed factor s over
+    the loading rows, {mean, min, halted_fraction} (halted: s = 0). None without the thermo column."""
+    if "axial_rate_factor" not in thermo or "phase" not in thermo:
+        return None
+    s = thermo.loc[thermo["phase"] > 0.5, "axial_rate_factor"].to_numpy(dtype=float)
+    if not len(s):
+        return None
+    return {"mean": float(np.mean(s)), "min": float(np.min(s)), "halted_fraction": float(np.mean(s <= 0.0))}
 
 
 def post_confined(run, d):
@@ -179,6 +192,7 @@ def post_confined(run, d):
             nu_walls = fit["slope"]
         summary["confined"] = {
             "sigma3_Pa": sigma3, "reference": ref, "servo_hold": hold, "consolidation": result["consolidation"],
+            "loading_rate": loading_rate(th),
             "E_Pa": mod["E_Pa"], "E_definition": "slope of q = sigma_1 - sigma_3 (measured) against eps_a",
             "nu_walls": nu_walls, "deviator_peak_Pa": summary["deviator_peak_Pa"],
             "volumetric_strain_final": summary["volumetric_strain_final"],
