@@ -153,6 +153,7 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
             "error_stop": servo.LOADING_ERROR_STOP,
             "time_cap": servo.LOADING_TIME_CAP if coupled else 1.0,
             "travel_m": float(c["final_strain"]) * length / 2.0,
+            "filter_s": servo.LOADING_RATE_FILTER * gains["zlo"]["tau_s"],      # tau_f of (S9)
             "check_interval": check,
         },
         "end_target_N": END_TARGET_FACTOR * max(e_est + [float(m["youngs_modulus"])]) * area_z,

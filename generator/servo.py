@@ -120,7 +120,8 @@ def consolidation_ramp_steps(tau_max: float, dt: float) -> int:
 
 # ---- the loading: the axial walls slowed while the servo lags (LAMMPS) ---------------------------------------------
 #
-#     v_a = v_0 s(e),   s(e) = min(1, max(0, (e_stop - e) / (e_stop - e_free))),   e = max_w |e_w|             (S9)
+#     v_a = v_0 s,   tau_f ds/dt = s(e) - s,   s(e) = min(1, max(0, (e_stop - e) / (e_stop - e_free))),
+#     e = max_w |e_w|                                                                                        (S9)
 #
 # v_0 = compression.wall_velocity, e_w = (sigma_w - sigma_3) / sigma_3 the servo error of side wall w (every step).
 # A face that moves at v_f needs the error v_f / K_v to drive the servo's proportional part; the integral part
@@ -139,6 +140,10 @@ def consolidation_ramp_steps(tau_max: float, dt: float) -> int:
 LOADING_ERROR_FREE = 0.005
 #: e_stop of (S9): at it the axial walls halt (three quarters of the 2 % goal)
 LOADING_ERROR_STOP = 0.015
+#: tau_f / tau_s of the end walls: s follows s(e) through a first-order lag of tau_f, from 0 at the start of the
+#: loading (switching the axial walls between full speed and rest within a few steps rings the body along its length,
+#: a wave that its Poisson effect carries to the side walls: on an elastic lattice that doubled the servo's error)
+LOADING_RATE_FILTER = 1.0
 #: the loading's steps at most this many times its full-speed duration (final_strain at compression.wall_velocity)
 LOADING_TIME_CAP = 4.0
 

@@ -65,5 +65,7 @@ def test_servo_holds_sigma3_after_consolidation(trio):
     assert hold["max"] <= 0.02, hold
     cons = c["confined"]["consolidation"]
     assert cons["steps"] > 0 and all(abs(e) <= 0.01 for e in cons["final_errors"].values()), cons
+    # the proportional servo on the ramped target (generator/servo.py, S8) does not overshoot sigma_3
+    assert max(cons["overshoot"].values()) <= 0.03, cons["overshoot"]
     # under confinement the body is compacted by sigma_3 and dilates less than a free one: eps_v > 0
     assert c["volumetric_strain_final"] > 0

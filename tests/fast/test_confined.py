@@ -157,12 +157,23 @@ def test_the_confined_deck_carries_the_servo_gains(tmp_path, engine):
         for name, w in walls.items():
             assert w["kp"] * w["vel_max"] == pytest.approx(w["K_v"] * 2e6)       # kp = K_v sigma_3 / vel_max
             assert f"fix wall_{name} all mesh/surface/stress/servo" in text
-        assert "target_val v_wall_xlo_target_N" in text and "variable wall_xlo_target_N equal 2000000*v_wall_xlo_area_m2" in text
-        assert "fix_modify wall_zlo servo/ctrlParam 1 0 0" in text and "fix_modify wall_xlo" not in text
+        assert ("target_val v_wall_xlo_target_N" in text
+                and "variable wall_xlo_target_N equal 2000000*v_ramp_fraction*v_wall_xlo_area_m2" in text)
+        # kp and ki follow the ramp (S8) at every check: LIGGGHTS divides by the current target force
+        assert "fix_modify wall_xlo servo/ctrlParam ${wall_xlo_kp} ${wall_xlo_ki} 0" in text
+        assert "fix_modify wall_zlo servo/ctrlParam 1 0 0" in text
+        assert ctx["thermo_columns"][-1] == "phase"
     else:
-        assert text.count("controller 1 ") == 6 and "unfix    servo_zlo" in text and "unfix    servo_xlo" not in text
+        # six proportional servos in the consolidation, the four side walls again with their integral part in the
+        # loading, the rate factor's lag and the axial travel's integrator (S9)
+        assert text.count("controller 1 ") == 12 and "unfix    servo_zlo" in text
+        load = text.split("label consolidation_done")[1]
+        assert load.count("controller 1 ") == 6 and "v_wall_xlo_error 0.0 wall_xlo_c" in load
+        assert "variable wall_zlo_shift equal (1)*(${wall_zlo_c}+v_axial_travel)" in load
+        assert ctx["thermo_columns"][-2:] == ["phase", "axial_rate_factor"]
     assert "label consolidation_loop" in text and ctx["consolidation"]["cap_steps"] > 0
-    assert ctx["thermo_columns"][-1] == "phase"
+    tau_max = max(w["gains"]["tau_s"] for w in ctx["walls"])
+    assert ctx["consolidation"]["ramp_steps"] == math.ceil(servo.CONSOLIDATION_RAMP_FACTOR * tau_max / ctx["dt"])
 
 
 @pytest.mark.parametrize("engine", ["liggghts", "lammps"])
@@ -205,3 +216,38 @@ def test_the_walls_load_the_held_body_only(tmp_path, engine):
     text = deck.read_text()
     assert "group    loose id 7 9" in text or "group           loose id 7 9" in text
     assert ("fix walls held wall/gran" in text) if engine == "liggghts" else ("heldclass1 wall/gran/region" in text)
+
+
+def test_the_loading_rate_follows_the_servo_error():
+    """(S9): full speed up to e_free, halted from e_stop, linear between."""
+    f = servo.loading_rate_factor
+    assert f(0.0) == f(servo.LOADING_ERROR_FREE) == 1.0
+    assert f(servo.LOADING_ERROR_STOP) == f(0.5) == 0.0
+    assert f((servo.LOADING_ERROR_FREE + servo.LOADING_ERROR_STOP) / 2) == pytest.approx(0.5)
+
+
+def test_the_post_peak_stop_is_armed_in_the_loading_only(tmp_path):
+    """With breakage the post-peak stop (fix halt) comes after the consolidation and ignores the bonds broken in
+    it; at sigma_3 = 0 (no consolidation) and in the uniaxial compression it is where it was."""
+    from demspec.generator import physics
+    from demspec.generator.confined import confined_deck
+    from demspec.generator.scenario import load_scenario
+
+    radii = np.full(200, 0.0019)
+    lo, hi = np.array([0.0006, 0.0006, 0.0006]), np.array([0.0194, 0.0194, 0.0306])
+    for sigma3 in (2e6, 0.0):
+        s = load_scenario(DECKS / "poly-breakage-confined.toml", [f"test.confining_stress={sigma3}"])
+        classes = physics.classes_for_radii(radii, s["timestep"]["size_class_tolerance"])
+        deck = tmp_path / f"s{sigma3:g}" / "in.confined"
+        deck.parent.mkdir()
+        confined_deck(s, classes, radii, deck, "specimen.data", 600, 0.004, lo, hi, "meshes")
+        text = deck.read_text()
+        assert text.count("fix      post_peak all halt") == 1
+        if sigma3 > 0:
+            before, after = text.split("label consolidation_done")
+            assert "halt" not in before and "fix      axial_history" in after
+            assert "variable n_bonds_broken_consolidation equal ${n_bonds_broken}" in after
+            assert "(v_n_bonds_broken>v_n_bonds_broken_consolidation)" in after
+        else:
+            assert "consolidation" not in text.split("# ---- boundary")[1]
+            assert "(v_n_bonds_broken>0)" in text
