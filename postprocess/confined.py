@@ -101,6 +101,40 @@ def servo_hold(table: pd.DataFrame, sigma3: float, peak_row: int | None = None) 
     return out
 
 
+def integral_time(deck) -> float | None:
+    """T_i [s] of the side walls (Eq. S6) from the deck header (`#     xlo   K_v = ..., T_i = ... s, ...`)."""
+    import re
+
+    try:
+        text = open(deck).read(20000)
+    except OSError:
+        return None
+    found = [float(m) for m in re.findall(r"#\s+[xy](?:lo|hi)\s+K_v = \S+ m/\(s Pa\), T_i = (\S+) s", text)]
+    return max(found) if found else None
+
+
+def smoothed_hold(table: pd.DataFrame, sigma3: float, window_s: float | None, peak_row: int | None = None) -> dict | None:
+    """The servo's hold on its own time scale: each side wall's error e_w averaged over a centred window of
+    `window_s` [s] (the side walls' integral time T_i, the time in which the servo is made to remove an error), its
+    largest |mean e_w| over the loading and up to the peak. The wall stress also rings at frequencies above the
+    servo's band (bonds breaking, 1/tau_s and faster), which no servo removes; this separates the two. None at
+    sigma_3 = 0 or without a window."""
+    if sigma3 <= 0 or not window_s or len(table) < 2:
+        return None
+    t = table["time_s"].to_numpy(dtype=float)
+    rows = max(1, int(round(window_s / float(np.median(np.diff(t))))))
+    per_wall, to_peak = {}, {}
+    for w in SIDE_WALLS:
+        m = table[f"servo_error_{w}"].rolling(rows, center=True, min_periods=1).mean().abs()
+        per_wall[w] = float(m.max())
+        if peak_row is not None:
+            to_peak[w] = float(m.iloc[:peak_row + 1].max())
+    out = {"window_s": float(window_s), "window_rows": rows, "per_wall": per_wall, "max": max(per_wall.values())}
+    if peak_row is not None:
+        out["max_to_peak"] = max(to_peak.values())
+    return out
+
+
 def consolidation_summary(thermo: pd.DataFrame, sigma3: float) -> dict | None:
     """The consolidation: its steps and time, each wall's relative stress error at its end and its largest
     overshoot (sigma_w / sigma_3 - 1, the PI servo's step response; docs/confined.md). None at
@@ -172,6 +206,8 @@ def post_confined(run, d):
                                           source=source, table=table, stress="deviator_Pa", last_row=peak)
         table = mod["table"]
         hold = servo_hold(table, sigma3, peak)
+        if hold is not None:
+            hold["smoothed"] = smoothed_hold(table, sigma3, integral_time(d / "in.confined"), peak)
         result = {"table": table, "mod": mod, "nu": None, "hold": hold, "sigma3": sigma3, "reference": ref,
                   "consolidation": consolidation_summary(th, sigma3), "thermo": th}
         summary.update({"E_macro_Pa": mod["E_Pa"], "E_window_strain": mod["window_strain"], "E_r2": mod["r2"],

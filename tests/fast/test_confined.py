@@ -251,3 +251,20 @@ def test_the_post_peak_stop_is_armed_in_the_loading_only(tmp_path):
         else:
             assert "consolidation" not in text.split("# ---- boundary")[1]
             assert "(v_n_bonds_broken>0)" in text
+
+
+def test_the_smoothed_hold_separates_ringing_from_a_lag():
+    """A wall stress that rings +-3 % about sigma_3 row by row holds sigma_3 on the servo's time scale; a lag of
+    1 % over the whole window does not average away."""
+    from demspec.postprocess.confined import smoothed_hold
+
+    n = 200
+    t = np.arange(n) * 1e-5
+    ring = 0.03 * (-1.0) ** np.arange(n)
+    table = pd.DataFrame({"time_s": t, **{f"servo_error_{w}": ring for w in ("xlo", "xhi", "ylo")},
+                          "servo_error_yhi": ring + 0.01})
+    out = smoothed_hold(table, 1e6, 2e-4, peak_row=100)
+    assert out["window_rows"] == 20
+    assert out["per_wall"]["xlo"] < 0.003 and out["per_wall"]["yhi"] == pytest.approx(0.01, abs=0.003)
+    assert out["max"] == out["per_wall"]["yhi"] and out["max_to_peak"] <= out["max"]
+    assert smoothed_hold(table, 0.0, 2e-4) is None and smoothed_hold(table, 1e6, None) is None
