@@ -121,9 +121,13 @@ def consolidation_ramp_steps(tau_max: float, dt: float) -> int:
 # ---- the loading: the axial walls slowed while the servo lags (LAMMPS) ---------------------------------------------
 #
 #     v_a = v_0 s,   tau_f ds/dt = s(e) - s,   s(e) = min(1, max(0, (e_stop - e) / (e_stop - e_free))),
-#     e = max_w |e_w|                                                                                        (S9)
+#     e = max_w |<e_w>|,   T_i d<e_w>/dt = e_w - <e_w>                                                     (S9)
 #
-# v_0 = compression.wall_velocity, e_w = (sigma_w - sigma_3) / sigma_3 the servo error of side wall w (every step).
+# v_0 = compression.wall_velocity, e_w = (sigma_w - sigma_3) / sigma_3 the servo error of side wall w (every step),
+# <e_w> its mean over the servo's integral time T_i (S6): the wall stress of a breaking body rings faster than the
+# servo's band (stress waves from the breaks), which no servo removes and which must not halt the loading (on the
+# paper's poly past its peak the instantaneous error rang at 1-3 % with no bond breaking, and held the loading at a
+# fifth of its speed).
 # A face that moves at v_f needs the error v_f / K_v to drive the servo's proportional part; the integral part
 # removes it for a face moving at a steady speed (S7), but a body that yields dilates ever faster (its lateral
 # strain rate grew from nu to 1.7 times the axial rate at the peaks of the paper's poly, and the errors reached 5-20 %

@@ -165,10 +165,10 @@ def test_the_confined_deck_carries_the_servo_gains(tmp_path, engine):
         assert ctx["thermo_columns"][-1] == "phase"
     else:
         # six proportional servos in the consolidation, the four side walls again with their integral part in the
-        # loading, the rate factor's lag and the axial travel's integrator (S9)
-        assert text.count("controller 1 ") == 12 and "unfix    servo_zlo" in text
+        # loading, the four error means, the rate factor's lag and the axial travel's integrator (S9)
+        assert text.count("controller 1 ") == 16 and "unfix    servo_zlo" in text
         load = text.split("label consolidation_done")[1]
-        assert load.count("controller 1 ") == 6 and "v_wall_xlo_error 0.0 wall_xlo_c" in load
+        assert load.count("controller 1 ") == 10 and "v_wall_xlo_error 0.0 wall_xlo_c" in load
         assert "variable wall_zlo_shift equal (1)*(${wall_zlo_c}+v_axial_travel)" in load
         assert ctx["thermo_columns"][-2:] == ["phase", "axial_rate_factor"]
     assert "label consolidation_loop" in text and ctx["consolidation"]["cap_steps"] > 0
@@ -245,7 +245,7 @@ def test_the_post_peak_stop_is_armed_in_the_loading_only(tmp_path):
         assert text.count("fix      post_peak all halt") == 1
         if sigma3 > 0:
             before, after = text.split("label consolidation_done")
-            assert "halt" not in before and "fix      axial_history" in after
+            assert "all halt" not in before and "fix      axial_history" in after
             assert "variable n_bonds_broken_consolidation equal ${n_bonds_broken}" in after
             assert "(v_n_bonds_broken>v_n_bonds_broken_consolidation)" in after
         else:
