@@ -106,7 +106,8 @@ def integral_time(deck) -> float | None:
     import re
 
     try:
-        text = open(deck).read(20000)
+        with open(deck) as f:
+            text = f.read(20000)
     except OSError:
         return None
     found = [float(m) for m in re.findall(r"#\s+[xy](?:lo|hi)\s+K_v = \S+ m/\(s Pa\), T_i = (\S+) s", text)]
