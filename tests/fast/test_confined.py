@@ -157,11 +157,10 @@ def test_the_confined_deck_carries_the_servo_gains(tmp_path, engine):
         for name, w in walls.items():
             assert w["kp"] * w["vel_max"] == pytest.approx(w["K_v"] * 2e6)       # kp = K_v sigma_3 / vel_max
             assert f"fix wall_{name} all mesh/surface/stress/servo" in text
-        assert ("target_val v_wall_xlo_target_N" in text
-                and "variable wall_xlo_target_N equal 2000000*v_ramp_fraction*v_wall_xlo_area_m2" in text)
-        # kp and ki follow the ramp (S8) at every check: LIGGGHTS divides by the current target force
-        assert "fix_modify wall_xlo servo/ctrlParam ${wall_xlo_kp} ${wall_xlo_ki} 0" in text
-        assert "fix_modify wall_zlo servo/ctrlParam 1 0 0" in text
+        # LIGGGHTS consolidates on the full target sigma_3 at once (the ramp of S8 drove its end walls away from
+        # the paper's poly specimen: docs/confined.md)
+        assert "target_val v_wall_xlo_target_N" in text and "variable wall_xlo_target_N equal 2000000*v_wall_xlo_area_m2" in text
+        assert "fix_modify wall_zlo servo/ctrlParam 1 0 0" in text and "fix_modify wall_xlo" not in text
         assert ctx["thermo_columns"][-1] == "phase"
     else:
         # six proportional servos in the consolidation, the four side walls again with their integral part in the
