@@ -4,7 +4,7 @@ The scenario is the single source of truth of a run. `load_scenario` returns a p
 SCHEMA present (defaults filled in), after checking names, types and ranges. Every problem is reported as one
 ScenarioError line naming the key, the value and what is allowed; the CLI turns it into exit code 2.
 
-Size: ~690 lines, over the project's ~500: SCHEMA (one table of every key) and the cross-checks that read it share
+Size: ~710 lines, over the project's ~500: SCHEMA (one table of every key) and the cross-checks that read it share
 their helpers; a module of checks apart would import scenario and be imported by it (the plausibility bounds
 already live in generator/plausibility.py).
 """
