@@ -616,13 +616,15 @@ def _window_stats(P, i, j):
     return slope, r2
 
 
-def linear_segment(x, y, r2_min: float = 0.995, slope_tol: float = 0.05, min_points: int = 6) -> dict:
+def linear_segment(x, y, r2_min: float = 0.995, slope_tol: float = 0.05, min_points: int = 6,
+                   max_start: int | None = None) -> dict:
     """Longest run of consecutive points that is a straight line (the E window rule).
 
     A run qualifies if its least-squares line has R^2 >= r2_min and the slopes of its first, middle and
     last thirds (each at least 3 points) are all within slope_tol x its slope. The longest qualifying run
     wins; ties -> the larger slope. Fallback when none of >= min_points qualifies: the run of at least
-    max(min_points, n // 3) points with the highest R^2 (``rule_satisfied`` False).
+    max(min_points, n // 3) points with the highest R^2 (``rule_satisfied`` False). ``max_start``: only runs
+    that start at or before this index count (a test to failure: the elastic part, compression_modulus).
     Returns {slope, intercept, r2, i0, i1 (inclusive), x_lo, x_hi, n_points, rule_satisfied}.
     """
     x = np.asarray(x, dtype=float)
@@ -639,8 +641,9 @@ def linear_segment(x, y, r2_min: float = 0.995, slope_tol: float = 0.05, min_poi
 
     P = [csum(u), csum(v), csum(u * u), csum(v * v), csum(u * v)]
     best = None
+    last_start = n if max_start is None else max(0, int(max_start))
     for L in range(n, min_points - 1, -1):
-        i = np.arange(0, n - L + 1)
+        i = np.arange(0, min(n - L, last_start) + 1)
         j = i + L
         s, r2 = _window_stats(P, i, j)
         t = max(3, L // 3)
@@ -658,7 +661,7 @@ def linear_segment(x, y, r2_min: float = 0.995, slope_tol: float = 0.05, min_poi
         Lmin = max(min_points, n // 3)
         cand = []
         for L in range(n, Lmin - 1, -1):
-            i = np.arange(0, n - L + 1)
+            i = np.arange(0, min(n - L, last_start) + 1)
             s, r2 = _window_stats(P, i, i + L)
             r2 = np.where(np.isfinite(s), r2, -np.inf)
             k = int(np.argmax(r2))
@@ -692,6 +695,11 @@ def loaded_rows(thermo: pd.DataFrame, table: pd.DataFrame, p_min_Pa: float = 0.0
         return (np.isfinite(eps) & np.isfinite(p) & (eps > 0) & (f_lo > 0) & (f_hi > 0) & (p > p_min_Pa))
 
 
+#: a test to failure: its E window starts below this fraction of the peak stress, and the trust check looks only at the
+#: rows below it (modulus_trust's cap_fraction): the pre-crack part of the curve
+PRE_CRACK_FRACTION = 0.5
+
+
 def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float | None = None,
                         e_window: tuple[float, float] | None = None, r2_min: float = 0.995,
                         slope_tol: float = 0.05, min_points: int = 6, p_min_Pa: float = 0.0,
@@ -710,7 +718,11 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
     table, stress : a loading table made elsewhere (a direct tension's, postprocess.strength.tension_table, with
         L0 and A0 given) and its stress column, instead of :func:`compression_table`'s end-wall pressure.
     last_row : the automatic rule looks only at rows up to this index (a test run to failure: the pre-peak curve,
-        postprocess.strength); None = every row.
+        postprocess.strength); None = every row. The window must then also START where the stress is below
+        PRE_CRACK_FRACTION of the peak's (the largest stress up to last_row): the elastic part of a curve to
+        failure lies below half its peak (ISRM's tangent E at 50 % of the strength), and the longest straight run
+        can otherwise be the damaged body's hardening just before the peak (measured on a confined poly test: a
+        window from 69 % of the peak, E 0.98 GPa against 2.8 GPa below half of it).
     Returns {E_Pa, window_strain [lo, hi], r2, n_points, rule, rule_satisfied, L0_m, A0_m2, intercept_Pa,
     i0, i1, reason, table} (table: :func:`compression_table` output with boolean columns ``loaded``, ``in_fit``).
     """
@@ -746,7 +758,9 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
         result["rule_satisfied"] = True
     else:
         result["rule"] = (f"longest consecutive run after the walls touch with R^2 >= {r2_min} and "
-                          f"thirds' slopes within {slope_tol:.0%}; ties -> larger slope")
+                          f"thirds' slopes within {slope_tol:.0%}; ties -> larger slope"
+                          + (f"; before the peak, starting below {PRE_CRACK_FRACTION:.0%} of it" if last_row is not None
+                             else ""))
         if len(loaded) < max(3, min_points):
             return no_e(f"only {len(loaded)} loaded rows (both end walls in contact, end-wall pressure > "
                         f"{p_min_Pa:.3g} Pa), at least {max(3, min_points)} needed: the compression never "
@@ -754,7 +768,12 @@ def compression_modulus(thermo: pd.DataFrame, L0: float | None = None, A0: float
         # loaded points are consecutive once the walls touch; use the span from the first to the last
         seg_idx = np.arange(loaded[0], loaded[-1] + 1)
         seg_idx = seg_idx[np.isfinite(eps[seg_idx]) & np.isfinite(p[seg_idx])]
-        fit = linear_segment(eps[seg_idx], p[seg_idx], r2_min, slope_tol, min_points)
+        max_start = None
+        if last_row is not None and len(seg_idx):
+            peak_p = float(np.nanmax(p[seg_idx]))
+            above = np.flatnonzero(p[seg_idx] >= PRE_CRACK_FRACTION * peak_p)
+            max_start = int(above[0]) if len(above) else None
+        fit = linear_segment(eps[seg_idx], p[seg_idx], r2_min, slope_tol, min_points, max_start)
         idx = seg_idx[fit["i0"]:fit["i1"] + 1]
         result["rule_satisfied"] = fit["rule_satisfied"]
         n_loaded = int(is_loaded[idx].sum())

@@ -648,7 +648,8 @@ def _post_compression(run: _PostRun, d):
                 if mod["E_Pa"] is None:
                     why["E_macro_Pa"] = mod["reason"]
                 else:
-                    trust = (metrics.modulus_trust(mod, slope_tol, last_row=last, cap_fraction=0.5) if to_failure
+                    trust = (metrics.modulus_trust(mod, slope_tol, last_row=last,
+                                                   cap_fraction=metrics.PRE_CRACK_FRACTION) if to_failure
                              else metrics.modulus_trust(mod, slope_tol))
                     final = (run.scenario.get("compression") or {}).get("final_strain")
                     if isinstance(final, (int, float)):

@@ -84,6 +84,29 @@ def test_compression_modulus_auto_and_override():
     assert "override" in mod2["rule"]
 
 
+def test_a_curve_to_failure_takes_e_below_half_its_peak_not_from_a_longer_straight_hardening():
+    """The shape of a confined test to failure (measured on the paper's breakable poly at 2 MPa): elastic with slope E
+    to 40 % of the peak, a short bend, then a LONGER straight run of a third of that slope (the damaged body
+    hardening) up to the peak. Without a limit the longest run is the hardening; before the peak the window must
+    start below half the peak stress, and E is the elastic slope."""
+    E_soft = E / 3
+    eps = np.linspace(0, 0.008, 161)
+    knee, bend = 0.002, 0.0005
+    p = np.where(eps < knee, E * eps, E * knee + E * (eps - knee) - (E - E_soft) * np.minimum(eps - knee, bend) ** 2
+                 / (2 * bend))
+    p = np.where(eps > knee + bend, E * knee + E * bend - (E - E_soft) * bend / 2 + E_soft * (eps - knee - bend), p)
+    th = compression_thermo(n=len(eps))
+    L0, A0 = 0.16, 0.0016
+    th["wall_zlo_position_m"], th["wall_zhi_position_m"] = 0.0, L0 * (1 - eps)
+    th["wall_zlo_force_N"], th["wall_zhi_force_N"] = -p * A0, p * A0
+    free = compression_modulus(th, L0=L0, A0=A0)
+    assert free["E_Pa"] == pytest.approx(E_soft, rel=0.02)            # what the rule alone picks
+    peak_row = int(np.argmax(p))
+    mod = compression_modulus(th, L0=L0, A0=A0, last_row=peak_row)
+    assert mod["E_Pa"] == pytest.approx(E, rel=0.01)                 # the window may reach into the bend (5 % rule)
+    assert mod["window_strain"][0] < 0.5 * p.max() / E and "below 50%" in mod["rule"]
+
+
 def test_compression_modulus_explicit_geometry_spring_lattice():
     """The shape of the engine test to come: a bonded simple-cubic lattice of m x m columns, spacing d, bond
     stiffness k, compressed axially: E = k / d. Given the thermo and the geometry, compression_modulus returns it."""
