@@ -8,8 +8,9 @@ For each scenario (at the fast preset) and engine: `demspec run --stages compact
   granular  the compaction deck started from the COMPACTED state (the dense phase: every particle in contact; the
             walls where the deck puts them), `run STEPS`;
   bonded    the stabilisation deck of the bonded body, `run STEPS`;
-each on 1 and 2 ranks, one engine process at a time. The rate is the engine's own "Loop time" (start-up excluded):
-atoms x steps / loop time. Writes OUT/ranks.json and prints a table with the 2-rank speed-up; the crossover N* of a
+each on 1 and 2 ranks, one engine process at a time, alternating (1, 2, 1, 2: --repeat), each run about --loop-s
+seconds long on 1 rank (its steps from a first run of --steps); the best rate of each rank count counts. The rate is
+the engine's own "Loop time" (start-up excluded): atoms x steps / loop time. Writes OUT/ranks.json and prints a table with the 2-rank speed-up; the crossover N* of a
 kind is where the speed-up, interpolated linearly in log N between the sizes, reaches 1.
 
 The crossover between 200 and 2000 particles, on one specimen family (the poly law, its box scaled; N ~ scale^3,
@@ -20,7 +21,7 @@ The crossover between 200 and 2000 particles, on one specimen family (the poly l
         -> N = 247, 394, 604, 888, 1335, 1999 (log-spaced, ~1.5x apart)
     nice -n 10 .venv/bin/python -m bench.ranks --scenario decks/poly.toml --box-scale 0.5 --box-scale 0.585 \
         --box-scale 0.67 --box-scale 0.766 --box-scale 0.877 --box-scale 1 --engine liggghts --engine lammps \
-        --steps 2000 -o bench/out/ranks-sizes
+        --steps 400 --loop-s 10 -o bench/out/ranks-sizes
 
 Run the second on an idle machine only: an MPI rank that shares its core waits for the other at every exchange.
 """
@@ -141,7 +142,11 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", type=Path, action="append", required=True)
     p.add_argument("--engine", action="append", default=None)
-    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--steps", type=int, default=400, help="steps of the first 1-rank run (and at least of every run)")
+    p.add_argument("--loop-s", type=float, default=10.0,
+                   help="each timed run lasts about this long on 1 rank [s] (its steps from the first run's rate): a "
+                        "loop of a fraction of a second measures start-up noise, not the rate")
+    p.add_argument("--repeat", type=int, default=2, help="timed runs per rank count, alternating; the best counts")
     p.add_argument("--box-scale", type=float, action="append", default=None,
                    help="also run each scenario with its box scaled by this factor on every axis (repeatable; N "
                         "follows the box volume, for scenarios filled to a target density)")
@@ -160,13 +165,17 @@ def main(argv=None) -> int:
         for path, f, extra in sizes:
             s, granular, bonded = prepare(path, engine_name, args.out, extra, "" if f == 1 else f"-box{f:g}")
             for kind, deck in (("granular", granular), ("bonded", bonded)):
-                rates = {}
-                for ranks in (1, 2):
-                    rate, atoms = timed(s["engine"], deck, args.steps, ranks)
-                    rates[ranks] = rate
+                rate, atoms = timed(s["engine"], deck, args.steps, 1)          # sets the length of the timed runs
+                steps = max(args.steps, math.ceil(args.loop_s * rate / atoms))
+                rates = {1: [], 2: []}
+                for _ in range(args.repeat):                                  # 1, 2, 1, 2 ...: the best of each
+                    for ranks in (1, 2):
+                        rates[ranks].append(timed(s["engine"], deck, steps, ranks)[0])
+                best = {k: max(v) for k, v in rates.items()}
                 row = {"engine": engine_name, "scenario": s["name"], "box_scale": f, "kind": kind, "n_particles": atoms,
-                       "steps": args.steps, "rate_1": rates[1], "rate_2": rates[2], "speedup": rates[2] / rates[1],
-                       "loadavg_after": os.getloadavg()[0]}
+                       "steps": steps, "rate_1": best[1], "rate_2": best[2], "speedup": best[2] / best[1],
+                       "rates_1": rates[1], "rates_2": rates[2], "loadavg_after": os.getloadavg()[0]}
+                rates = best
                 results.append(row)
                 print(f"{engine_name:<9} {s['name']:<8} {kind:<9} N {atoms:>6}  1 rank {rates[1]:.3g}  2 ranks "
                       f"{rates[2]:.3g} particle-steps/s  speed-up {row['speedup']:.2f}  (load {row['loadavg_after']:.1f})",

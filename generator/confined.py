@@ -101,6 +101,7 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
             "mesh": f"{mesh_dir}/{mesh_name(name)}", "side": name in SIDE_WALLS,
             "u": "xyz"[u], "v": "xyz"[v],
             "gains": g, "K_v": k_v, "T_i": t_i, "ki_lammps": 1.0 / t_i,
+            "layer_filter_s": servo.LAYER_FILTER * g["tau_s"],                   # (S10)
             "vel_max": vel_max, "kp": kp, "ki": kp / t_i,
             "speed": (sign * c["wall_velocity"]) if name in END_WALLS else 0.0,
         })
@@ -154,6 +155,7 @@ def confined_deck(scenario: dict, classes: physics.SizeClasses, radii, deck_path
             "time_cap": servo.LOADING_TIME_CAP if coupled else 1.0,
             "travel_m": float(c["final_strain"]) * length / 2.0,
             "filter_s": servo.LOADING_RATE_FILTER * gains["zlo"]["tau_s"],      # tau_f of (S9)
+            "layer_band_m": servo.layer_band(r_max),                            # (S10)
             "check_interval": check,
         },
         "end_target_N": END_TARGET_FACTOR * max(e_est + [float(m["youngs_modulus"])]) * area_z,

@@ -152,6 +152,33 @@ LOADING_RATE_FILTER = 1.0
 LOADING_TIME_CAP = 4.0
 
 
+# ---- the loading: the side walls follow their outer particle layer (LAMMPS) -----------------------------------------
+#
+#     v_w = v_layer,w + K_v [ e + (1 / T_i) integral(e dt) ],
+#     v_layer,w = sum_i m_i v_i,n / sum_i m_i   over the held particles with |x_i,a - x_w| < LAYER_BAND_RADII R_max  (S10)
+#
+# v_i,n the particle's velocity along the wall's inward normal, x_i,a its centre's coordinate along the wall's axis,
+# x_w the wall plane, R_max the largest particle radius: the contact layer and the layer behind it. v_layer,w goes
+# through a first-order lag of the side wall's tau_s (LAYER_FILTER: the particles' vibration above the servo's band
+# is not fed to the wall) and its integral moves the wall beside the servo's own displacement. With (S1) alone the
+# wall needs an error to follow a moving face, and the loop runs on the body's stiffness: as bonds break near the
+# peak the body softens (tau = tau_s E_est / E_body grows), the PI loop becomes under-damped (zeta =
+# sqrt(E_body / E_est)) and all four walls swing together (measured on the paper's breakable poly at 1 MPa: +-2-5 %
+# over 4000-8000 steps, the mean lateral stress's error to the peak 4.7 %). A wall that moves with its layer needs
+# no error to follow the dilation; the servo then corrects only the contact layer's overlap. What it cannot remove:
+# the wall force rings when bonds break next to the face (a few contacts carry the pulse; docs/confined.md).
+
+#: the band around a side wall's plane whose particles' mean velocity the wall follows (S10), in largest radii
+LAYER_BAND_RADII = 2.0
+#: the first-order lag of v_layer (S10), in the side wall's tau_s
+LAYER_FILTER = 1.0
+
+
+def layer_band(r_max: float) -> float:
+    """The half-width [m] of the band of (S10) around a side wall's plane: LAYER_BAND_RADII x the largest radius."""
+    return LAYER_BAND_RADII * float(r_max)
+
+
 def loading_time_factor(s: dict) -> float:
     """The loading's longest duration as a multiple of its full-speed one for scenario `s`: LOADING_TIME_CAP with
     the servo-coupled rate (S9: LAMMPS, sigma_3 > 0), 1 otherwise (the stage lengths before the run use it)."""

@@ -164,10 +164,18 @@ def test_the_confined_deck_carries_the_servo_gains(tmp_path, engine):
         assert ctx["thermo_columns"][-1] == "phase"
     else:
         # six proportional servos in the consolidation, the four side walls again with their integral part in the
-        # loading, the four error means, the rate factor's lag and the axial travel's integrator (S9)
-        assert text.count("controller 1 ") == 16 and "unfix    servo_zlo" in text
+        # loading, the four error means, the rate factor's lag and the axial travel's integrator (S9), and per side
+        # wall the lag of its layer's velocity and that velocity's integral (S10)
+        assert text.count("controller 1 ") == 24 and "unfix    servo_zlo" in text
         load = text.split("label consolidation_done")[1]
-        assert load.count("controller 1 ") == 10 and "v_wall_xlo_error 0.0 wall_xlo_c" in load
+        assert load.count("controller 1 ") == 18 and "v_wall_xlo_error 0.0 wall_xlo_c" in load
+        band = ctx["loading"]["layer_band_m"]
+        assert band == pytest.approx(servo.LAYER_BAND_RADII * 0.0019)     # the radii of _render
+        assert f"variable wall_xhi_near atom abs(x-v_wall_xhi_position_m)<{band:.10g}" in load
+        assert "variable wall_yhi_v_layer equal (-1)*c_wall_yhi_layer[1]/(c_wall_yhi_layer[2]+1e-300)" in load
+        xlo = next(w for w in ctx["walls"] if w["name"] == "xlo")
+        assert f"controller 1 {1 / (servo.LAYER_FILTER * xlo['gains']['tau_s']):.10g} 1 0 0 v_wall_xlo_v_lag" in load
+        assert "variable wall_xlo_shift equal (1)*(v_wall_xlo_c+v_wall_xlo_follow)" in load
         assert "variable wall_zlo_shift equal (1)*(${wall_zlo_c}+v_axial_travel)" in load
         assert ctx["thermo_columns"][-2:] == ["phase", "axial_rate_factor"]
     assert "label consolidation_loop" in text and ctx["consolidation"]["cap_steps"] > 0
