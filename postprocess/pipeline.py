@@ -589,6 +589,14 @@ def _post_stabilisation(run: _PostRun, d):
                 summary["distortion_robust_faces_percent"] = {f: float(last[f"distortion_robust_{f}_percent"])
                                                         for f in metrics.FACES}
                 summary["distortion_robust_layers"] = info
+                if not shapes.is_carved(run.scenario) and summary.get("distortion_percent") is not None:
+                    # the headline is the outer layers' (as a carved specimen's, postprocess.shapes): a bounding box
+                    # is an extreme of single particles (decks/check-1111.toml, seed 10037: its largest face moved
+                    # 0.037 % with its outermost particle, 0.025 % with the next, 0.0096 % as a layer); the held
+                    # body's bounding box stays as the secondary number
+                    summary["distortion_bounding_box_percent"] = summary["distortion_percent"]
+                    summary["distortion_percent"] = summary["distortion_robust_percent"]
+                    summary["distortion_headline"] = "outer particle layers at the end of the stabilisation"
                 summary["distortion_robust_method"] = (
                     "largest displacement of a face's outer particle layer (10 %-trimmed mean of its particles' "
                     "displacements; layers chosen in the first stabilisation frame, followed by atom id) from that "

@@ -242,8 +242,9 @@ def fig7_kinetic_energy(stab, path: Path, inert: dict | None = None) -> Path | N
 def draw_fig8_distortion(stab, robust=None, stat: dict | None = None, paper: dict | None = None):
     """Shape distortion vs time in stabilisation (the paper reports only its final value, 0.11 % mono, 0.07 %
     poly; drawn as a line): each face of the bounding box, their largest, the robust counterpart (outer-layer
-    displacement) when given, and the headline statistic ``stat`` (postprocess.metrics.distortion_statistic: the
-    mean over the last tenth, its min-max band shaded). The y axis is logarithmic when the paper's value is more
+    displacement, the headline at its last point) when given, and the bounding box's statistic ``stat``
+    (postprocess.metrics.distortion_statistic: the mean over the last tenth, its min-max band shaded; the headline
+    when there is no robust counterpart). The y axis is logarithmic when the paper's value is more
     than 5x the run's largest distortion, so that both are readable."""
     if stab is None or "distortion_percent" not in stab:
         return None
@@ -256,14 +257,15 @@ def draw_fig8_distortion(stab, robust=None, stat: dict | None = None, paper: dic
     if robust is not None and "stage_time_s" in robust:
         r = robust["distortion_robust_percent"]
         ax.plot(robust["stage_time_s"], r.where(r > 0), "ro--", ms=4, lw=1.2,
-                label="largest face (outer-layer mean, robust)")
+                label="largest face, outer-layer mean (the headline: its last point)")
     if stat:
         lo, hi = stat["window_s"]
         ax.fill_between([lo, hi], [stat["min_percent"]] * 2, [stat["max_percent"]] * 2, color="C4", alpha=0.25,
                         label=f"band over the last {stat['tail']:.0%}: {stat['min_percent']:.2g} - "
                               f"{stat['max_percent']:.2g} %")
         ax.plot([lo, hi], [stat["mean_percent"]] * 2, color="C4", lw=2.5,
-                label=f"headline: mean over the last {stat['tail']:.0%} = {stat['mean_percent']:.2g} %")
+                label=(f"bounding box: mean over the last {stat['tail']:.0%} = {stat['mean_percent']:.2g} %"
+                       + ("" if robust is not None and "stage_time_s" in robust else " (the headline)")))
     top = float(np.nanmax(stab["distortion_percent"]))
     dp = _paper(paper, "distortion_percent")
     if dp is not None:

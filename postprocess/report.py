@@ -33,8 +33,7 @@ ROWS = [
     ("Z_before_bonding", "Z before bonding", "1", 1, "paper text swaps mono/poly in places"),
     ("Z_after_bonding", "Z after bonding (alpha = {alpha})", "1", 1, "paper: alpha = 1.4"),
     ("distortion_percent", "shape distortion, {distortion_rule}", "%", 1,
-     "largest face deviation from the compacted body, % of its length; band over that window {distortion_band} %; "
-     "paper: after 0.06 s"),
+     "largest face deviation from the compacted body, % of its length; {distortion_box}paper: after 0.06 s"),
     ("distortion_all_particles_percent", "shape distortion of every particle's bounding box (loose ones too)", "%",
      1, "secondary: the headline is the held body's (generator/loose.py); equal when no particle is loose"),
     ("distortion_robust_percent", "shape distortion at the end, robust (outer particle layers)", "%", 1,
@@ -131,6 +130,9 @@ def scenario_labels(scenario: dict | None, summary: dict | None = None) -> dict:
             "stabilisation_time": fmt(frag.get("stabilisation_time", "?")),
             "wall_factor": fmt(s.get("compaction_wall_speed_factor") or 1.0, 1),
             "f_Pa": fmt((s.get("fit_eq16") or {}).get("f")), "distortion_band": band,
+            "distortion_box": (f"the held body's bounding box {fmt(s['distortion_bounding_box_percent'])} % (mean over "
+                               f"the last tenth, band {band} %); " if s.get("distortion_bounding_box_percent") is not None
+                               else f"band over that window {band} %; "),
             "distortion_rule": distortion_rule(s, frag.get("stabilisation_time", "?")),
             "stress_sense": "tensile" if brk.get("test_kind") in ("direct_tension", "brazilian") else "compressive",
             "crack_rule": brk.get("crack_initiation_rule") or "—",
@@ -143,7 +145,9 @@ def distortion_rule(summary: dict, stabilisation_time) -> str:
     bounding box's mean over the last tenth."""
     if summary.get("distortion_shape_method"):
         return "against the specimen's shape (its faces' outer layers) at the end of the stabilisation"
-    return f"mean over the last 10 % of {fmt(stabilisation_time)} s"
+    if summary.get("distortion_headline"):
+        return f"its faces' outer particle layers after {fmt(stabilisation_time)} s"
+    return f"bounding box, mean over the last 10 % of {fmt(stabilisation_time)} s"
 
 
 def comparison_rows(summary: dict, scenario: dict | None = None) -> list[dict]:
@@ -181,6 +185,8 @@ def headline_numbers(summary: dict, scenario: dict | None, run_dir: Path) -> dic
         "distortion_band_percent": [(summary.get("distortion_statistic") or {}).get(k)
                                     for k in ("min_percent", "max_percent")],
         "distortion_all_particles_percent": summary.get("distortion_all_particles_percent"),
+        "distortion_bounding_box_percent": summary.get("distortion_bounding_box_percent"),
+        "distortion_layers": bool(summary.get("distortion_headline")),
         "distortion_shape": bool(summary.get("distortion_shape_method")),
         "n_loose": (summary.get("fragmentation") or {}).get("n_loose"),
         "loose_action": frag.get("loose_particles"),
@@ -223,6 +229,11 @@ def format_headline(h: dict) -> str:
     if h.get("distortion_shape"):                 # a carved specimen (postprocess.shapes)
         lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (against the specimen's shape: "
                      "its faces' outer layers at the end of the stabilisation)")
+    elif h.get("distortion_layers"):              # a prism: its faces' outer particle layers
+        lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (its faces' outer particle layers "
+                     f"after {num(h['stabilisation_time_s'])} s; the held body's bounding box "
+                     f"{num(h.get('distortion_bounding_box_percent'), '.3g')} %, band {num(band[0], '.3g')} to "
+                     f"{num(band[1], '.3g')} %)")
     else:
         lines.append(f"  shape distortion    {num(h['distortion_percent'], '.3g')} % (mean over the last 10 % of "
                      f"{num(h['stabilisation_time_s'])} s of stabilisation; band {num(band[0], '.3g')} to "

@@ -62,13 +62,16 @@ def test_post_values_match_the_curves_the_run_was_built_with(full_run):
     assert s["fit_eq15"]["C"] == pytest.approx(SYNTH["C"] * np.cbrt(s["D_transition"] / SYNTH["D_c"]), rel=1e-9)
     assert s["fit_eq15"]["f"] == pytest.approx(1.0, abs=1e-9)
     assert s["Z_after_bonding"] == 10.49 and s["Z_before_bonding"] == 6.0
-    # the headline distortion: mean of the largest face deviation over the last tenth of the stabilisation
+    # the bounding box's distortion (secondary): mean of the largest face deviation over the last tenth of the
+    # stabilisation; the headline is the outer layers' at the last dump frame (checked below)
     stat = s["distortion_statistic"]
     assert stat["last_percent"] == pytest.approx(truth["distortion_percent"], rel=1e-6)
     stab = pd.read_csv(run / "metrics" / "stabilisation.csv")
     tail = stab.loc[stab["stage_time_s"] >= 0.9 * stab["stage_time_s"].iloc[-1], "distortion_percent"]
-    assert s["distortion_percent"] == pytest.approx(tail.mean(), rel=1e-12) == stat["mean_percent"]
-    assert stat["min_percent"] <= s["distortion_percent"] <= stat["max_percent"]
+    box = s["distortion_bounding_box_percent"]
+    assert box == pytest.approx(tail.mean(), rel=1e-12) == stat["mean_percent"]
+    assert stat["min_percent"] <= box <= stat["max_percent"]
+    assert s["distortion_percent"] == s["distortion_robust_percent"] and "outer particle layers" in s["distortion_headline"]
     assert s["ke_translational_final_J"] == pytest.approx(truth["ke_translational_final_J"], rel=1e-9)
     assert s["E_macro_Pa"] == pytest.approx(SYNTH["E"], rel=0.015)
     assert s["E_r2"] >= 0.995 and s["E_window_strain"][1] == pytest.approx(SYNTH["final_strain"], rel=1e-6)

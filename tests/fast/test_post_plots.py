@@ -92,7 +92,7 @@ def test_fig7_says_the_rotational_energy_is_constant_under_central_bonds():
     assert marks.ke_rotational_inert(stab.assign(ke_rotational_J=np.exp(-t / 0.02)), scenario) is None
 
 
-def test_fig8_draws_the_headline_statistic_its_band_and_the_papers_distortion():
+def test_fig8_draws_the_box_statistic_its_band_and_the_papers_distortion():
     t = np.linspace(0, 0.06, 101)
     d = 0.002 * (1 + np.sin(300 * t))
     stab = pd.DataFrame({"stage_time_s": t, "distortion_percent": d,
@@ -101,8 +101,9 @@ def test_fig8_draws_the_headline_statistic_its_band_and_the_papers_distortion():
     stat = distortion_statistic(stab)
     ax = plots.draw_fig8_distortion(stab, None, stat, POLY).axes[0]
     assert line(ax, "paper, poly: 0.07 %").get_ydata()[0] == 0.07
-    head = line(ax, "headline: mean over the last 10%")
+    head = line(ax, "bounding box: mean over the last 10%")            # the headline without a robust counterpart
     assert np.allclose(head.get_ydata(), stat["mean_percent"]) and head.get_xdata()[0] == pytest.approx(0.054)
+    assert head.get_label().endswith("(the headline)")
     assert any(t.startswith("band over the last 10%") for t in labels(ax))
     assert ax.get_yscale() == "log"                                    # 0.07 % is > 5 x the run's 0.004 %
 
