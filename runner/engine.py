@@ -70,13 +70,14 @@ def resolve_ranks(ranks, environ=None) -> int:
 
 
 #: particles per rank below which one more MPI rank does not pay, per engine and stage kind ("granular": the
-#: compaction's contacts and mesh/region walls; "bonded": the bonded stages), on a 2-core machine (python -m
-#: bench.ranks; docs/results/, speed): engine.ranks = "auto" runs a stage on floor(N / crossover) ranks, at least 1
-#: and at most the free cores (or a sweep's share of them). Bracketed, not interpolated: 2 ranks paid on the
-#: 1999-sphere poly specimen on an idle machine (compaction 1.36x, stabilisation 1.52x, LIGGGHTS; LAMMPS 1.8x at
-#: 3500) and did not on tiny's 200 spheres in either engine (0.05-0.86x); no idle machine was available to measure
-#: the sizes in between, so N >= 1500 (750 per rank) takes 2 ranks
-RANK_CROSSOVER = {("liggghts", "granular"): 750, ("liggghts", "bonded"): 750,
+#: compaction's contacts and mesh/region walls; "bonded": the bonded stages), on a 2-core machine: engine.ranks =
+#: "auto" runs a stage on floor(N / crossover) ranks, at least 1 and at most the free cores (or a sweep's share of
+#: them). LIGGGHTS, measured on an idle machine (python -m bench.ranks, the poly law's box scaled; docs/results/,
+#: speed): 2 ranks ran the dense granular window 1.00x at N = 247, 1.33x at 604, 1.34x at 1335, 1.40x at 1999, and
+#: the bonded window 1.57x, 1.53x, 1.19x, 1.26x; 300 per rank (2 ranks from N = 600) keeps a margin above the
+#: break-even at ~250. LAMMPS: bracketed only (2 ranks paid 1.8x at 3500 dense spheres, not at tiny's 200 on a
+#: loaded machine; its compactions were too slow to run the sizes between here), so N >= 1500 (750 per rank)
+RANK_CROSSOVER = {("liggghts", "granular"): 300, ("liggghts", "bonded"): 300,
                   ("lammps", "granular"): 750, ("lammps", "bonded"): 750}
 
 
