@@ -369,8 +369,8 @@ def _post(run_dir: Path, e_window, vtk, tr_frac, tr_rows, rel_tol, r2_min, slope
         "fig6": lambda: plots.fig6_pressure_density(comp, fit16, fit16_mask, pdir / "fig6_pressure_density.png",
                                                     paper) if comp is not None else None,
         "fig7": lambda: plots.fig7_kinetic_energy(stab, pdir / "fig7_kinetic_energy.png", summary["ke_rotational_inert"]),
-        "fig8": lambda: plots.fig8_distortion(stab, pdir / "fig8_distortion.png", robust,
-                                              summary.get("distortion_statistic"), paper),
+        "fig8": lambda: plots.fig8_distortion(run.results.get("stabilisation_body", stab), pdir / "fig8_distortion.png",
+                                              robust, summary.get("distortion_statistic"), paper),
         "fig9": lambda: plots.fig9_trajectories(traj, pdir / "fig9_trajectories.png"),
         "fig9b": lambda: plots.fig9_displacements(traj, pdir / "fig9b_displacements.png"),
         "fig10": lambda: plots.fig10_compression(mod["table"], mod, pdir / "fig10_compression.png", paper)
@@ -558,6 +558,7 @@ def _post_stabilisation(run: _PostRun, d):
                 every = metrics.distortion_statistic(stab)
                 held = metrics.held_body_thermo(th)
                 body = stab if held is None else metrics.stabilisation_table(held, None, source=str(d / "thermo.csv"))
+                run.results["stabilisation_body"] = body          # Fig. 8 draws the held body's box
                 stat = metrics.distortion_statistic(body)          # the headline: mean over the last tenth
                 summary["distortion_percent"] = stat["mean_percent"]
                 summary["distortion_statistic"] = stat

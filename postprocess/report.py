@@ -240,8 +240,9 @@ def format_headline(h: dict) -> str:
                      f"{num(band[1], '.3g')} %)")
     if h.get("n_loose"):
         lines.append(f"  loose particles     {h['n_loose']} ({'removed' if h.get('loose_action') == 'remove' else 'kept'}"
-                     f"; distortion of the held body; all particles "
-                     f"{num(h.get('distortion_all_particles_percent'), '.3g')} %)")
+                     + ("; bounding box of every particle, loose ones too, " if h.get("distortion_layers")
+                        else "; distortion of the held body; all particles ")
+                     + f"{num(h.get('distortion_all_particles_percent'), '.3g')} %)")
     if h["E_Pa"] is None:
         lines.append("  E                   — (no linear segment or no compression stage)")
     else:
@@ -297,10 +298,10 @@ FIGURE_CAPTIONS = {
             "({material}, its p_c read in MPa). f of Eqs. (17)–(18) is given with p in MPa, the unit in which ours "
             "compares with the paper's (it states none; with p in Pa our f is {f_Pa}).",
     "fig7": "Fig. 7 — translational and rotational kinetic energy during stabilisation (log scale).{inert}",
-    "fig8": "Fig. 8 — shape distortion during stabilisation: each face of the bounding box, the largest (black), "
-            "the robust outer-layer counterpart (red), the headline statistic (mean over the last 10 % of the "
-            "stage, purple, with its min–max band) and the paper's final value ({material}, green). Log axis when "
-            "the paper's value is more than 5x ours.",
+    "fig8": "Fig. 8 — shape distortion during stabilisation: each face of the bounding box (of the held particles "
+            "when the body keeps loose ones), the largest (black), the outer-layer measure (red; the headline is its "
+            "last point), the bounding box's mean over the last 10 % of the stage (purple, with its min–max band) "
+            "and the paper's final value ({material}, green). Log axis when the paper's value is more than 5x ours.",
     "fig9": "Fig. 9 — trajectories of sampled particles during stabilisation (x-z and y-z projections): each "
             "particle's path from its start (dot) to its end (cross), displacements magnified by the factor in "
             "the title so that they show at mm scale.",
