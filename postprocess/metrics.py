@@ -18,8 +18,9 @@ Rules (also in postprocess/README.md):
   to absorb round-off for exactly touching spheres.
 * Shape distortion (stabilisation): for each face of the body's bounding box (xmin_m .. zmax_m), the
   deviation from the compacted box (final compaction wall positions) in % of the box length along that
-  axis; distortion = the largest of the six. The headline (:func:`distortion_statistic`) is its mean over the
-  last tenth of the stabilisation, with the band (min to max) over that window.
+  axis; distortion = the largest of the six; :func:`distortion_statistic` gives its mean over the last tenth of
+  the stabilisation with the band (min to max) over that window (the secondary number: the headline is the
+  outer layers', below).
 * Compression: L0 = zmax_m - zmin_m and A0 = (xmax_m - xmin_m)(ymax_m - ymin_m) at the first row of the
   stage; axial strain = (L0 - min(L0, wall_zhi - wall_zlo)) / L0 (0 until the walls touch the body),
   body strain = (L0 - (zmax_m - zmin_m)) / L0 as a second column; pressure = mean |F| of the two end
@@ -28,7 +29,8 @@ Rules (also in postprocess/README.md):
   the longest run of consecutive points whose straight-line fit has R^2 >= 0.995 AND whose first, middle
   and last thirds have slopes within 5 % of the run's slope; ties -> the larger slope. If no run of at
   least ``min_points`` qualifies, the run of at least a third of the points with the best R^2 is used and
-  ``rule_satisfied`` is False. ``e_window=(lo, hi)`` fits the points with lo <= strain <= hi instead.
+  ``rule_satisfied`` is False. ``e_window=(lo, hi)`` fits the points with lo <= strain <= hi instead. A curve
+  to failure: the rows up to the peak, the window starting below PRE_CRACK_FRACTION of the peak stress.
 * No E from an unloaded compression (:func:`loaded_rows`): fewer than 6 loaded rows (walls on the body, both
   end walls carrying force, pressure > p_min_Pa) or a fitted pressure rise that is not positive or below 1 %
   of the window's largest pressure -> E is None with a reason.
@@ -36,7 +38,7 @@ Rules (also in postprocess/README.md):
   the robust shape distortion (:func:`robust_distortion_table`) and the Poisson ratio (:func:`poisson_ratio`,
   over the dump frames inside the E window) are measured on them.
 
-Size: ~830 lines, over the project's ~500: pure functions on DataFrames for every stage, grouped by stage below
+Size: ~860 lines, over the project's ~500: pure functions on DataFrames for every stage, grouped by stage below
 (geometry and outer layers, compaction, stabilisation, compression and the fit's trust), sharing the column-name
 conventions; the compression group is the candidate for a module of its own.
 """

@@ -1,7 +1,7 @@
 """``post(run_dir)``: read a run directory, write metrics/*.csv, plots/*.png, vtk/ (ParaView), summary.json,
 report.md and report.html. Works on whatever stages exist.
 
-Size: ~750 lines, over the project's ~500: post() and one post function per stage (POST, keyed by the stage table),
+Size: ~790 lines, over the project's ~500: post() and one post function per stage (POST, keyed by the stage table),
 which share the _PostRun state and the error guard; splitting the stage functions into a module per stage is the
 next clean-up.
 """
