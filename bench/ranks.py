@@ -10,7 +10,8 @@ For each scenario (at the fast preset) and engine: `demspec run --stages compact
   bonded    the stabilisation deck of the bonded body, `run STEPS`;
 each on 1 and 2 ranks, one engine process at a time, alternating (1, 2, 1, 2: --repeat), each run about --loop-s
 seconds long on 1 rank (its steps from a first run of --steps); the best rate of each rank count counts. The rate is
-the engine's own "Loop time" (start-up excluded): atoms x steps / loop time. Writes OUT/ranks.json and prints a table with the 2-rank speed-up; the crossover N* of a
+the engine's own "Loop time" (start-up excluded): atoms x steps / loop time. Writes OUT/ranks.json and prints a
+table with the 2-rank speed-up; the crossover N* of a
 kind is where the speed-up, interpolated linearly in log N between the sizes, reaches 1.
 
 The crossover between 200 and 2000 particles, on one specimen family (the poly law, its box scaled; N ~ scale^3,
